@@ -1,0 +1,51 @@
+# fare-patrol: `make demo` and `make test` work on a fresh machine (they create .venv).
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+PYTEST_ARGS ?=
+
+.PHONY: demo test check lint format typecheck layers test-fast test-slow bench map clean
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/fare-patrol demo --out out/demo
+
+test: $(STAMP) check
+	$(BIN)/python -m pytest $(PYTEST_ARGS)
+
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -m "not slow" $(PYTEST_ARGS)
+
+test-slow: $(STAMP)
+	$(BIN)/python -m pytest -m slow $(PYTEST_ARGS)
+
+check: lint typecheck layers
+
+lint: $(STAMP)
+	$(BIN)/ruff format --check .
+	$(BIN)/ruff check .
+
+format: $(STAMP)
+	$(BIN)/ruff format .
+	$(BIN)/ruff check --fix .
+
+typecheck: $(STAMP)
+	$(BIN)/mypy planner daemon
+
+layers: $(STAMP)
+	$(BIN)/python .ci/check_layers.py
+
+bench: $(STAMP)
+	$(BIN)/python benchmarks/run_all.py
+
+map: $(STAMP)
+	$(BIN)/python -m planner.sitegen --seed 7 --out configs/maps/recycling_yard
+
+clean:
+	rm -rf $(VENV) out .pytest_cache .mypy_cache .ruff_cache
