@@ -3,7 +3,7 @@
 * planner/ imports nothing of daemon/ or sim/, and never zenoh, mcap, apscheduler or threads.
 * sim/ imports only daemon.protocol from daemon/.
 * nothing imports sim/ except tests, benchmarks and the commands that start it
-  (daemon/cli.py for `fare-patrol sim`, daemon/demo.py for `fare-patrol demo`).
+  (daemon/sim_command.py for `fare-patrol sim`, daemon/demo.py for `fare-patrol demo`).
 
 Prints one line per violation (file:line: what) and exits 1 if there is any.
 """
@@ -16,11 +16,19 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 PLANNER_FORBIDDEN = {
-    "daemon", "sim", "zenoh", "mcap", "apscheduler", "threading", "multiprocessing",
-    "concurrent", "foxglove", "pydantic",
+    "daemon",
+    "sim",
+    "zenoh",
+    "mcap",
+    "apscheduler",
+    "threading",
+    "multiprocessing",
+    "concurrent",
+    "foxglove",
+    "pydantic",
 }
 SIM_ALLOWED_DAEMON = {"daemon.protocol"}
-SIM_IMPORTERS = {"daemon/cli.py", "daemon/demo.py"}
+SIM_IMPORTERS = {"daemon/cli.py", "daemon/demo.py", "daemon/sim_command.py"}
 
 
 def imports(path: Path) -> list[tuple[int, str]]:
@@ -44,12 +52,15 @@ def violations() -> list[str]:
                 top = name.split(".")[0]
                 if package == "planner" and top in PLANNER_FORBIDDEN:
                     problems.append(f"{rel}:{line}: planner must not import {name}")
-                if package == "sim" and top == "daemon":
-                    if not any(name == ok or name.startswith(ok + ".") for ok in SIM_ALLOWED_DAEMON):
-                        if name != "daemon":
-                            problems.append(f"{rel}:{line}: sim may import only daemon.protocol, not {name}")
+                allowed = any(name == ok or name.startswith(ok + ".") for ok in SIM_ALLOWED_DAEMON)
+                if package == "sim" and top == "daemon" and name != "daemon" and not allowed:
+                    problems.append(
+                        f"{rel}:{line}: sim may import only daemon.protocol, not {name}"
+                    )
                 if package == "daemon" and top == "sim" and rel not in SIM_IMPORTERS:
-                    problems.append(f"{rel}:{line}: only {sorted(SIM_IMPORTERS)} may import sim ({name})")
+                    problems.append(
+                        f"{rel}:{line}: only {sorted(SIM_IMPORTERS)} may import sim ({name})"
+                    )
     return problems
 
 

@@ -77,7 +77,7 @@ class Message(BaseModel):
     """Base of every wire message: strict about unknown fields, no NaN/inf, immutable."""
 
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
-    version: Literal[1] = PROTOCOL_VERSION
+    version: Literal[1] = 1
 
     def to_bytes(self) -> bytes:
         return self.model_dump_json().encode()
@@ -275,35 +275,45 @@ class Decoder(Generic[M]):
         try:
             raw = payload.encode() if isinstance(payload, str) else bytes(payload)
             if len(raw) > self.max_bytes:
-                return self._reject("oversized", f"{len(raw)} bytes > {self.max_bytes}")
+                self._reject("oversized", f"{len(raw)} bytes > {self.max_bytes}")
+                return None
             try:
                 message = self.model.model_validate_json(raw)
             except ValidationError as error:
-                return self._classify(raw, error)
+                self._classify(raw, error)
+                return None
         except Exception as error:  # noqa: BLE001 - a decoder must never raise into a callback
-            return self._reject("invalid", f"{type(error).__name__}: {error}")
+            self._reject("invalid", f"{type(error).__name__}: {error}")
+            return None
         with self._lock:
             self.accepted += 1
         return message
 
     def _classify(self, raw: bytes, error: ValidationError) -> None:
-        first = error.errors()[0] if error.error_count() else {"type": "?", "loc": (), "msg": ""}
+        errors = error.errors()
+        if not errors:
+            self._reject("invalid", "validation failed")
+            return
+        first = errors[0]
         if first["type"] == "json_invalid":
-            return self._reject("not_json", first["msg"])
+            self._reject("not_json", str(first["msg"]))
+            return
         try:
             obj = json.loads(raw)
         except ValueError:
-            return self._reject("not_json", "invalid JSON")
+            self._reject("not_json", "invalid JSON")
+            return
         if isinstance(obj, dict) and obj.get("version", PROTOCOL_VERSION) != PROTOCOL_VERSION:
-            return self._reject("wrong_version", f"version {obj.get('version')!r}")
+            self._reject("wrong_version", f"version {obj.get('version')!r}")
+            return
         where = ".".join(str(part) for part in first["loc"]) or "message"
-        return self._reject("invalid", f"{where}: {first['msg']}")
+        self._reject("invalid", f"{where}: {first['msg']}")
 
     def _reject(self, reason: str, detail: str) -> None:
+        """Count a rejection; returns ``None`` so callers can ``self._reject(...)``."""
         with self._lock:
             self.rejected[reason] += 1
             self.last_error = f"{self.model.__name__}: {reason}: {detail}"[:300]
-        return None
 
     def stats(self) -> dict[str, Any]:
         with self._lock:

@@ -62,7 +62,7 @@ class OccupancyGrid:
 
     occupancy: NDArray[np.int8]
     resolution_m: float
-    origin: Pose = Pose(0.0, 0.0, 0.0)
+    origin: Pose = field(default=Pose(0.0, 0.0, 0.0))
     source: str = "<memory>"
     sha256: str = ""
     _cos: float = field(init=False, repr=False)
@@ -96,17 +96,17 @@ class OccupancyGrid:
     @property
     def free(self) -> NDArray[np.bool_]:
         """Boolean mask of free cells (a new array)."""
-        return self.occupancy == FREE
+        return np.asarray(self.occupancy == FREE, dtype=np.bool_)
 
     @property
     def occupied(self) -> NDArray[np.bool_]:
         """Boolean mask of occupied cells (a new array)."""
-        return self.occupancy == OCCUPIED
+        return np.asarray(self.occupancy == OCCUPIED, dtype=np.bool_)
 
     @property
     def unknown(self) -> NDArray[np.bool_]:
         """Boolean mask of unknown cells (a new array)."""
-        return self.occupancy == UNKNOWN
+        return np.asarray(self.occupancy == UNKNOWN, dtype=np.bool_)
 
     def in_bounds(self, cell: Cell) -> bool:
         return 0 <= cell.row < self.rows and 0 <= cell.col < self.cols
@@ -124,7 +124,7 @@ class OccupancyGrid:
     def world_to_cell(self, point: Point | tuple[float, float]) -> Cell:
         """The cell containing ``point``; may be out of bounds (check with ``in_bounds``)."""
         fx, fy = self.world_to_grid(point)
-        return Cell(int(math.floor(self.rows - fy)), int(math.floor(fx)))
+        return Cell(math.floor(self.rows - fy), math.floor(fx))
 
     def world_to_grid(self, point: Point | tuple[float, float]) -> tuple[float, float]:
         """Continuous grid-frame coordinates in cells: ``(x_cells, y_cells)`` from the origin."""

@@ -121,6 +121,9 @@ class PlanMetrics:
     leg_times_s: tuple[float, ...] = ()
     max_cell_revisit_s: float = 0.0
     mean_cell_revisit_s: float = 0.0
+    # informative: the smoothed (driven) path's own length and along-path turning
+    driven_length_m: float = 0.0
+    path_turning_rad: float = 0.0
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -141,3 +144,30 @@ class PatrolPlan:
     seen: NDArray[np.bool_]
     metrics: PlanMetrics
     notes: tuple[str, ...] = field(default=())
+
+
+@dataclass(frozen=True, slots=True)
+class Viewpoint:
+    """A selected camera pose. ``yaw_rad`` is in the map frame.
+
+    ``gain_cells`` is the number of floor cells it added when greedily selected.
+    ``heading_options`` are alternative yaws (map frame, including ``yaw_rad``) that the
+    ordering stage may choose instead to save rotation: swapping any one of them in keeps the
+    selection's coverage at or above the target (see ``planner/selection.py``).
+    """
+
+    cell: Cell
+    yaw_rad: float
+    gain_cells: int
+    heading_options: tuple[float, ...] = ()
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Selection:
+    """The output of waypoint selection: viewpoints (unordered) and what they see together."""
+
+    viewpoints: tuple[Viewpoint, ...]
+    seen: NDArray[np.bool_]
+    coverage: float
+    strategy: Strategy
+    stop_reason: str

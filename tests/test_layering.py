@@ -22,7 +22,9 @@ def test_tree_respects_layering() -> None:
     assert _load_checker().violations() == []
 
 
-def test_checker_catches_planner_importing_zenoh(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_checker_catches_planner_importing_zenoh(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     checker = _load_checker()
     for package in ("planner", "sim", "daemon"):
         (tmp_path / package).mkdir()

@@ -1,0 +1,280 @@
+"""Benchmark of ``fare-patrol plan`` on the issue's cases; writes benchmarks/results/planner.md.
+
+Each case runs the real command as a subprocess (import time included), the median wall
+time of several runs (``--runs``, fewer for slow cases), the peak RSS of the child
+(``resource.getrusage(RUSAGE_CHILDREN)`` is cumulative, so every run is measured from its
+own ``/usr/bin/time``-free wrapper: ``ru_maxrss`` of a fresh child via ``os.wait4``). The
+figures are re-judged by ``benchmarks/judge.py`` (independent implementation of the rules).
+
+Usage: ``python benchmarks/bench_planner.py [--runs 3] [--only house_90,...] [--skip-large]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parent.parent
+MAPS = ROOT.parent / "shared" / "maps"
+RESULTS = ROOT / "benchmarks" / "results" / "planner.md"
+sys.path.insert(0, str(ROOT))
+
+
+@dataclass(frozen=True)
+class Case:
+    name: str
+    map_name: str  # a ../shared/maps name, or "site100" for the generated site
+    fov_deg: float
+    range_m: float
+    strategy: str = "lattice"
+    wall_target_s: float | None = None
+    coverage_target: float | None = None  # required coverage (fraction)
+    revisit_target_s: float | None = None
+    memory_target_mb: float | None = None
+    slow: bool = False
+
+
+CASES = [
+    Case("house_90", "house", 90, 5, wall_target_s=2, coverage_target=0.95, revisit_target_s=270),
+    Case("house_120", "house", 120, 5, wall_target_s=2, coverage_target=0.96, revisit_target_s=280),
+    Case(
+        "warehouse_90",
+        "warehouse",
+        90,
+        5,
+        wall_target_s=3,
+        coverage_target=0.95,
+        revisit_target_s=330,
+    ),
+    Case("warehouse_120", "warehouse", 120, 5),
+    Case(
+        "house_58_1.3",
+        "house",
+        58.4,
+        1.3,
+        wall_target_s=5,
+        coverage_target=0.92,
+        revisit_target_s=850,
+    ),
+    Case(
+        "warehouse_large_90",
+        "warehouse_large",
+        90,
+        5,
+        wall_target_s=20,
+        coverage_target=0.95,
+        memory_target_mb=2048,
+        slow=True,
+    ),
+    Case(
+        "site100_90",
+        "site100",
+        90,
+        5,
+        wall_target_s=60,
+        memory_target_mb=4096,
+        slow=True,
+    ),
+    Case("house_90_frontier", "house", 90, 5, strategy="frontier"),
+    Case("warehouse_90_frontier", "warehouse", 90, 5, strategy="frontier"),
+]
+
+
+def machine() -> str:
+    model = platform.processor() or "unknown cpu"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{model}, {os.cpu_count()} cores, Python {platform.python_version()}"
+
+
+def site_map(workdir: Path) -> Path:
+    from planner.map_io import save_map
+    from planner.sitegen import generate_site
+
+    target = workdir / "site100" / "map.yaml"
+    if not target.exists():
+        grid = generate_site(seed=7, width_m=100.0, height_m=100.0, resolution_m=0.05)
+        save_map(grid, target)
+    return target
+
+
+def run_once(cmd: list[str]) -> tuple[float, float, int, str]:
+    """Wall time [s], peak RSS [MB], exit code and stderr of one child process."""
+    started = time.perf_counter()
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT)
+    _, status, usage = os.wait4(proc.pid, 0)
+    wall = time.perf_counter() - started
+    stderr = proc.stderr.read().decode() if proc.stderr else ""
+    if proc.stdout:
+        proc.stdout.read()
+    return wall, usage.ru_maxrss / 1024.0, os.waitstatus_to_exitcode(status), stderr
+
+
+def bench_case(case: Case, runs: int, workdir: Path, seed: int) -> dict[str, Any]:
+    from benchmarks.judge import judge
+
+    map_path = (
+        site_map(workdir) if case.map_name == "site100" else MAPS / case.map_name / "map.yaml"
+    )
+    if not map_path.exists():
+        return {"case": case.name, "skipped": f"{map_path} not present"}
+    out = workdir / f"{case.name}.json"
+    cmd = [
+        str(ROOT / ".venv" / "bin" / "fare-patrol"),
+        "plan",
+        str(map_path),
+        "--fov-deg",
+        str(case.fov_deg),
+        "--range-m",
+        str(case.range_m),
+        "--strategy",
+        case.strategy,
+        "--seed",
+        str(seed),
+        "--out",
+        str(out),
+        "--quiet",
+    ]
+    walls, mems = [], []
+    n_runs = 1 if case.slow else runs
+    for _ in range(n_runs):
+        wall, mem, code, stderr = run_once(cmd)
+        if code != 0:
+            return {"case": case.name, "failed": stderr.strip().splitlines()[-1:]}
+        walls.append(wall)
+        mems.append(mem)
+    plan = json.loads(out.read_text())
+    metrics = plan["metrics"]
+    judged = judge(out, map_path) if not case.slow else None
+    return {
+        "case": case.name,
+        "map": case.map_name,
+        "fov_deg": case.fov_deg,
+        "range_m": case.range_m,
+        "strategy": case.strategy,
+        "seed": seed,
+        "runs": n_runs,
+        "wall_s": statistics.median(walls),
+        "peak_mb": max(mems),
+        "waypoints": metrics["waypoint_count"],
+        "coverage": metrics["coverage"],
+        "length_m": metrics["length_m"],
+        "rotation_rad": metrics["rotation_rad"],
+        "revisit_s": metrics["revisit_time_s"],
+        "max_place_revisit_s": metrics["max_cell_revisit_s"],
+        "judge": judged,
+        "targets": case,
+    }
+
+
+def verdict(row: dict[str, Any]) -> str:
+    case: Case = row["targets"]
+    misses = []
+    if case.wall_target_s is not None and row["wall_s"] > case.wall_target_s:
+        misses.append(
+            f"wall {row['wall_s']:.2f} s > {case.wall_target_s} s "
+            f"(+{row['wall_s'] - case.wall_target_s:.2f} s)"
+        )
+    if case.coverage_target is not None and row["coverage"] < case.coverage_target:
+        misses.append(
+            f"coverage {100 * row['coverage']:.2f} % < {100 * case.coverage_target:.0f} %"
+        )
+    revisit = row["judge"]["revisit_time_s"] if row.get("judge") else row["revisit_s"]
+    if case.revisit_target_s is not None and revisit > case.revisit_target_s:
+        misses.append(
+            f"revisit {revisit:.1f} s > {case.revisit_target_s} s "
+            f"(+{revisit - case.revisit_target_s:.1f} s)"
+        )
+    if case.memory_target_mb is not None and row["peak_mb"] > case.memory_target_mb:
+        misses.append(f"memory {row['peak_mb']:.0f} MB > {case.memory_target_mb} MB")
+    return "; ".join(misses) if misses else "all targets met"
+
+
+def write_markdown(rows: list[dict[str, Any]], runs: int) -> str:
+    lines = [
+        "## Planner (`fare-patrol plan`)",
+        "",
+        f"Machine: {machine()}. Whole command as a subprocess (imports included), median of "
+        f"{runs} runs (1 for the large maps), seed 0, robot radius 0.15 m, 0.3 m/s, 0.52 rad/s, "
+        "coverage target 0.95, default heading step 15 deg and ordering budget 1 s. "
+        "`judge` columns: benchmarks/judge.py, an independent re-implementation of the "
+        "evaluation rules (own visibility, own Dijkstra).",
+        "",
+        "| case | strategy | waypoints | coverage % | length m | rotation rad | revisit s "
+        "| judge cov % | judge revisit s | max place revisit s | wall s | peak MB | verdict |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for row in rows:
+        if "skipped" in row or "failed" in row:
+            lines.append(
+                f"| {row['case']} |" + " |" * 11 + f" {row.get('skipped') or row.get('failed')} |"
+            )
+            continue
+        j = row.get("judge")
+        j_cov = f"{100 * j['coverage']:.2f}" if j else "-"
+        j_rev = f"{j['revisit_time_s']:.1f}" if j else "-"
+        lines.append(
+            f"| {row['case']} | {row['strategy']} | {row['waypoints']} "
+            f"| {100 * row['coverage']:.2f} "
+            f"| {row['length_m']:.1f} | {row['rotation_rad']:.1f} | {row['revisit_s']:.1f} "
+            f"| {j_cov} | {j_rev} | {row['max_place_revisit_s']:.1f} | {row['wall_s']:.2f} "
+            f"| {row['peak_mb']:.0f} | {verdict(row)} |"
+        )
+    lines += [
+        "",
+        "Reference (published implementation, run here on house 90 deg / 5 m): 508 s wall, "
+        "25 waypoints, 95.4 % coverage, revisit 400 s (120 deg: 96.2 %, 412 s).",
+        "",
+        "Rotation differs slightly between the planner and the judge because 8-connected "
+        "shortest paths are not unique: the heading 0.5 m along the path depends on which of "
+        "the equally short paths a Dijkstra returns (length and coverage agree exactly).",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=3)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--only", default="", help="comma-separated case names")
+    parser.add_argument("--skip-large", action="store_true")
+    parser.add_argument("--no-write", action="store_true")
+    args = parser.parse_args(argv)
+    only = {s for s in args.only.split(",") if s}
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="bench_planner_") as tmp:
+        for case in CASES:
+            if only and case.name not in only:
+                continue
+            if args.skip_large and case.slow:
+                continue
+            row = bench_case(case, args.runs, Path(tmp), args.seed)
+            rows.append(row)
+            printable = {k: v for k, v in row.items() if k != "targets"}
+            print(json.dumps(printable, default=str), flush=True)
+    text = write_markdown(rows, args.runs)
+    print(text)
+    if not args.no_write:
+        RESULTS.parent.mkdir(parents=True, exist_ok=True)
+        RESULTS.write_text(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,260 @@
+"""Benchmark of the MCAP recorder and the revisit monitor -> benchmarks/results/recorder.md.
+
+1. Write rate: ``Recorder.record_pose`` (PoseInFrame + FrameTransform) plus ``record`` of the
+   wire ``RobotPose``, real wall clock, zstd, 1 s flush; poses per second and microseconds
+   per pose, median over ``--runs``.
+2. MCAP bytes per hour of patrol: one simulated hour at 20 Hz poses with an injected wall
+   clock (each pose advances it 50 ms, so flushes and chunks happen as in real time): per
+   pose the two Foxglove messages and the wire pose; at 1 Hz a ``PatrolStatus`` and a
+   ``RevisitReport`` (30 waypoints); a goal, its status updates and a log line every 15 s;
+   the house map and a 30-waypoint plan at the start. Total and pose-only figures.
+3. ``RevisitMonitor.on_pose`` cost on the house map (../shared/maps; skipped when absent) while
+   driving a loop of 30 waypoints: microseconds per pose at 20 Hz and the CPU share at 1x.
+
+Run: ``.venv/bin/python benchmarks/bench_recorder.py [--runs 5] [--poses 20000]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import platform
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "benchmarks" / "results" / "recorder.md"
+HOUSE = ROOT.parent / "shared" / "maps" / "house" / "map.yaml"
+sys.path.insert(0, str(ROOT))
+
+from daemon.clock import ManualClock  # noqa: E402
+from daemon.protocol import (  # noqa: E402
+    Goal,
+    GoalStatus,
+    Keys,
+    PatrolStatus,
+    RevisitReport,
+    RobotPose,
+)
+from daemon.recorder import Recorder  # noqa: E402
+from planner.grid import OccupancyGrid, Pose  # noqa: E402
+from planner.types import PatrolPlan, PlanMetrics, PlanOptions, SensorModel, Waypoint  # noqa: E402
+
+
+class FakeWall:
+    def __init__(self) -> None:
+        self.ns = 1_700_000_000 * 10**9
+
+    def __call__(self) -> int:
+        return self.ns
+
+
+def load_grid() -> OccupancyGrid:
+    if HOUSE.exists():
+        from planner.map_io import load_map
+
+        return load_map(HOUSE)
+    occupancy = np.zeros((500, 500), dtype=np.int8)
+    occupancy[0, :] = occupancy[-1, :] = occupancy[:, 0] = occupancy[:, -1] = 100
+    return OccupancyGrid(occupancy, 0.05, Pose(-12.5, -12.5, 0.0))
+
+
+def loop_plan(grid: OccupancyGrid, count: int = 30) -> PatrolPlan:
+    """A plan of ``count`` free waypoints on a ring (stand-in for a planned loop)."""
+    free_rows, free_cols = np.nonzero(grid.free)
+    rng = np.random.default_rng(0)
+    pick = rng.choice(len(free_rows), count, replace=False)
+    xs, ys = grid.cells_to_world(free_rows[pick], free_cols[pick])
+    order = np.argsort(np.arctan2(ys - ys.mean(), xs - xs.mean()))
+    waypoints = tuple(
+        Waypoint(float(xs[i]), float(ys[i]), float(rng.uniform(-math.pi, math.pi))) for i in order
+    )
+    path = np.array([(w.x_m, w.y_m) for w in waypoints] + [(waypoints[0].x_m, waypoints[0].y_m)])
+    length = float(np.sum(np.hypot(*np.diff(path, axis=0).T)))
+    sensor = SensorModel(math.radians(90.0), 5.0)
+    from planner.visibility import seen_by_poses
+
+    seen = seen_by_poses(grid, [w.pose for w in waypoints], sensor)
+    metrics = PlanMetrics(
+        waypoint_count=count,
+        length_m=length,
+        rotation_rad=0.0,
+        revisit_time_s=length / 0.3,
+        coverage=0.9,
+        seen_cells=int(seen.sum()),
+        floor_cells=int(grid.free.sum()),
+        compute_time_s=0.0,
+        leg_times_s=tuple([length / 0.3 / count] * count),
+    )
+    return PatrolPlan(
+        grid=grid,
+        options=PlanOptions(sensor=sensor),
+        start=waypoints[0].pose,
+        waypoints=waypoints,
+        path_m=path,
+        waypoint_path_index=tuple(range(count)),
+        seen=seen,
+        metrics=metrics,
+    )
+
+
+def write_rate(poses: int, runs: int) -> tuple[float, float]:
+    keys = Keys("r1")
+    rates = []
+    for _ in range(runs):
+        with tempfile.TemporaryDirectory() as tmp:
+            recorder = Recorder(Path(tmp), "r1", version="bench")
+            started = time.perf_counter()
+            for i in range(poses):
+                pose = RobotPose(stamp_s=i * 0.05, x_m=i * 1e-3, y_m=1.0, yaw_rad=0.5)
+                recorder.record_pose(pose)
+                recorder.record(keys.pose, pose)
+            recorder.close()
+            rates.append(poses / (time.perf_counter() - started))
+    rate = statistics.median(rates)
+    return rate, 1e6 / rate
+
+
+def bytes_per_hour(grid: OccupancyGrid, plan: PatrolPlan) -> dict[str, float]:
+    keys = Keys("r1")
+    wall = FakeWall()
+    figures: dict[str, float] = {}
+    for label, with_extras in (("full patrol", True), ("poses only", False)):
+        with tempfile.TemporaryDirectory() as tmp:
+            recorder = Recorder(Path(tmp), "r1", wall_ns=wall, autoflush=False, version="bench")
+            if with_extras:
+                recorder.record_map(grid, stamp_s=0.0)
+                recorder.record_plan(plan, "plan-1", stamp_s=0.0)
+            count = 20 * 3600
+            for i in range(count):
+                wall.ns += 50_000_000
+                stamp = i * 0.05
+                pose = RobotPose(stamp_s=stamp, x_m=math.cos(i * 1e-3), y_m=1.0, yaw_rad=0.5)
+                recorder.record_pose(pose)
+                recorder.record(keys.pose, pose)
+                if with_extras and i % 20 == 0:
+                    recorder.record(
+                        keys.patrol_status,
+                        PatrolStatus(
+                            robot_id="r1", stamp_s=stamp, state="patrolling", plan_id="plan-1"
+                        ),
+                    )
+                    recorder.record(
+                        keys.patrol_revisit,
+                        RevisitReport(
+                            robot_id="r1",
+                            plan_id="plan-1",
+                            stamp_s=stamp,
+                            planned_revisit_s=300.0,
+                            deadline_s=450.0,
+                            waypoint_idleness_s=[float(k * 7.3 % 300) for k in range(30)],
+                            current_idleness_s=290.0,
+                            average_idleness_s=150.0,
+                            worst_idleness_s=299.0,
+                        ),
+                    )
+                if with_extras and i % 300 == 0:
+                    goal_id = f"g{i}"
+                    recorder.record(
+                        keys.goal,
+                        Goal(
+                            goal_id=goal_id, seq=i % 30, plan_id="plan-1", x_m=1, y_m=2, yaw_rad=0
+                        ),
+                    )
+                    for state in ("accepted", "active", "reached"):
+                        recorder.record(
+                            keys.status, GoalStatus(goal_id=goal_id, state=state, stamp_s=stamp)
+                        )
+                    recorder.record_log("info", f"goal {goal_id} reached", stamp_s=stamp)
+            recorder.close()
+            size = sum(p.stat().st_size for p in recorder.files)
+            figures[label] = size
+    return figures
+
+
+def revisit_cost(grid: OccupancyGrid, plan: PatrolPlan, runs: int) -> tuple[float, float]:
+    from daemon.revisit import RevisitMonitor
+
+    # drive the loop at 0.3 m/s with 20 Hz poses, turning at each waypoint at 0.52 rad/s
+    points = np.array(
+        [(w.x_m, w.y_m) for w in plan.waypoints] + [(plan.waypoints[0].x_m, plan.waypoints[0].y_m)]
+    )
+    poses: list[tuple[float, float, float]] = []
+    for k in range(len(plan.waypoints)):
+        a, b = points[k], points[k + 1]
+        heading = math.atan2(b[1] - a[1], b[0] - a[0])
+        steps = max(1, int(np.hypot(*(b - a)) / (0.3 * 0.05)))
+        for s in range(steps):
+            x, y = a + (b - a) * s / steps
+            poses.append((float(x), float(y), heading))
+        turn = math.remainder(
+            plan.waypoints[(k + 1) % len(plan.waypoints)].yaw_rad - heading, math.tau
+        )
+        for s in range(max(1, int(abs(turn) / (0.52 * 0.05)))):
+            poses.append(
+                (float(b[0]), float(b[1]), heading + turn * s / max(1, int(abs(turn) / 0.026)))
+            )
+    poses = poses[:4000]
+    costs = []
+    for _ in range(runs):
+        clock = ManualClock()
+        monitor = RevisitMonitor(grid, plan, "p", deadline_factor=1.5, clock=clock, robot_id="r1")
+        messages = [RobotPose(stamp_s=0.0, x_m=x, y_m=y, yaw_rad=yaw) for x, y, yaw in poses]
+        started = time.perf_counter()
+        for message in messages:
+            clock.advance(0.05)
+            monitor.on_pose(message)
+        costs.append((time.perf_counter() - started) / len(messages))
+        computed = monitor.visibility_computations / len(messages)
+    per_pose_us = statistics.median(costs) * 1e6
+    return per_pose_us, computed
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=5)
+    parser.add_argument("--poses", type=int, default=20_000)
+    args = parser.parse_args()
+    grid = load_grid()
+    plan = loop_plan(grid)
+    rate, per_pose_us = write_rate(args.poses, args.runs)
+    sizes = bytes_per_hour(grid, plan)
+    revisit_us, computed_share = revisit_cost(grid, plan, max(1, args.runs // 2))
+    machine = f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}"
+    lines = [
+        "## MCAP recorder and revisit monitor (`benchmarks/bench_recorder.py`)",
+        "",
+        f"Machine: {machine}; shared and noisy, medians of {args.runs} runs. zstd chunks, "
+        "flush every 1 s, JSON messages. Map: "
+        f"{'../shared/maps/house' if HOUSE.exists() else 'synthetic 500 x 500'}, "
+        "a 30-waypoint loop (seed 0), sensor 90 deg / 5 m.",
+        "",
+        "| figure | value |",
+        "|---|---|",
+        f"| write rate, poses/s (PoseInFrame + FrameTransform + wire RobotPose) | {rate:,.0f} |",
+        f"| recorder cost per pose | {per_pose_us:.1f} us |",
+        f"| recorder CPU at 20 Hz poses | {per_pose_us * 20 / 1e4:.3f} % of one core |",
+        f"| MCAP per hour, full patrol (20 Hz poses, 1 Hz status + revisit, goals, map, plan) "
+        f"| {sizes['full patrol'] / 2**20:.1f} MiB |",
+        f"| MCAP per hour, poses only (3 messages per pose) "
+        f"| {sizes['poses only'] / 2**20:.1f} MiB |",
+        f"| MCAP per 24 h, full patrol | {sizes['full patrol'] * 24 / 2**30:.2f} GiB |",
+        f"| RevisitMonitor.on_pose, driving a loop | {revisit_us:.0f} us per pose |",
+        f"| share of poses that recompute visibility | {computed_share:.0%} |",
+        f"| RevisitMonitor CPU at 20 Hz poses, 1x | {revisit_us * 20 / 1e4:.2f} % of one core |",
+        "",
+    ]
+    RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    RESULTS.write_text("\n".join(lines))
+    print("\n".join(lines))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

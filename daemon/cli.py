@@ -1,0 +1,45 @@
+"""The ``fare-patrol`` command: one sub-command per job, each in the module that owns it.
+
+Every sub-command module exposes ``add_arguments(parser)`` and ``run(args) -> int``; this
+module only dispatches (imports are lazy, so ``fare-patrol plan`` never loads Zenoh).
+Expected failures print one line on stderr and exit non-zero; they never show a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+COMMANDS: dict[str, tuple[str, str]] = {
+    "plan": ("planner.command", "plan a patrol loop from a ROS map (plan.json, PNG, metrics)"),
+    "sim": ("daemon.sim_command", "run the kinematic simulator as a motion bridge over Zenoh"),
+    "daemon": ("daemon.service", "run the patrol daemon (systemd service entry point)"),
+    "demo": ("daemon.demo", "daemon + simulator over real Zenoh on the bundled map"),
+    "monitor": ("daemon.monitor", "live terminal view of patrolling robots over Zenoh"),
+    "report": ("daemon.report", "report (markdown, PNGs, JSON) from recorded MCAP files"),
+}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args_list = list(sys.argv[1:] if argv is None else argv)
+    parser = argparse.ArgumentParser(prog="fare-patrol", description="Fast-revisit camera patrol.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    chosen = args_list[0] if args_list else None
+    for name, (module_name, help_text) in COMMANDS.items():
+        command_parser = sub.add_parser(name, help=help_text, description=help_text)
+        command_parser.set_defaults(_module=module_name)
+        if name == chosen:
+            importlib.import_module(module_name).add_arguments(command_parser)
+    args = parser.parse_args(args_list)
+    module = importlib.import_module(args._module)
+    try:
+        return int(module.run(args))
+    except KeyboardInterrupt:
+        print("fare-patrol: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

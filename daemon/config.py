@@ -1,0 +1,255 @@
+"""The daemon's configuration: pydantic models loaded from one YAML file.
+
+``load_config(path) -> DaemonConfig`` validates the whole file (unknown keys are errors, so a
+typo never silently falls back to a default) and resolves relative paths (``map``,
+``state_dir``, ``logging.mcap_dir``, ``zenoh.file``) against the folder of the config file.
+Every problem is a ``ConfigError`` whose message is ONE line naming the file, the dotted field
+and what is wrong, e.g. ``configs/robot.yaml: failure.retries: Input should be greater than
+or equal to 0``. Every field, its default and unit is documented in ``docs/config.md``.
+
+Time units: fields that pace the patrol (goal timeouts, bridge silence) are seconds of
+*bridge* time (sim time when the simulator drives at a time scale); fields named
+``*_interval_s`` pace periodic jobs and are wall-clock seconds.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from daemon.protocol import MAX_MAP_UPLOAD_BYTES, ROBOT_ID_PATTERN
+from planner.types import PlanOptions, RobotModel, SensorModel
+
+Positive = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
+NonNegative = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
+
+
+class ConfigError(Exception):
+    """An invalid config file; ``str(error)`` is one line: ``<file>: <field>: <problem>``."""
+
+    def __init__(self, path: str, field: str, problem: str) -> None:
+        self.path = path
+        self.field = field
+        self.problem = " ".join(problem.split())
+        super().__init__(f"{path}: {field}: {self.problem}")
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+class SensorConfig(_Section):
+    """The camera footprint: a sector of ``fov_deg`` [deg] and ``range_m`` [m]."""
+
+    fov_deg: Annotated[float, Field(gt=0.0, le=360.0)] = 90.0
+    range_m: Positive = 5.0
+
+
+class RobotConfig(_Section):
+    """Footprint radius [m] and the speeds the planned revisit time is computed with."""
+
+    radius_m: Positive = 0.15
+    v_lin_mps: Positive = 0.3
+    v_ang_radps: Positive = 0.52
+
+
+class PlannerConfig(_Section):
+    """``planner.types.PlanOptions`` fields settable from the config."""
+
+    strategy: Literal["lattice", "frontier"] = "lattice"
+    coverage_target: Annotated[float, Field(gt=0.0, le=1.0)] = 0.95
+    seed: Annotated[int, Field(ge=0)] = 0
+    heading_step_deg: Annotated[float, Field(gt=0.0, le=180.0)] = 15.0
+    time_budget_s: Positive = 1.0
+
+
+class ZenohConfig(_Section):
+    """The Zenoh session (``daemon.zenoh_config.ZenohSettings``); loopback-only unless allowed.
+
+    ``file`` is a native json5 Zenoh config; the other fields override it.
+    """
+
+    file: Path | None = None
+    mode: Literal["peer", "client", "router"] | None = None
+    listen: list[str] | None = None
+    connect: list[str] | None = None
+    lease_ms: Annotated[int, Field(ge=100)] = 2000
+    scouting_delay_ms: Annotated[int, Field(ge=0)] | None = None
+    allow_remote: bool = False
+    options: dict[str, Any] = Field(default_factory=dict)
+
+
+class PatrolConfig(_Section):
+    """How goals are sent: the tolerances the bridge must reach."""
+
+    xy_tolerance_m: Positive = 0.10
+    yaw_tolerance_rad: Positive = 0.10
+
+
+class RevisitConfig(_Section):
+    """Overdue rule: a waypoint is overdue when idle longer than ``deadline_factor`` x the
+    planned loop (revisit) time; checked every ``check_interval_s`` [wall s]."""
+
+    deadline_factor: Annotated[float, Field(ge=1.0, allow_inf_nan=False)] = 1.5
+    check_interval_s: Positive = 1.0
+
+
+class FailureConfig(_Section):
+    """Goal failures: timeout = ``goal_timeout_factor`` x planned leg time
+    + ``goal_timeout_slack_s`` [bridge s]; a failed or timed-out goal is resent
+    ``retries`` times, then skipped (``skip``) or retried forever (``skip: false``)."""
+
+    goal_timeout_factor: Annotated[float, Field(ge=1.0, allow_inf_nan=False)] = 3.0
+    goal_timeout_slack_s: NonNegative = 10.0
+    retries: Annotated[int, Field(ge=0, le=100)] = 2
+    skip: bool = True
+
+
+class BridgeConfig(_Section):
+    """Bridge loss: liveliness token gone, or no pose for ``lost_after_s`` [bridge s] (and at
+    least ``lost_after_wall_s`` [wall s], so a fast sim's jitter is no outage)."""
+
+    lost_after_s: Positive = 5.0
+    lost_after_wall_s: NonNegative = 0.5
+    use_bridge_clock: bool = True
+
+
+class LoggingConfig(_Section):
+    """MCAP recording (``daemon.recorder.Recorder``)."""
+
+    enabled: bool = True
+    mcap_dir: Path = Path("logs")
+    rotate_mb: Positive = 256.0
+    rotate_s: Positive = 3600.0
+    flush_interval_s: Positive = 1.0
+
+
+class RemoteCommandsConfig(_Section):
+    """Pause/resume/replan queryables and map uploads; off unless enabled (use Zenoh ACLs)."""
+
+    enabled: bool = False
+    max_map_bytes: Annotated[int, Field(gt=0, le=MAX_MAP_UPLOAD_BYTES * 4)] = MAX_MAP_UPLOAD_BYTES
+
+
+class DaemonConfig(_Section):
+    """The whole daemon config; ``source`` is the file it came from (set by ``load_config``)."""
+
+    robot_id: Annotated[str, Field(pattern=ROBOT_ID_PATTERN)]
+    map: Path
+    sensor: SensorConfig = SensorConfig()
+    robot: RobotConfig = RobotConfig()
+    planner: PlannerConfig = PlannerConfig()
+    zenoh: ZenohConfig = ZenohConfig()
+    patrol: PatrolConfig = PatrolConfig()
+    revisit: RevisitConfig = RevisitConfig()
+    failure: FailureConfig = FailureConfig()
+    bridge: BridgeConfig = BridgeConfig()
+    logging: LoggingConfig = LoggingConfig()
+    remote_commands: RemoteCommandsConfig = RemoteCommandsConfig()
+    state_dir: Path = Path("state")
+    map_watch_interval_s: Positive = 2.0
+    status_interval_s: Positive = 1.0
+    tick_interval_s: Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False)] = 0.05
+    stop_timeout_s: Positive = 10.0
+    source: str = "<memory>"
+
+    @field_validator("map")
+    @classmethod
+    def _map_is_yaml(cls, value: Path) -> Path:
+        if value.suffix.lower() not in (".yaml", ".yml"):
+            raise ValueError(f"{value} is not a map_server YAML file (.yaml)")
+        return value
+
+    def plan_options(self) -> PlanOptions:
+        """The planner options this config asks for."""
+        return PlanOptions(
+            sensor=SensorModel(math.radians(self.sensor.fov_deg), self.sensor.range_m),
+            robot=RobotModel(self.robot.radius_m, self.robot.v_lin_mps, self.robot.v_ang_radps),
+            strategy=self.planner.strategy,
+            coverage_target=self.planner.coverage_target,
+            seed=self.planner.seed,
+            heading_step_deg=self.planner.heading_step_deg,
+            time_budget_s=self.planner.time_budget_s,
+        )
+
+    def zenoh_settings(self) -> Any:
+        """``daemon.zenoh_config.ZenohSettings`` of the ``zenoh`` section."""
+        from daemon.zenoh_config import ZenohSettings
+
+        section = self.zenoh
+        return ZenohSettings(
+            file=str(section.file) if section.file is not None else None,
+            mode=section.mode,
+            listen=tuple(section.listen) if section.listen is not None else None,
+            connect=tuple(section.connect) if section.connect is not None else None,
+            lease_ms=section.lease_ms,
+            scouting_delay_ms=section.scouting_delay_ms,
+            allow_remote=section.allow_remote,
+            options=dict(section.options),
+        )
+
+
+def _resolve(base: Path, value: Path) -> Path:
+    return value if value.is_absolute() else (base / value)
+
+
+def _dotted(loc: tuple[int | str, ...]) -> str:
+    parts = [str(part) for part in loc]
+    return ".".join(parts) or "<top level>"
+
+
+def config_from_mapping(
+    data: object, source: str = "<memory>", base: Path | None = None
+) -> DaemonConfig:
+    """Validate an already-parsed YAML mapping; relative paths are resolved against ``base``."""
+    if not isinstance(data, dict):
+        kind = "empty" if data is None else type(data).__name__
+        raise ConfigError(source, "<top level>", f"expected a mapping of settings, got {kind}")
+    if "source" in data:
+        raise ConfigError(source, "source", "Extra inputs are not permitted")
+    try:
+        config = DaemonConfig.model_validate({**data, "source": source})
+    except ValidationError as error:
+        first = error.errors()[0]
+        more = error.error_count() - 1
+        suffix = f" (and {more} more problem{'s' if more > 1 else ''})" if more else ""
+        raise ConfigError(source, _dotted(first["loc"]), f"{first['msg']}{suffix}") from None
+    if base is None:
+        return config
+    zenoh = config.zenoh
+    if zenoh.file is not None:
+        zenoh = zenoh.model_copy(update={"file": _resolve(base, zenoh.file)})
+    return config.model_copy(
+        update={
+            "map": _resolve(base, config.map),
+            "state_dir": _resolve(base, config.state_dir),
+            "logging": config.logging.model_copy(
+                update={"mcap_dir": _resolve(base, config.logging.mcap_dir)}
+            ),
+            "zenoh": zenoh,
+        }
+    )
+
+
+def load_config(path: str | Path) -> DaemonConfig:
+    """Read and validate a YAML config file; raises ``ConfigError`` (one line) on any problem."""
+    file_path = Path(path)
+    source = str(path)
+    try:
+        text = file_path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(source, "<file>", "not found") from None
+    except (OSError, UnicodeDecodeError) as error:
+        raise ConfigError(source, "<file>", f"unreadable: {error}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        mark = getattr(error, "problem_mark", None)
+        where = f"line {mark.line + 1}" if mark is not None else "<yaml>"
+        problem = getattr(error, "problem", None) or str(error)
+        raise ConfigError(source, where, f"invalid YAML: {problem}") from None
+    return config_from_mapping(data, source, file_path.resolve().parent)

@@ -1,0 +1,1096 @@
+"""The patrol daemon: ``PatrolService`` (start / run / stop) and the ``fare-patrol daemon`` command.
+
+Lifecycle (uvicorn-style: signal handlers only set a flag):
+
+* ``start()``: state dir, persisted state, the map and a plan (the cached plan when the map
+  content and planner options are unchanged since the last run, else planned in the
+  replanner's worker process), the MCAP recorder, the Zenoh bus, the liveliness token
+  ``fare/<id>/alive/daemon``, subscriptions (bridge pose, goal status, clock; bridge
+  liveliness), queryables (``patrol/status``, ``patrol/plan``; and, only when remote commands
+  are enabled, ``cmd/pause``, ``cmd/resume``, ``cmd/replan`` and the map upload ``map``), the
+  APScheduler jobs, then ``READY=1`` + ``STATUS=`` to systemd.
+* ``run()``: one thread owns the state machine (``daemon.patrol.step``) and the revisit
+  monitor. Bus callbacks only decode (``protocol.Decoder``: bad input is counted, never
+  raised) and queue; the loop takes queue items as they come (so a reached goal is followed by
+  the next goal at once) and ticks every ``tick_interval_s``; it carries out the commands
+  ``step`` returns. Periodic jobs (revisit check, status publish, map-file check, state save,
+  watchdog) run on a ``BackgroundScheduler`` and hand their work to the loop through the same
+  queue, except the map check (stat + hash) and the watchdog, which run in the job thread.
+* ``stop()``: cancel the goal, last status, stop jobs and the planner worker, persist state,
+  close the recorder (a complete, indexed MCAP), close the bus; ``STOPPING=1`` first.
+
+Time: the daemon follows the bridge clock (``daemon.clock.BridgeClock``, like ROS
+``use_sim_time``), so goal timeouts and bridge-silence detection work under a fast simulator.
+``WATCHDOG=1`` is sent every ``WATCHDOG_USEC / 2`` while the loop iterates.
+"""
+
+from __future__ import annotations
+
+import argparse
+import base64
+import binascii
+import contextlib
+import hashlib
+import json
+import logging
+import math
+import os
+import pickle
+import queue
+import secrets
+import signal
+import sys
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from pydantic import BaseModel
+
+from daemon import patrol as pm
+from daemon.bus import Bus, Subscription
+from daemon.clock import BridgeClock, Clock, MonotonicClock
+from daemon.config import ConfigError, DaemonConfig, load_config
+from daemon.protocol import (
+    Alert,
+    Cancel,
+    CommandReply,
+    Decoder,
+    Goal,
+    GoalStatus,
+    Keys,
+    MapUpload,
+    PatrolEvent,
+    PatrolStatus,
+    PlanMessage,
+    PlanWaypoint,
+    RevisitReport,
+    RobotPose,
+)
+from daemon.protocol import Clock as ClockMessage
+from daemon.replanner import MapWatcher, PlanRequest, PlanResult, Replanner, map_digest, upload_path
+from planner.grid import OccupancyGrid
+from planner.types import PatrolPlan
+
+log = logging.getLogger("fare-patrol")
+STATE_FILE = "state.json"
+PLAN_CACHE = "plan.pkl"
+STATE_VERSION = 1
+
+
+class ServiceError(Exception):
+    """The daemon cannot start (one-line message)."""
+
+
+@dataclass(eq=False)
+class _Reply:
+    done: threading.Event = field(default_factory=threading.Event)
+    body: bytes = b""
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class ActivePlan:
+    """The plan being patrolled, with what is needed to publish, record and persist it."""
+
+    plan_id: str
+    plan: PatrolPlan
+    grid: OccupancyGrid
+    map_sha256: str
+    content_digest: str
+    map_path: str
+
+    @property
+    def ref(self) -> pm.PlanRef:
+        return pm.PlanRef.from_plan(self.plan, self.plan_id)
+
+
+def _options_key(config: DaemonConfig) -> str:
+    return hashlib.sha256(repr(config.plan_options()).encode()).hexdigest()[:16]
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with tmp.open("wb") as handle:
+        handle.write(data)
+        handle.flush()
+        os.fsync(handle.fileno())
+    os.replace(tmp, path)
+
+
+# --- optional collaborators (recorder, revisit monitor, systemd): real or inert ------------
+class _InertRecorder:
+    """Records nothing (logging disabled)."""
+
+    degraded = False
+    files: list[Path] = []
+
+    def record(self, topic: str, message: BaseModel, *, stamp_s: float | None = None) -> None:
+        pass
+
+    def record_map(self, grid: OccupancyGrid, *, stamp_s: float) -> None:
+        pass
+
+    def record_plan(self, plan: PatrolPlan, plan_id: str, *, stamp_s: float) -> None:
+        pass
+
+    def record_pose(self, pose: RobotPose) -> None:
+        pass
+
+    def record_log(
+        self, level: str, message: str, *, stamp_s: float, name: str = "fare-patrol"
+    ) -> None:
+        pass
+
+    def flush(self) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+class _InertRevisit:
+    """Stand-in used only when daemon.revisit is unavailable: reports the planned figures."""
+
+    def __init__(self, plan: PatrolPlan, plan_id: str, factor: float, robot_id: str) -> None:
+        self.plan, self.plan_id, self.factor, self.robot_id = plan, plan_id, factor, robot_id
+
+    def on_pose(self, pose: RobotPose) -> None:
+        pass
+
+    def report(self) -> RevisitReport:
+        revisit = float(self.plan.metrics.revisit_time_s)
+        return RevisitReport(
+            robot_id=self.robot_id,
+            plan_id=self.plan_id,
+            stamp_s=0.0,
+            planned_revisit_s=revisit,
+            deadline_s=revisit * self.factor,
+            waypoint_idleness_s=[0.0] * len(self.plan.waypoints),
+            current_idleness_s=0.0,
+            average_idleness_s=0.0,
+            worst_idleness_s=0.0,
+        )
+
+    def check(self) -> list[Alert]:
+        return []
+
+    def swap_plan(self, plan: PatrolPlan, plan_id: str) -> None:
+        self.plan, self.plan_id = plan, plan_id
+
+    def snapshot(self) -> dict[str, Any]:
+        return {}
+
+    def restore(self, snapshot: dict[str, Any]) -> None:
+        pass
+
+
+def _notify(*lines: str) -> bool:
+    try:
+        from daemon.systemd import notify
+    except ImportError:
+        return False
+    try:
+        return bool(notify(*lines))
+    except Exception:  # noqa: BLE001 - systemd notification is best effort
+        return False
+
+
+def watchdog_interval_s() -> float | None:
+    """Half of ``$WATCHDOG_USEC`` [s] when the watchdog is meant for this process, else None."""
+    usec = os.environ.get("WATCHDOG_USEC")
+    pid = os.environ.get("WATCHDOG_PID")
+    if not usec:
+        return None
+    if pid and pid.isdigit() and int(pid) != os.getpid():
+        return None
+    try:
+        value = int(usec)
+    except ValueError:
+        return None
+    return value / 2e6 if value > 0 else None
+
+
+# --- the service ---------------------------------------------------------------------------
+class PatrolService:
+    """The patrol daemon (see the module docstring). Thread-safe entry points:
+    ``request_stop``, ``pause``, ``resume``, ``replan``, ``status``, ``add_listener``.
+
+    ``bus``, ``clock`` and ``recorder`` may be injected (tests); otherwise a ``ZenohBus`` from
+    the config, a ``BridgeClock`` (or wall clock) and a ``daemon.recorder.Recorder``.
+    """
+
+    def __init__(
+        self,
+        config: DaemonConfig,
+        *,
+        bus: Bus | None = None,
+        clock: Clock | None = None,
+        recorder: Any = None,
+        wall: Callable[[], float] = time.monotonic,
+        planner: str | None = None,
+    ) -> None:
+        self.config = config
+        self.keys = Keys(config.robot_id)
+        self._bus: Any = bus
+        self._own_bus = bus is None
+        if clock is None:
+            clock = BridgeClock() if config.bridge.use_bridge_clock else MonotonicClock()
+        self.clock: Clock = clock
+        self.recorder: Any = recorder
+        self._wall = wall
+        self._planner = planner
+        self.state_dir = Path(config.state_dir)
+        self.patrol = pm.Patrol(policy=pm.Policy.from_config(config))
+        self.active: ActivePlan | None = None
+        self._pending: dict[str, ActivePlan] = {}
+        self.monitor: Any = None
+        self.replanner: Replanner | None = None
+        self.watcher: MapWatcher | None = None
+        self.map_path = Path(config.map)
+        self._queue: queue.Queue[tuple[Any, ...]] = queue.Queue(maxsize=100_000)
+        self._stop_flag = threading.Event()
+        self._stopped = threading.Event()
+        self._started = False
+        self._scheduler: Any = None
+        self._handles: list[Subscription] = []
+        self._listeners: list[Callable[[str, BaseModel], None]] = []
+        self._request_counter = 0
+        self._session = secrets.token_hex(3)
+        self._t0_wall = wall()
+        self._heartbeat_wall = wall()
+        self._last_tick_wall = 0.0
+        self._status_bytes = b""
+        self._plan_bytes = b""
+        self._persisted: dict[str, Any] = {}
+        self._bad_input_seen = 0
+        self.active_alerts: dict[str, Alert] = {}
+        self.alerts: deque[Alert] = deque(maxlen=2000)
+        self.events: deque[PatrolEvent] = deque(maxlen=5000)
+        self.decoders: dict[str, Decoder[Any]] = {
+            "pose": Decoder(RobotPose),
+            "status": Decoder(GoalStatus),
+            "clock": Decoder(ClockMessage),
+            "map": Decoder(
+                MapUpload, max_bytes=config.remote_commands.max_map_bytes * 4 // 3 + 65536
+            ),
+        }
+        self.stats: dict[str, float] = {
+            "poses": 0,
+            "pose_latency_max_s": 0.0,
+            "pose_latency_sum_s": 0.0,
+            "queue_full": 0,
+            "plans": 0,
+            "replans_failed": 0,
+            "state_save_errors": 0,
+            "publish_errors": 0,
+            "watchdog_pings": 0,
+            "loop_iterations": 0,
+        }
+
+    # --- small helpers --------------------------------------------------------------------
+    def now_s(self) -> float:
+        """Bridge time; before the bridge clock is heard, wall seconds since start."""
+        if isinstance(self.clock, BridgeClock) and not self.clock.synced:
+            return self._wall() - self._t0_wall
+        return self.clock.now_s()
+
+    def add_listener(self, listener: Callable[[str, BaseModel], None]) -> None:
+        """``listener(key, message)`` for every message sent or received (loop thread)."""
+        self._listeners.append(listener)
+
+    def _notify_listeners(self, key: str, message: BaseModel) -> None:
+        for listener in list(self._listeners):
+            try:
+                listener(key, message)
+            except Exception:
+                log.exception("listener failed")
+
+    def _put(self, item: tuple[Any, ...]) -> None:
+        try:
+            self._queue.put_nowait(item)
+        except queue.Full:
+            self.stats["queue_full"] += 1
+
+    def _publish(self, key: str, message: BaseModel, stamp_s: float | None = None) -> None:
+        payload = message.model_dump_json().encode()
+        try:
+            self._bus.publish(key, payload)
+        except Exception as error:  # noqa: BLE001 - a dead session must not stop the patrol
+            self.stats["publish_errors"] += 1
+            log.warning("publish on %s failed: %s", key, error)
+        self.recorder.record(key, message, stamp_s=stamp_s)
+        self._notify_listeners(key, message)
+
+    # --- start ----------------------------------------------------------------------------
+    def start(self) -> None:
+        """Load map and plan, open the bus, declare everything, READY=1. Raises ServiceError."""
+        try:
+            self.state_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as error:
+            raise ServiceError(f"state_dir {self.state_dir}: {error}") from None
+        self._persisted = self._load_state()
+        self.replanner = Replanner(self._on_plan_result)
+        self.active = self._initial_plan()
+        self.watcher = MapWatcher(self.map_path, self.active.content_digest)
+        if self.recorder is None:
+            self.recorder = self._open_recorder()
+        now = self.now_s()
+        self.recorder.record_map(self.active.grid, stamp_s=now)
+        self.recorder.record_plan(self.active.plan, self.active.plan_id, stamp_s=now)
+        self.monitor = self._make_monitor(self.active)
+        revisit_state = self._persisted.get("revisit")
+        if self._persisted.get("plan_id") == self.active.plan_id and revisit_state:
+            with contextlib.suppress(Exception):
+                self.monitor.restore(revisit_state)
+        if self._bus is None:
+            self._bus = self._open_bus()
+        self._declare()
+        loops = int(self._persisted.get("loop_count", 0)) if self._persisted else 0
+        self._apply(
+            pm.Start(now, self._wall(), self.active.ref, loop_count=loops, session=self._session)
+        )
+        self._publish_plan()
+        self._publish_status()
+        self._start_scheduler()
+        self._started = True
+        _notify("READY=1", f"MAINPID={os.getpid()}", f"STATUS={self._status_line()}")
+        log.info(
+            "started: plan %s, %d waypoints", self.active.plan_id, len(self.active.plan.waypoints)
+        )
+
+    def _open_bus(self) -> Any:
+        from daemon.bus import ZenohBus
+
+        try:
+            return ZenohBus.open(self.config.zenoh_settings())
+        except Exception as error:  # noqa: BLE001 - config or network failure: one line
+            raise ServiceError(
+                f"{self.config.source}: zenoh: {' '.join(str(error).split())}"
+            ) from None
+
+    def _open_recorder(self) -> Any:
+        if not self.config.logging.enabled:
+            return _InertRecorder()
+        from daemon.recorder import Recorder
+
+        logging_config = self.config.logging
+        try:
+            return Recorder(
+                Path(logging_config.mcap_dir),
+                self.config.robot_id,
+                rotate_bytes=int(logging_config.rotate_mb * 2**20),
+                rotate_s=logging_config.rotate_s,
+                flush_interval_s=logging_config.flush_interval_s,
+                on_degraded=lambda why: self._put(("degraded", why)),
+                on_recovered=lambda path: self._put(("recovered", str(path))),
+            )
+        except OSError as error:
+            raise ServiceError(f"logging.mcap_dir {logging_config.mcap_dir}: {error}") from None
+
+    def _make_monitor(self, active: ActivePlan) -> Any:
+        try:
+            from daemon.revisit import RevisitMonitor
+        except ImportError:
+            return _InertRevisit(
+                active.plan,
+                active.plan_id,
+                self.config.revisit.deadline_factor,
+                self.config.robot_id,
+            )
+        return RevisitMonitor(
+            active.grid,
+            active.plan,
+            active.plan_id,
+            deadline_factor=self.config.revisit.deadline_factor,
+            clock=self.clock,
+            robot_id=self.config.robot_id,
+        )
+
+    def _request(self, reason: str, **kwargs: Any) -> PlanRequest:
+        self._request_counter += 1
+        if self._planner:
+            kwargs["planner"] = self._planner
+        return PlanRequest(self._request_counter, self.config.plan_options(), reason, **kwargs)
+
+    def _initial_plan(self) -> ActivePlan:
+        cached = self._load_cached_plan()
+        if cached is not None:
+            log.info("resuming cached plan %s", cached.plan_id)
+            return cached
+        assert self.replanner is not None
+        if not self.map_path.is_file():
+            raise ServiceError(f"{self.config.source}: map: {self.map_path} not found")
+        result = self.replanner.plan_now(self._request("startup", map_path=str(self.map_path)))
+        if not result.ok:
+            raise ServiceError(f"{self.config.source}: map: {result.error}")
+        active = self._active_from(result)
+        self._save_plan_cache(active)
+        return active
+
+    def _active_from(self, result: PlanResult) -> ActivePlan:
+        assert result.plan is not None and result.grid is not None
+        self.stats["plans"] += 1
+        return ActivePlan(
+            result.plan_id,
+            result.plan,
+            result.grid,
+            result.map_sha256,
+            result.content_digest,
+            result.map_path or str(self.map_path),
+        )
+
+    def _declare(self) -> None:
+        bus, keys = self._bus, self.keys
+        handles = self._handles
+        handles.append(bus.declare_token(keys.alive_daemon))
+        handles.append(bus.subscribe(keys.clock, self._on_clock))
+        handles.append(bus.subscribe(keys.pose, self._on_pose))
+        handles.append(bus.subscribe(keys.status, self._on_status))
+        handles.append(bus.watch_liveliness(keys.alive_bridge, self._on_bridge_liveliness))
+        handles.append(bus.declare_queryable(keys.patrol_status, lambda _k, _p: self._status_bytes))
+        handles.append(bus.declare_queryable(keys.patrol_plan, lambda _k, _p: self._plan_bytes))
+        if self.config.remote_commands.enabled:
+            for name, key in (
+                ("pause", keys.cmd_pause),
+                ("resume", keys.cmd_resume),
+                ("replan", keys.cmd_replan),
+                ("map", keys.map_upload),
+            ):
+                handles.append(bus.declare_queryable(key, self._command_handler(name)))
+            handles.append(bus.subscribe(keys.map_upload, self._on_map_put))
+
+    def _start_scheduler(self) -> None:
+        from apscheduler.schedulers.background import BackgroundScheduler
+
+        scheduler = BackgroundScheduler(
+            job_defaults={"coalesce": True, "max_instances": 1, "misfire_grace_time": 5}
+        )
+        config = self.config
+        scheduler.add_job(
+            lambda: self._put(("job", "revisit")),
+            "interval",
+            seconds=config.revisit.check_interval_s,
+        )
+        scheduler.add_job(
+            lambda: self._put(("job", "status")), "interval", seconds=config.status_interval_s
+        )
+        scheduler.add_job(self._check_map_file, "interval", seconds=config.map_watch_interval_s)
+        scheduler.add_job(lambda: self._put(("job", "save")), "interval", seconds=30.0)
+        interval = watchdog_interval_s()
+        if interval is not None:
+            scheduler.add_job(self._watchdog, "interval", seconds=interval)
+            self._watchdog()
+        scheduler.start()
+        self._scheduler = scheduler
+
+    # --- bus callbacks (bus threads: decode and queue only) -------------------------------
+    def _on_clock(self, key: str, payload: bytes) -> None:
+        message = self.decoders["clock"].decode(payload)
+        if message is not None and isinstance(self.clock, BridgeClock):
+            self.clock.update(message.sim_time_s, message.time_scale)
+
+    def _on_pose(self, key: str, payload: bytes) -> None:
+        message = self.decoders["pose"].decode(payload)
+        if message is not None:
+            self._put(("pose", message, self._wall()))
+
+    def _on_status(self, key: str, payload: bytes) -> None:
+        message = self.decoders["status"].decode(payload)
+        if message is not None:
+            self._put(("status", message))
+
+    def _on_bridge_liveliness(self, key: str, alive: bool) -> None:
+        self._put(("liveliness", alive))
+
+    def _on_map_put(self, key: str, payload: bytes) -> None:
+        self._put(("command", "map", payload, None))
+
+    def _command_handler(self, name: str) -> Callable[[str, bytes], bytes | None]:
+        def handle(key: str, payload: bytes) -> bytes | None:
+            reply = _Reply()
+            self._put(("command", name, payload, reply))
+            if not reply.done.wait(timeout=2.0):
+                return CommandReply(ok=False, command=name, message="daemon busy").to_bytes()
+            return reply.body
+
+        return handle
+
+    def _on_plan_result(self, result: PlanResult) -> None:
+        self._put(("plan", result))
+
+    # --- periodic jobs that run in the scheduler thread -----------------------------------
+    def _check_map_file(self) -> None:
+        watcher = self.watcher
+        try:
+            if watcher is not None and watcher.check():
+                self._put(("map_changed", str(watcher.path)))
+        except Exception:
+            log.exception("map check failed")
+
+    def _watchdog(self) -> None:
+        interval = watchdog_interval_s() or 1.0
+        healthy = self._wall() - self._heartbeat_wall < max(
+            interval, 4 * self.config.tick_interval_s
+        )
+        if healthy and _notify("WATCHDOG=1"):
+            self.stats["watchdog_pings"] += 1
+
+    # --- thread-safe requests ---------------------------------------------------------------
+    def request_stop(self) -> None:
+        """Ask ``run()`` to return (safe from a signal handler: only sets a flag)."""
+        self._stop_flag.set()
+
+    @property
+    def stopping(self) -> bool:
+        return self._stop_flag.is_set()
+
+    def pause(self) -> None:
+        self._put(("command", "pause", b"", None))
+
+    def resume(self) -> None:
+        self._put(("command", "resume", b"", None))
+
+    def replan(self) -> None:
+        self._put(("command", "replan", b"", None))
+
+    # --- the loop -------------------------------------------------------------------------
+    def run(self, until: Callable[[], bool] | None = None) -> None:
+        """Process events until ``request_stop()`` (or ``until()`` is true); then returns."""
+        if not self._started:
+            raise RuntimeError("start() first")
+        tick_s = self.config.tick_interval_s
+        while not self._stop_flag.is_set():
+            if until is not None and until():
+                break
+            self._heartbeat_wall = self._wall()
+            self.stats["loop_iterations"] += 1
+            try:
+                item = self._queue.get(timeout=tick_s)
+            except queue.Empty:
+                item = None
+            try:
+                if item is not None:
+                    self._handle(item)
+                    # drain what is already queued before the next tick (bounded)
+                    for _ in range(256):
+                        try:
+                            self._handle(self._queue.get_nowait())
+                        except queue.Empty:
+                            break
+                wall = self._wall()
+                if wall - self._last_tick_wall >= tick_s:
+                    self._last_tick_wall = wall
+                    self._apply(pm.Tick(self.now_s(), wall))
+            except Exception:
+                log.exception("error in the patrol loop")
+
+    def pump(self, max_items: int = 10_000) -> int:
+        """Handle what is queued now, then one tick; returns the items handled (tests)."""
+        handled = 0
+        while handled < max_items:
+            try:
+                item = self._queue.get_nowait()
+            except queue.Empty:
+                break
+            self._handle(item)
+            handled += 1
+        self._apply(pm.Tick(self.now_s(), self._wall()))
+        return handled
+
+    def _handle(self, item: tuple[Any, ...]) -> None:
+        kind = item[0]
+        if kind == "pose":
+            self._handle_pose(item[1], item[2])
+        elif kind == "status":
+            status: GoalStatus = item[1]
+            self.recorder.record(self.keys.status, status, stamp_s=status.stamp_s)
+            self._notify_listeners(self.keys.status, status)
+            self._apply(pm.GoalUpdate(self.now_s(), status.goal_id, status.state, status.reason))
+        elif kind == "liveliness":
+            self._apply(pm.BridgeLiveliness(self.now_s(), bool(item[1])))
+        elif kind == "plan":
+            self._handle_plan_result(item[1])
+        elif kind == "map_changed":
+            self._event("map_changed", f"map file {item[1]} changed; replanning")
+            self._submit_replan("map_changed")
+        elif kind == "command":
+            self._handle_command(item[1], item[2], item[3])
+        elif kind == "job":
+            self._handle_job(item[1])
+        elif kind == "degraded":
+            self._raise("logging_degraded", "logging_degraded", f"MCAP logging degraded: {item[1]}")
+        elif kind == "recovered":
+            self._clear(
+                "logging_degraded", "logging_degraded", f"MCAP logging recovered: {item[1]}"
+            )
+
+    def _handle_pose(self, pose: RobotPose, queued_wall: float) -> None:
+        if isinstance(self.clock, BridgeClock) and not self.clock.synced:
+            self.clock.update(pose.stamp_s, 1.0)  # until the bridge's Clock is heard
+        latency = self._wall() - queued_wall
+        self.stats["poses"] += 1
+        self.stats["pose_latency_sum_s"] += latency
+        self.stats["pose_latency_max_s"] = max(self.stats["pose_latency_max_s"], latency)
+        self.monitor.on_pose(pose)
+        self.recorder.record(self.keys.pose, pose, stamp_s=pose.stamp_s)
+        self.recorder.record_pose(pose)
+        self._notify_listeners(self.keys.pose, pose)
+        self._apply(pm.Pose(self.now_s(), self._wall(), pose.x_m, pose.y_m, pose.yaw_rad))
+
+    def _handle_job(self, name: str) -> None:
+        if name == "revisit":
+            for alert in self.monitor.check():
+                self._publish_alert(alert)
+            report = self.monitor.report()
+            self._publish(self.keys.patrol_revisit, report, report.stamp_s)
+        elif name == "status":
+            self._check_bad_input()
+            self._publish_status()
+        elif name == "save":
+            self._save_state()
+
+    # --- carrying out what step() says ----------------------------------------------------
+    def _apply(self, event: pm.Event) -> None:
+        before = self.patrol.state
+        self.patrol, commands = pm.step(self.patrol, event)
+        for command in commands:
+            self._execute(command)
+        if self.patrol.state != before:
+            self._publish_status()
+            _notify(f"STATUS={self._status_line()}")
+
+    def _execute(self, command: pm.Command) -> None:
+        now = self.now_s()
+        if isinstance(command, pm.SendGoal):
+            goal = Goal(
+                goal_id=command.goal_id,
+                seq=command.seq,
+                plan_id=command.plan_id,
+                x_m=command.x_m,
+                y_m=command.y_m,
+                yaw_rad=command.yaw_rad,
+                xy_tolerance_m=command.xy_tolerance_m,
+                yaw_tolerance_rad=command.yaw_tolerance_rad,
+                stamp_s=now,
+            )
+            self._publish(self.keys.goal, goal, now)
+        elif isinstance(command, pm.CancelGoal):
+            self._publish(
+                self.keys.cancel, Cancel(goal_id=command.goal_id, reason=command.reason), now
+            )
+        elif isinstance(command, pm.RaiseAlert):
+            self._raise(command.kind, command.alert_id, command.message, command.waypoint_index)
+        elif isinstance(command, pm.ClearAlert):
+            self._clear(command.kind, command.alert_id, command.message, command.waypoint_index)
+        elif isinstance(command, pm.Emit):
+            self._event(command.kind, command.message, command.data)
+            if command.kind == "loop_completed":
+                self._save_state()
+        elif isinstance(command, pm.ActivatePlan):
+            self._activate(command.plan_id)
+
+    def _event(self, kind: str, message: str, data: dict[str, Any] | None = None) -> None:
+        now = self.now_s()
+        event = PatrolEvent(
+            robot_id=self.config.robot_id,
+            stamp_s=now,
+            kind=kind,
+            message=message[:2048],
+            data=data or {},
+        )
+        self.events.append(event)
+        self._publish(self.keys.patrol_event, event, now)
+        self.recorder.record_log("INFO", f"{kind}: {message}", stamp_s=now)
+        log.info("%s: %s", kind, message)
+
+    def _raise(self, kind: str, alert_id: str, message: str, index: int | None = None) -> None:
+        self._publish_alert(
+            Alert(
+                robot_id=self.config.robot_id,
+                alert_id=alert_id,
+                kind=kind,  # type: ignore[arg-type]
+                active=True,
+                stamp_s=self.now_s(),
+                message=message[:2048],
+                waypoint_index=index,
+            )
+        )
+
+    def _clear(self, kind: str, alert_id: str, message: str, index: int | None = None) -> None:
+        if alert_id not in self.active_alerts:
+            return
+        self._publish_alert(
+            Alert(
+                robot_id=self.config.robot_id,
+                alert_id=alert_id,
+                kind=kind,  # type: ignore[arg-type]
+                active=False,
+                stamp_s=self.now_s(),
+                message=message[:2048],
+                waypoint_index=index,
+            )
+        )
+
+    def _publish_alert(self, alert: Alert) -> None:
+        if alert.active:
+            self.active_alerts[alert.alert_id] = alert
+        else:
+            self.active_alerts.pop(alert.alert_id, None)
+        self.alerts.append(alert)
+        self._publish(self.keys.patrol_alert, alert, alert.stamp_s)
+        level = "WARNING" if alert.active else "INFO"
+        text = f"alert {'raised' if alert.active else 'cleared'}: {alert.kind}: {alert.message}"
+        self.recorder.record_log(level, text, stamp_s=alert.stamp_s)
+        log.log(logging.WARNING if alert.active else logging.INFO, "%s", text)
+
+    def _check_bad_input(self) -> None:
+        total = sum(decoder.rejected_total for decoder in self.decoders.values())
+        if total > self._bad_input_seen:
+            detail = "; ".join(
+                f"{name}: {decoder.rejected_total} ({decoder.last_error})"
+                for name, decoder in self.decoders.items()
+                if decoder.rejected_total
+            )
+            self._raise("bad_input", "bad_input", f"rejected messages: {detail}")
+        else:
+            self._clear("bad_input", "bad_input", "no new rejected messages")
+        self._bad_input_seen = total
+
+    # --- plans ----------------------------------------------------------------------------
+    def _submit_replan(self, reason: str) -> None:
+        assert self.replanner is not None
+        self.replanner.submit(self._request(reason, map_path=str(self.map_path)))
+
+    def _handle_plan_result(self, result: PlanResult) -> None:
+        if not result.ok:
+            self.stats["replans_failed"] += 1
+            message = (
+                f"replan ({result.request.reason}) failed, keeping the old plan: {result.error}"
+            )
+            self._raise("replan_failed", "replan_failed", message)
+            self._event("replan_failed", message)
+            return
+        active = self._active_from(result)
+        if result.request.save_to is not None and result.map_path:
+            # an accepted upload becomes the map the daemon watches from now on
+            self.map_path = Path(result.map_path)
+            self.watcher = MapWatcher(self.map_path)
+        self._clear("replan_failed", "replan_failed", f"new plan {active.plan_id}")
+        self._pending[active.plan_id] = active
+        self._event(
+            "plan_ready",
+            f"plan {active.plan_id} ({result.request.reason}) in {result.compute_s:.1f} s",
+            {
+                "plan_id": active.plan_id,
+                "map_sha256": active.map_sha256,
+                "reason": result.request.reason,
+            },
+        )
+        self._apply(pm.NewPlan(self.now_s(), active.ref))
+
+    def _activate(self, plan_id: str) -> None:
+        active = self._pending.pop(plan_id, None)
+        if active is None:
+            return
+        self._pending.clear()  # older pending plans were superseded
+        previous = self.active
+        self.active = active
+        now = self.now_s()
+        if previous is None or previous.grid is not active.grid:
+            self.recorder.record_map(active.grid, stamp_s=now)
+        self.recorder.record_plan(active.plan, active.plan_id, stamp_s=now)
+        try:
+            self.monitor.swap_plan(active.plan, active.plan_id, active.grid)
+        except TypeError:  # a monitor without grid swapping: start it afresh
+            self.monitor = self._make_monitor(active)
+        self._save_plan_cache(active)
+        self._save_state()
+        self._publish_plan()
+
+    def _publish_plan(self) -> None:
+        active = self.active
+        assert active is not None
+        plan = active.plan
+        message = PlanMessage(
+            robot_id=self.config.robot_id,
+            plan_id=active.plan_id,
+            map_sha256=active.map_sha256,
+            stamp_s=self.now_s(),
+            waypoints=[
+                PlanWaypoint(x_m=w.x_m, y_m=w.y_m, yaw_rad=w.yaw_rad) for w in plan.waypoints
+            ],
+            path_m=[(float(x), float(y)) for x, y in plan.path_m],
+            leg_times_s=[float(t) for t in plan.metrics.leg_times_s],
+            metrics=_plan_metrics(plan),
+        )
+        self._plan_bytes = message.to_bytes()
+        self._publish(self.keys.patrol_plan, message, message.stamp_s)
+
+    # --- commands -------------------------------------------------------------------------
+    def _handle_command(self, name: str, payload: bytes, reply: _Reply | None) -> None:
+        ok, text = True, ""
+        now = self.now_s()
+        if name == "pause":
+            self._apply(pm.Pause(now))
+            text = "paused"
+        elif name == "resume":
+            self._apply(pm.Resume(now))
+            text = "resumed" if self.patrol.state != pm.PatrolState.PAUSED else "still paused"
+        elif name == "replan":
+            self._submit_replan("operator")
+            text = "replanning"
+        elif name == "map":
+            ok, text = self._accept_upload(payload)
+        if reply is not None:
+            reply.body = CommandReply(
+                ok=ok, command=name, state=self.patrol.state.value, message=text
+            ).to_bytes()
+            reply.done.set()
+
+    def _accept_upload(self, payload: bytes) -> tuple[bool, str]:
+        upload = self.decoders["map"].decode(payload)
+        if upload is None:
+            return False, f"rejected: {self.decoders['map'].last_error}"
+        try:
+            image = base64.b64decode(upload.image_b64, validate=True)
+        except (binascii.Error, ValueError):
+            return False, "rejected: image_b64 is not base64"
+        limit = self.config.remote_commands.max_map_bytes
+        if len(image) > limit:
+            return False, f"rejected: image of {len(image)} bytes > {limit}"
+        try:
+            target = upload_path(self.state_dir, upload.name)
+            target.parent.mkdir(parents=True, exist_ok=True)
+        except (ValueError, OSError) as error:
+            return False, f"rejected: {error}"
+        assert self.replanner is not None
+        self.replanner.submit(
+            self._request(
+                "upload",
+                yaml_text=upload.yaml_text,
+                image=image,
+                label=f"upload:{upload.name}",
+                save_to=str(target),
+            )
+        )
+        self._event("map_uploaded", f"map {upload.name} ({len(image)} bytes) accepted for planning")
+        return True, "accepted; planning"
+
+    # --- status ---------------------------------------------------------------------------
+    def _status_line(self) -> str:
+        p = self.patrol
+        count = len(self.active.plan.waypoints) if self.active else 0
+        alerts = len(self.active_alerts)
+        return f"{p.state.value} wp {p.index}/{count} loops {p.loop_count} alerts {alerts}"
+
+    def status(self) -> PatrolStatus:
+        """The current ``PatrolStatus`` (what ``patrol/status`` publishes)."""
+        p = self.patrol
+        active = self.active
+        worst = 0.0
+        deadline = 0.0
+        planned = float(active.plan.metrics.revisit_time_s) if active else 0.0
+        deadline = planned * self.config.revisit.deadline_factor
+        with contextlib.suppress(Exception):
+            worst = float(self.monitor.report().worst_idleness_s) if self.monitor else 0.0
+        return PatrolStatus(
+            robot_id=self.config.robot_id,
+            stamp_s=max(0.0, self.now_s()),
+            state=p.state.value,
+            plan_id=active.plan_id if active else "",
+            map_sha256=active.map_sha256 if active else "",
+            waypoint_index=p.index,
+            waypoint_count=len(active.plan.waypoints) if active else 0,
+            goal_id=p.goal_id,
+            loop_count=p.loop_count,
+            last_loop_time_s=p.last_loop_time_s,
+            planned_revisit_s=planned,
+            worst_idleness_s=worst if math.isfinite(worst) else 0.0,
+            deadline_s=deadline,
+            bridge_alive=p.bridge_alive is not False and p.last_pose is not None,
+            active_alerts=sorted(self.active_alerts),
+            detail=", ".join(sorted(p.pause_reasons)),
+        )
+
+    def _publish_status(self) -> None:
+        status = self.status()
+        self._status_bytes = status.to_bytes()
+        self._publish(self.keys.patrol_status, status, status.stamp_s)
+
+    # --- persisted state (issue 6: a SIGKILLed daemon resumes) -----------------------------
+    def _load_state(self) -> dict[str, Any]:
+        path = self.state_dir / STATE_FILE
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            return {}
+        if not isinstance(data, dict) or data.get("version") != STATE_VERSION:
+            return {}
+        if data.get("robot_id") != self.config.robot_id:
+            return {}
+        return data
+
+    def _save_state(self) -> None:
+        active = self.active
+        if active is None:
+            return
+        snapshot: Any = {}
+        with contextlib.suppress(Exception):
+            snapshot = self.monitor.snapshot() if self.monitor else {}
+        state = {
+            "version": STATE_VERSION,
+            "robot_id": self.config.robot_id,
+            "plan_id": active.plan_id,
+            "map_sha256": active.map_sha256,
+            "content_digest": active.content_digest,
+            "map_path": active.map_path,
+            "options_key": _options_key(self.config),
+            "loop_count": self.patrol.loop_count,
+            "waypoint_index": self.patrol.index,
+            "stamp_s": self.now_s(),
+            "revisit": snapshot,
+        }
+        try:
+            _atomic_write(self.state_dir / STATE_FILE, json.dumps(state).encode())
+        except (OSError, TypeError, ValueError) as error:
+            self.stats["state_save_errors"] += 1
+            log.warning("saving state failed: %s", error)
+
+    def _save_plan_cache(self, active: ActivePlan) -> None:
+        data = {
+            "plan_id": active.plan_id,
+            "plan": active.plan,
+            "grid": active.grid,
+            "map_sha256": active.map_sha256,
+            "content_digest": active.content_digest,
+            "map_path": active.map_path,
+            "options_key": _options_key(self.config),
+        }
+        try:
+            _atomic_write(self.state_dir / PLAN_CACHE, pickle.dumps(data, protocol=5))
+        except (OSError, pickle.PicklingError) as error:
+            self.stats["state_save_errors"] += 1
+            log.warning("saving the plan cache failed: %s", error)
+
+    def _load_cached_plan(self) -> ActivePlan | None:
+        """The plan of the last run, if the map content and planner options are unchanged.
+
+        The cache is a pickle in the daemon's private state directory (systemd
+        StateDirectory, mode 0700); nothing else writes there.
+        """
+        path = self.state_dir / PLAN_CACHE
+        if not path.is_file() or not self._persisted:
+            return None
+        try:
+            data = pickle.loads(path.read_bytes())
+        except Exception:  # noqa: BLE001 - a damaged cache is ignored: plan afresh
+            return None
+        if not isinstance(data, dict) or data.get("plan_id") != self._persisted.get("plan_id"):
+            return None
+        if data.get("options_key") != _options_key(self.config):
+            return None
+        map_path = Path(str(data.get("map_path", "")))
+        if map_path != self.map_path and not str(map_path).startswith(str(self.state_dir)):
+            return None
+        digest = map_digest(map_path)
+        if not digest or digest != data.get("content_digest"):
+            return None
+        plan, grid = data.get("plan"), data.get("grid")
+        if not isinstance(plan, PatrolPlan) or not isinstance(grid, OccupancyGrid):
+            return None
+        self.map_path = map_path
+        return ActivePlan(
+            str(data["plan_id"]), plan, grid, str(data["map_sha256"]), digest, str(map_path)
+        )
+
+    # --- stop -----------------------------------------------------------------------------
+    def stop(self, timeout_s: float | None = None) -> None:
+        """Cancel the goal, finish the MCAP, close everything (idempotent; bounded time)."""
+        if self._stopped.is_set():
+            return
+        self._stopped.set()
+        self._stop_flag.set()
+        _notify("STOPPING=1", "STATUS=stopping")
+        deadline = time.monotonic() + (timeout_s or self.config.stop_timeout_s)
+        if self._started:
+            with contextlib.suppress(Exception):
+                self._apply(pm.Stop(self.now_s()))
+            with contextlib.suppress(Exception):
+                self._publish_status()
+        if self._scheduler is not None:
+            with contextlib.suppress(Exception):
+                self._scheduler.shutdown(wait=False)
+        if self.replanner is not None:
+            self.replanner.close(wait=False)
+        if self._started:
+            self._save_state()
+        for handle in self._handles:
+            with contextlib.suppress(Exception):
+                handle.undeclare()
+        self._handles.clear()
+        if self.recorder is not None:
+            closer = threading.Thread(
+                target=self.recorder.close, name="recorder-close", daemon=True
+            )
+            closer.start()
+            closer.join(timeout=max(0.1, deadline - time.monotonic()))
+        if self._own_bus and self._bus is not None:
+            with contextlib.suppress(Exception):
+                self._bus.close()
+        log.info("stopped")
+
+
+def _plan_metrics(plan: PatrolPlan) -> dict[str, float]:
+    m = plan.metrics
+    return {
+        "waypoint_count": float(m.waypoint_count),
+        "length_m": float(m.length_m),
+        "rotation_rad": float(m.rotation_rad),
+        "revisit_time_s": float(m.revisit_time_s),
+        "coverage": float(m.coverage),
+        "compute_time_s": float(m.compute_time_s),
+        "max_cell_revisit_s": float(m.max_cell_revisit_s),
+        "mean_cell_revisit_s": float(m.mean_cell_revisit_s),
+    }
+
+
+# --- the `fare-patrol daemon` command ------------------------------------------------------
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", required=True, type=Path, help="daemon YAML config file")
+    parser.add_argument(
+        "--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"]
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the daemon until SIGTERM/SIGINT; 0 on a clean stop, 2 on a bad config, 1 otherwise."""
+    logging.basicConfig(
+        level=getattr(logging, args.log_level), format="%(levelname)s %(name)s: %(message)s"
+    )
+    try:
+        config = load_config(args.config)
+    except ConfigError as error:
+        print(f"fare-patrol daemon: {error}", file=sys.stderr)
+        return 2
+    service = PatrolService(config)
+
+    def on_signal(signum: int, _frame: object) -> None:
+        service.request_stop()  # only a flag: the loop notices within one tick
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        try:
+            service.start()
+        except ServiceError as error:
+            print(f"fare-patrol daemon: {error}", file=sys.stderr)
+            service.stop()
+            return 1
+        service.run()
+        return 0
+    finally:
+        service.stop()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)

@@ -1,0 +1,143 @@
+"""Free space of a map for a circular robot: inflation by the robot radius and reachability.
+
+Rule (the evaluator's, see docs/maps.md): a cell is *traversable* when it is free and its
+centre lies strictly farther than the robot radius from the centre of every non-free cell
+(occupied or unknown; cells outside the map count as non-free). Distances are exact
+Euclidean centre-to-centre distances (``cv2.distanceTransform`` with ``DIST_MASK_PRECISE``,
+an exact EDT). A distance equal to the radius (to within 1e-6 cell) is *not* farther, so
+floating-point rounding can only make our traversable set smaller than an evaluator's,
+never larger. ``reachable`` is the 8-connected component of traversable cells that
+contains the start; ``floor`` is the 8-connected component of free cells (before
+inflation) that contains the start, the denominator of coverage.
+
+With no start pose, the start is the traversable cell of largest clearance in the largest
+8-connected traversable component (ties: the first in row-major order).
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from planner.errors import NoReachableFreeSpace, StartNotNavigable
+from planner.grid import FREE, OCCUPIED, UNKNOWN, Cell, OccupancyGrid, Pose
+from planner.types import FreeSpace
+
+__all__ = ["clearance_cells", "compute_free_space", "start_pose"]
+
+# cells closer than this to the radius count as "at" the radius (not farther than it)
+_RADIUS_TOLERANCE_CELLS = 1e-6
+
+
+def clearance_cells(free: NDArray[np.bool_]) -> NDArray[np.float32]:
+    """Exact distance [cells] from each cell centre to the nearest non-free cell centre.
+
+    Cells outside the array count as non-free, so a border cell has clearance 1.
+    Non-free cells have clearance 0.
+    """
+    padded = np.zeros((free.shape[0] + 2, free.shape[1] + 2), dtype=np.uint8)
+    padded[1:-1, 1:-1] = free
+    distance = cv2.distanceTransform(padded, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    return np.ascontiguousarray(distance[1:-1, 1:-1], dtype=np.float32)
+
+
+def _components(mask: NDArray[np.bool_]) -> tuple[int, NDArray[np.int32]]:
+    count, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8, ltype=cv2.CV_32S)
+    return int(count), np.asarray(labels, dtype=np.int32)
+
+
+def _component_of(mask: NDArray[np.bool_], cell: Cell) -> NDArray[np.bool_]:
+    _, labels = _components(mask)
+    label = labels[cell.row, cell.col]
+    result: NDArray[np.bool_] = labels == label
+    return result
+
+
+def _readonly(array: NDArray[np.generic]) -> None:
+    array.flags.writeable = False
+
+
+def _check_start(
+    grid: OccupancyGrid,
+    start: Pose,
+    clearance: NDArray[np.float32],
+    radius_cells: float,
+    robot_radius_m: float,
+) -> Cell:
+    cell = grid.world_to_cell((start.x_m, start.y_m))
+    pose = f"start pose ({start.x_m:.3f}, {start.y_m:.3f}, {start.yaw_rad:.3f})"
+    if not all(math.isfinite(v) for v in start):
+        raise StartNotNavigable(f"{grid.source}: {pose} is not a finite pose")
+    if not grid.in_bounds(cell):
+        raise StartNotNavigable(
+            f"{grid.source}: {pose} is outside the map (cell {cell.row}, {cell.col} of "
+            f"{grid.rows} x {grid.cols})"
+        )
+    state = int(grid.occupancy[cell.row, cell.col])
+    if state == OCCUPIED:
+        raise StartNotNavigable(f"{grid.source}: {pose} is in an obstacle (occupied cell)")
+    if state == UNKNOWN:
+        raise StartNotNavigable(f"{grid.source}: {pose} is in unknown space")
+    if not clearance[cell.row, cell.col] > radius_cells + _RADIUS_TOLERANCE_CELLS:
+        clearance_m = float(clearance[cell.row, cell.col]) * grid.resolution_m
+        raise StartNotNavigable(
+            f"{grid.source}: {pose} is in the inflated zone: {clearance_m:.3f} m from the "
+            f"nearest obstacle or unknown cell, robot radius {robot_radius_m:.3f} m"
+        )
+    return cell
+
+
+def compute_free_space(
+    grid: OccupancyGrid, robot_radius_m: float, start: Pose | None = None
+) -> FreeSpace:
+    """Inflate obstacles and unknown space by ``robot_radius_m`` and keep what the start reaches.
+
+    Raises ``StartNotNavigable`` (start outside the map, in an obstacle, in unknown space or
+    in the inflated zone; the message says which) and ``NoReachableFreeSpace`` (no free cell,
+    or none farther than the radius from every non-free cell).
+    """
+    if not (math.isfinite(robot_radius_m) and robot_radius_m >= 0.0):
+        raise ValueError(f"robot_radius_m must be finite and >= 0, got {robot_radius_m}")
+    free = grid.occupancy == FREE
+    if not free.any():
+        raise NoReachableFreeSpace(f"{grid.source}: the map has no free cell")
+    clearance = clearance_cells(free)
+    radius_cells = robot_radius_m / grid.resolution_m
+    traversable = free & (clearance > radius_cells + _RADIUS_TOLERANCE_CELLS)
+    if start is not None:
+        start_cell = _check_start(grid, start, clearance, radius_cells, robot_radius_m)
+        reachable = _component_of(traversable, start_cell)
+    else:
+        if not traversable.any():
+            raise NoReachableFreeSpace(
+                f"{grid.source}: no free cell is farther than the robot radius "
+                f"{robot_radius_m:.3f} m from every obstacle or unknown cell"
+            )
+        count, labels = _components(traversable)
+        sizes = np.bincount(labels.ravel(), minlength=count)
+        sizes[0] = 0  # background
+        reachable = labels == int(np.argmax(sizes))
+        flat = int(np.argmax(np.where(reachable, clearance, -1.0)))
+        start_cell = Cell(*map(int, np.unravel_index(flat, grid.shape)))
+    floor = _component_of(free, start_cell)
+    clearance_m = (clearance * np.float32(grid.resolution_m)).astype(np.float32)
+    for array in (traversable, reachable, floor, clearance_m):
+        _readonly(array)
+    return FreeSpace(
+        grid=grid,
+        robot_radius_m=robot_radius_m,
+        start=start_cell,
+        traversable=traversable,
+        reachable=reachable,
+        floor=floor,
+        clearance_m=clearance_m,
+    )
+
+
+def start_pose(free_space: FreeSpace, yaw_rad: float = 0.0) -> Pose:
+    """The world pose at the centre of ``free_space.start`` (the default start if none given)."""
+    point = free_space.grid.cell_to_world(free_space.start)
+    return Pose(point.x_m, point.y_m, yaw_rad)

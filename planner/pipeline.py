@@ -1,0 +1,259 @@
+"""The planner facade: occupancy map -> closed patrol loop (FaRe-CPP, ``docs/planner.md``).
+
+``plan_patrol(grid, options)`` composes the stages, each a pure function::
+
+    free_space.compute_free_space   inflate by the robot radius, keep the start's component
+    selection.select_viewpoints     camera poses covering the floor (lattice or frontier)
+    paths.geodesic_matrix           geodesic distances + path headings between the poses
+    ordering.order_tour             GRASP + 2-opt + Or-opt on the revisit time, picks yaws
+    paths.loop_legs                 8-connected shortest legs, smoothed for driving
+    metrics.compute_metrics         the evaluator's figures of the loop
+
+The first waypoint of the loop is the one geodesically nearest the start pose. Failures are
+the typed errors of ``planner.errors``; ``should_stop`` cancels (``PlanningCancelled`` before
+a loop exists; during ordering it ends the search with the best loop so far).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from planner.errors import NoReachableFreeSpace, PlanningCancelled
+from planner.grid import Cell, OccupancyGrid, Pose
+from planner.metrics import best_yaws, compute_metrics, loop_rotation, pose_sightings
+from planner.paths import Leg, geodesic_matrix, loop_legs
+from planner.types import FreeSpace, PatrolPlan, PlanMetrics, PlanOptions, Viewpoint, Waypoint
+
+__all__ = ["Progress", "plan_from_viewpoints", "plan_patrol"]
+
+#: ``progress(stage, fraction)``: stage name ("free_space", "selection", "ordering",
+#: "paths", "metrics") and the fraction of that stage done, in [0, 1].
+Progress = Callable[[str, float], None]
+
+DEFAULT_OPTIONS = PlanOptions()
+
+
+def _check_stop(should_stop: Callable[[], bool] | None, stage: str) -> None:
+    if should_stop is not None and should_stop():
+        raise PlanningCancelled(f"planning cancelled during {stage}")
+
+
+def plan_patrol(
+    grid: OccupancyGrid,
+    options: PlanOptions = DEFAULT_OPTIONS,
+    *,
+    should_stop: Callable[[], bool] | None = None,
+    progress: Progress | None = None,
+) -> PatrolPlan:
+    """Plan the closed patrol loop of least revisit time that covers ``options.coverage_target``.
+
+    Raises ``StartNotNavigable``, ``NoReachableFreeSpace`` or ``PlanningCancelled``.
+    """
+    from planner.free_space import compute_free_space
+    from planner.selection import select_viewpoints
+
+    started = time.perf_counter()
+    report = progress if progress is not None else (lambda stage, fraction: None)
+    report("free_space", 0.0)
+    free = compute_free_space(grid, options.robot.radius_m, options.start)
+    report("free_space", 1.0)
+    _check_stop(should_stop, "free space")
+    selection = select_viewpoints(
+        free,
+        options,
+        should_stop=should_stop,
+        progress=lambda fraction: report("selection", float(fraction)),
+    )
+    report("selection", 1.0)
+    _check_stop(should_stop, "selection")
+    notes = [f"selection: {selection.strategy}, {selection.stop_reason}"]
+    return plan_from_viewpoints(
+        free,
+        selection.viewpoints,
+        options,
+        should_stop=should_stop,
+        progress=progress,
+        started_s=started,
+        notes=notes,
+    )
+
+
+def _start_pose(free: FreeSpace, options: PlanOptions) -> Pose:
+    if options.start is not None:
+        return Pose(*options.start)
+    point = free.grid.cell_to_world(free.start)
+    return Pose(point.x_m, point.y_m, 0.0)
+
+
+def plan_from_viewpoints(
+    free: FreeSpace,
+    viewpoints: Sequence[Viewpoint],
+    options: PlanOptions = DEFAULT_OPTIONS,
+    *,
+    should_stop: Callable[[], bool] | None = None,
+    progress: Progress | None = None,
+    started_s: float | None = None,
+    notes: Sequence[str] = (),
+) -> PatrolPlan:
+    """Order ``viewpoints`` into a loop, choose their yaws, build the path and the metrics.
+
+    Every viewpoint must lie on ``free.reachable`` (``NoReachableFreeSpace`` otherwise).
+    """
+    from planner.ordering import order_tour, tour_cost
+
+    started = time.perf_counter() if started_s is None else started_s
+    report = progress if progress is not None else (lambda stage, fraction: None)
+    grid = free.grid
+    start = _start_pose(free, options)
+    if not viewpoints:
+        raise NoReachableFreeSpace(f"{grid.source}: no viewpoint was selected")
+    for vp in viewpoints:
+        if not (grid.in_bounds(vp.cell) and free.reachable[vp.cell]):
+            raise NoReachableFreeSpace(
+                f"{grid.source}: viewpoint {tuple(vp.cell)} is not in the reachable free space"
+            )
+    cells = [Cell(int(vp.cell[0]), int(vp.cell[1])) for vp in viewpoints]
+    options_rad = [_heading_options(vp) for vp in viewpoints]
+    n = len(cells)
+    report("ordering", 0.0)
+    # the start cell rides along as an extra source: its row gives "nearest to the start"
+    geo = geodesic_matrix(
+        free.reachable,
+        [*cells, free.start],
+        resolution_m=grid.resolution_m,
+        origin_yaw_rad=grid.origin.yaw_rad,
+    )
+    first = int(np.argmin(geo.dist_m[n, :n]))
+    cost = tour_cost(
+        geo.dist_m[:n, :n],
+        geo.arrive_rad[:n, :n],
+        geo.depart_rad[:n, :n],
+        options_rad,
+        v_lin_mps=options.robot.v_lin_mps,
+        v_ang_radps=options.robot.v_ang_radps,
+    )
+    tour = order_tour(
+        cost,
+        rng=np.random.default_rng(options.seed),
+        should_stop=should_stop,
+        time_budget_s=options.time_budget_s,
+        alpha=options.grasp_alpha,
+        iterations=options.grasp_iterations,
+        first=first,
+    )
+    report("ordering", 1.0)
+    report("paths", 0.0)
+    ordered_cells = [cells[k] for k in tour.order]
+    legs = loop_legs(free.reachable, ordered_cells)
+    report("paths", 1.0)
+    # the exact legs may leave a waypoint at another heading than the coarse geodesics
+    # said: pick each yaw again from its options against the exact headings
+    ordered_options = [options_rad[k] for k in tour.order]
+    rotation = loop_rotation(grid, legs, list(tour.yaw_rad))
+    yaws = best_yaws(rotation, ordered_options)
+    poses = [_waypoint_pose(grid, c, y) for c, y in zip(ordered_cells, yaws, strict=True)]
+    sightings = pose_sightings(grid, poses, options.sensor)
+    report("metrics", 0.0)
+    path_m, path_index = _path_points(grid, legs)
+    metrics, seen = compute_metrics(
+        free,
+        poses,
+        legs,
+        options.sensor,
+        options.robot,
+        driven_path_m=path_m,
+        sightings=sightings,
+    )
+    fallback = _fallback_to_selected_yaws(
+        free, viewpoints, tour.order, legs, options, metrics.coverage, path_m
+    )
+    if fallback is not None:
+        poses, metrics, seen = fallback
+    metrics = _with_compute_time(metrics, time.perf_counter() - started)
+    report("metrics", 1.0)
+    all_notes = (
+        *notes,
+        f"ordering: {tour.iterations} GRASP iterations, {tour.stop_reason}",
+        f"geodesics at {geo.factor} x {grid.resolution_m:g} m",
+    )
+    seen.flags.writeable = False
+    path_m.flags.writeable = False
+    return PatrolPlan(
+        grid=grid,
+        options=options,
+        start=start,
+        waypoints=tuple(Waypoint(p.x_m, p.y_m, p.yaw_rad) for p in poses),
+        path_m=path_m,
+        waypoint_path_index=path_index,
+        seen=seen,
+        metrics=metrics,
+        notes=all_notes,
+    )
+
+
+def _heading_options(vp: Viewpoint) -> tuple[float, ...]:
+    options = tuple(float(y) for y in vp.heading_options)
+    if not any(math.isclose(y, vp.yaw_rad, abs_tol=1e-12) for y in options):
+        options = (float(vp.yaw_rad), *options)
+    return options
+
+
+def _waypoint_pose(grid: OccupancyGrid, cell: Cell, yaw_rad: float) -> Pose:
+    point = grid.cell_to_world(cell)
+    return Pose(point.x_m, point.y_m, yaw_rad)
+
+
+def _path_points(
+    grid: OccupancyGrid, legs: Sequence[Leg]
+) -> tuple[NDArray[np.float64], tuple[int, ...]]:
+    """The smoothed legs joined into one closed polyline (map frame) and each waypoint's index."""
+    rows: list[int] = []
+    cols: list[int] = []
+    index: list[int] = []
+    for leg in legs:
+        index.append(len(rows))
+        cells = leg.smoothed
+        take = cells[:-1] if len(legs) > 1 else cells
+        rows.extend(int(c[0]) for c in take)
+        cols.extend(int(c[1]) for c in take)
+    if legs:
+        rows.append(rows[0])
+        cols.append(cols[0])
+    xs, ys = grid.cells_to_world(np.asarray(rows), np.asarray(cols))
+    return np.column_stack((xs, ys)), tuple(index)
+
+
+def _fallback_to_selected_yaws(
+    free: FreeSpace,
+    viewpoints: Sequence[Viewpoint],
+    order: Sequence[int],
+    legs: Sequence[Leg],
+    options: PlanOptions,
+    coverage: float,
+    path_m: NDArray[np.float64],
+) -> tuple[list[Pose], PlanMetrics, NDArray[np.bool_]] | None:
+    """Swapping several yaws at once can cost coverage; then keep the selected yaws."""
+    grid = free.grid
+    selected_yaws = [float(viewpoints[k].yaw_rad) for k in order]
+    poses = [
+        _waypoint_pose(grid, Cell(int(viewpoints[k].cell[0]), int(viewpoints[k].cell[1])), y)
+        for k, y in zip(order, selected_yaws, strict=True)
+    ]
+    if coverage >= options.coverage_target - 1e-12:
+        return None
+    metrics, seen = compute_metrics(
+        free, poses, legs, options.sensor, options.robot, driven_path_m=path_m
+    )
+    if metrics.coverage <= coverage:
+        return None
+    return poses, metrics, seen
+
+
+def _with_compute_time(metrics: PlanMetrics, seconds: float) -> PlanMetrics:
+    return replace(metrics, compute_time_s=seconds)

@@ -1,0 +1,263 @@
+"""Revisit monitor: exact idleness figures on a hand-built plan, alerts, swap, persistence."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from daemon.clock import ManualClock
+from daemon.protocol import RobotPose
+from daemon.revisit import RevisitMonitor
+from planner.grid import OccupancyGrid, Pose
+from planner.types import PatrolPlan, PlanMetrics, PlanOptions, SensorModel, Waypoint
+from planner.visibility import seen_by_poses
+
+RES_M = 0.1
+SENSOR = SensorModel(math.radians(90.0), 0.8)
+
+
+def make_grid() -> OccupancyGrid:
+    """A 20 x 30 room (2 m x 3 m) with walls around and a wall stub in the middle."""
+    occupancy = np.zeros((20, 30), dtype=np.int8)
+    occupancy[0, :] = occupancy[-1, :] = 100
+    occupancy[:, 0] = occupancy[:, -1] = 100
+    occupancy[8:20, 15] = 100
+    return OccupancyGrid(occupancy, RES_M, Pose(0.0, 0.0, 0.0), sha256="cd" * 32)
+
+
+def centre(row: int, col: int) -> tuple[float, float]:
+    """World position of a cell centre of make_grid()."""
+    return ((col + 0.5) * RES_M, (20 - row - 0.5) * RES_M)
+
+
+def make_plan(grid: OccupancyGrid, poses: list[tuple[float, float, float]]) -> PatrolPlan:
+    waypoints = tuple(Waypoint(*p) for p in poses)
+    seen = seen_by_poses(grid, [Pose(*p) for p in poses], SENSOR)
+    path = np.array([p[:2] for p in poses] + [poses[0][:2]], dtype=np.float64)
+    metrics = PlanMetrics(
+        waypoint_count=len(poses),
+        length_m=10.0,
+        rotation_rad=0.0,
+        revisit_time_s=100.0,
+        coverage=0.5,
+        seen_cells=int(seen.sum()),
+        floor_cells=int(grid.free.sum()),
+        compute_time_s=0.0,
+    )
+    return PatrolPlan(
+        grid=grid,
+        options=PlanOptions(sensor=SENSOR),
+        start=Pose(*poses[0]),
+        waypoints=waypoints,
+        path_m=path,
+        waypoint_path_index=tuple(range(len(poses))),
+        seen=seen,
+        metrics=metrics,
+    )
+
+
+WP0 = (*centre(10, 5), 0.0)  # left room, looking right (+x)
+WP1 = (*centre(4, 22), -math.pi / 2)  # right part, looking down (-y)
+
+
+def at(waypoint: tuple[float, float, float], stamp_s: float = 0.0) -> RobotPose:
+    return RobotPose(stamp_s=stamp_s, x_m=waypoint[0], y_m=waypoint[1], yaw_rad=waypoint[2])
+
+
+def monitor(clock: ManualClock, poses: list[tuple[float, float, float]] | None = None, **kw):  # type: ignore[no-untyped-def]
+    grid = make_grid()
+    plan = make_plan(grid, poses or [WP0, WP1])
+    return RevisitMonitor(grid, plan, "p1", deadline_factor=1.5, clock=clock, robot_id="r1", **kw)
+
+
+def test_idleness_grows_from_the_start_and_resets_when_seen() -> None:
+    clock = ManualClock(1000.0)
+    mon = monitor(clock)
+    report = mon.report()
+    assert report.waypoint_idleness_s == [0.0, 0.0] and report.average_idleness_s == 0.0
+    assert (report.planned_revisit_s, report.deadline_s) == (100.0, 150.0)
+    clock.advance(10.0)
+    report = mon.report()
+    assert report.waypoint_idleness_s == [10.0, 10.0]
+    assert report.current_idleness_s == 10.0 and report.worst_idleness_s == 10.0
+    assert report.average_idleness_s == pytest.approx(5.0)  # mean of a ramp 0 -> 10
+    mon.on_pose(at(WP0))
+    clock.advance(10.0)
+    report = mon.report()
+    assert report.waypoint_idleness_s == [10.0, 20.0]
+    assert report.current_idleness_s == 20.0 and report.worst_idleness_s == 20.0
+    # integral: waypoint 0 = 50 + 50, waypoint 1 = 200; over 2 waypoints x 20 s
+    assert report.average_idleness_s == pytest.approx(300.0 / 40.0)
+    assert mon.visits.tolist() == [1, 0]
+
+
+def test_worst_keeps_the_maximum_ever() -> None:
+    clock = ManualClock()
+    mon = monitor(clock)
+    clock.advance(30.0)
+    mon.on_pose(at(WP0))
+    mon.on_pose(at(WP1))
+    clock.advance(5.0)
+    report = mon.report()
+    assert report.current_idleness_s == 5.0 and report.worst_idleness_s == 30.0
+
+
+def test_overdue_alert_raised_once_then_cleared_with_the_same_id() -> None:
+    clock = ManualClock()
+    mon = monitor(clock)
+    clock.advance(150.0)
+    assert mon.check() == []  # idleness == deadline is not late
+    clock.advance(1.0)
+    raised = mon.check()
+    assert [(a.kind, a.active, a.waypoint_index) for a in raised] == [
+        ("waypoint_overdue", True, 0),
+        ("waypoint_overdue", True, 1),
+    ]
+    assert mon.check() == []
+    assert mon.report().overdue_waypoints == [0, 1]
+    mon.on_pose(at(WP0))
+    cleared = mon.check()
+    assert [(a.active, a.waypoint_index) for a in cleared] == [(False, 0)]
+    assert cleared[0].alert_id == raised[0].alert_id == "waypoint_overdue/p1/0"
+    assert mon.active_alerts == ["waypoint_overdue/p1/1"]
+
+
+def test_waypoint_seen_needs_position_and_heading_or_its_footprint() -> None:
+    clock = ManualClock()
+    mon = monitor(clock, xy_tolerance_m=0.25, yaw_tolerance_rad=0.35)
+    clock.advance(10.0)
+    # right place, facing away: not seen (the footprint is behind the camera)
+    mon.on_pose(RobotPose(stamp_s=0.0, x_m=WP0[0], y_m=WP0[1], yaw_rad=math.pi))
+    assert mon.report().waypoint_idleness_s == [10.0, 10.0]
+    # 0.2 m off and 0.3 rad off: within tolerance
+    mon.on_pose(RobotPose(stamp_s=0.0, x_m=WP0[0] - 0.2, y_m=WP0[1], yaw_rad=0.3))
+    assert mon.report().waypoint_idleness_s == [0.0, 10.0]
+
+
+def test_footprint_rule_alone() -> None:
+    clock = ManualClock()
+    mon = monitor(clock, xy_tolerance_m=0.0, yaw_tolerance_rad=0.0)
+    clock.advance(10.0)
+    # same cell, a hair off the waypoint: the pose rule fails, the footprint is all visible
+    mon.on_pose(RobotPose(stamp_s=0.0, x_m=WP0[0] + 0.01, y_m=WP0[1], yaw_rad=0.01))
+    assert mon.report().waypoint_idleness_s == [0.0, 10.0]
+
+
+def test_cells_figures_over_the_plan_cells() -> None:
+    clock = ManualClock()
+    mon = monitor(clock)
+    grid = mon.grid
+    footprint0 = seen_by_poses(grid, [Pose(*WP0)], SENSOR)
+    plan_cells = int(mon.plan.seen.sum())
+    clock.advance(4.0)
+    mon.on_pose(at(WP0))
+    clock.advance(1.0)
+    report = mon.report()
+    assert report.cells_seen_fraction == pytest.approx(footprint0.sum() / plan_cells)
+    assert report.cell_worst_idleness_s == 5.0
+    share = footprint0.sum() / plan_cells
+    assert report.cell_mean_idleness_s == pytest.approx(share * 1.0 + (1 - share) * 5.0)
+
+
+def test_bad_poses_are_ignored_and_counted() -> None:
+    clock = ManualClock()
+    mon = monitor(clock)
+    clock.advance(5.0)
+    mon.on_pose(RobotPose.model_construct(stamp_s=0.0, x_m=math.nan, y_m=1.0, yaw_rad=0.0))
+    mon.on_pose(RobotPose.model_construct(stamp_s=0.0, x_m=1.0, y_m=math.inf, yaw_rad=0.0))
+    mon.on_pose(RobotPose(stamp_s=0.0, x_m=-5.0, y_m=1.0, yaw_rad=0.0))
+    mon.on_pose(RobotPose(stamp_s=0.0, x_m=1.0, y_m=2.05, yaw_rad=0.0))
+    assert mon.ignored == {"non_finite": 2, "out_of_map": 2}
+    assert mon.poses_used == 0 and mon.report().waypoint_idleness_s == [5.0, 5.0]
+
+
+def test_standing_still_reuses_the_visible_set() -> None:
+    clock = ManualClock()
+    mon = monitor(clock)
+    for _ in range(50):
+        clock.advance(0.05)
+        mon.on_pose(at(WP0))
+    assert mon.visibility_computations == 1
+    assert mon.report().waypoint_idleness_s[0] == 0.0
+    mon.on_pose(RobotPose(stamp_s=0.0, x_m=WP0[0] + 0.3, y_m=WP0[1], yaw_rad=0.0))
+    assert mon.visibility_computations == 2
+
+
+def test_snapshot_restore_counts_downtime_as_idleness() -> None:
+    clock = ManualClock()
+    mon = monitor(clock)
+    clock.advance(10.0)
+    mon.on_pose(at(WP0))
+    clock.advance(5.0)
+    state = json.loads(json.dumps(mon.snapshot()))  # must survive JSON
+    # the daemon restarts 20 s later on the same time line
+    later = ManualClock(35.0)
+    resumed = monitor(later)
+    assert resumed.restore(state)
+    report = resumed.report()
+    assert report.waypoint_idleness_s == [25.0, 35.0]
+    assert report.worst_idleness_s == 35.0
+    assert report.cells_seen_fraction == mon.report().cells_seen_fraction
+
+
+def test_restore_after_the_clock_restarted_keeps_the_ages() -> None:
+    clock = ManualClock()
+    mon = monitor(clock)
+    clock.advance(10.0)
+    mon.on_pose(at(WP0))
+    clock.advance(5.0)
+    state = mon.snapshot()
+    resumed = monitor(ManualClock(2.0))  # a bridge clock that started again from 0
+    assert resumed.restore(state)
+    assert resumed.report().waypoint_idleness_s == [5.0, 15.0]
+
+
+def test_restore_rejects_a_snapshot_of_another_map() -> None:
+    clock = ManualClock()
+    mon = monitor(clock)
+    state = mon.snapshot()
+    state["grid"]["rows"] = 99
+    assert not mon.restore(state)
+    assert not mon.restore({"version": 1})
+    assert mon.ignored["bad_snapshot"] == 2
+
+
+def test_swap_plan_keeps_cell_history_and_clears_alerts() -> None:
+    clock = ManualClock()
+    mon = monitor(clock)
+    clock.advance(10.0)
+    mon.on_pose(at(WP0))  # footprint of WP0 seen at t=10
+    clock.advance(151.0)  # t=161: both overdue
+    assert len(mon.check()) == 2
+    wp2 = (*centre(15, 25), math.pi / 2)  # never looked at
+    new_plan = make_plan(mon.grid, [WP0, wp2])
+    mon.swap_plan(new_plan, "p2")
+    alerts = mon.check()  # the old plan's alerts cleared, the new plan's raised at once
+    assert [(a.alert_id, a.active) for a in alerts] == [
+        ("waypoint_overdue/p1/0", False),
+        ("waypoint_overdue/p1/1", False),
+        ("waypoint_overdue/p2/0", True),
+        ("waypoint_overdue/p2/1", True),
+    ]
+    report = mon.report()
+    assert report.plan_id == "p2"
+    # WP0 from its cells (seen at 10); wp2's footprint never seen: since the start (0)
+    assert report.waypoint_idleness_s == [151.0, 161.0]
+
+
+def test_swap_to_a_map_of_another_size_maps_cells_by_position() -> None:
+    clock = ManualClock()
+    mon = monitor(clock)
+    clock.advance(10.0)
+    mon.on_pose(at(WP0))
+    clock.advance(5.0)
+    bigger = np.zeros((20, 40), dtype=np.int8)
+    bigger[:, :30] = mon.grid.occupancy
+    bigger[0, :] = bigger[-1, :] = 100
+    bigger[:, -1] = 100
+    grid2 = OccupancyGrid(bigger, RES_M, Pose(0.0, 0.0, 0.0))
+    mon.swap_plan(make_plan(grid2, [WP0, WP1]), "p3", grid2)
+    assert mon.report().waypoint_idleness_s == [5.0, 15.0]

@@ -1,0 +1,219 @@
+"""PatrolService over the InMemoryBus with a hand-driven fake bridge and a manual clock."""
+
+from __future__ import annotations
+
+import base64
+import json
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from daemon.bus import InMemoryBus, InMemoryHub
+from daemon.clock import ManualClock
+from daemon.config import DaemonConfig, config_from_mapping
+from daemon.protocol import (
+    CommandReply,
+    Goal,
+    GoalStatus,
+    Keys,
+    MapUpload,
+    PatrolStatus,
+    PlanMessage,
+    RobotPose,
+)
+from daemon.service import PatrolService
+from planner.map_io import encode_pgm, metadata_yaml, save_map
+from tests.integration.daemon_harness import room_grid
+
+KEYS = Keys("u1")
+
+
+def make_config(tmp_path: Path, **overrides: Any) -> DaemonConfig:
+    map_path = (
+        save_map(room_grid(), tmp_path / "maps" / "room.yaml")
+        if not (tmp_path / "maps" / "room.yaml").exists()
+        else tmp_path / "maps" / "room.yaml"
+    )
+    data: dict[str, Any] = {
+        "robot_id": "u1",
+        "map": str(map_path),
+        "sensor": {"range_m": 2.5},
+        "planner": {"time_budget_s": 0.2, "heading_step_deg": 30.0},
+        "logging": {"enabled": False},
+        "state_dir": str(tmp_path / "state"),
+        "bridge": {"lost_after_s": 5.0, "lost_after_wall_s": 0.0, "use_bridge_clock": False},
+        **overrides,
+    }
+    return config_from_mapping(data, "<test>", tmp_path)
+
+
+class FakeBridge:
+    def __init__(self, hub: InMemoryHub) -> None:
+        self.bus = InMemoryBus(hub)
+        self.goals: list[Goal] = []
+        self.bus.subscribe(KEYS.goal, lambda _k, p: self.goals.append(Goal.model_validate_json(p)))
+        self.token = self.bus.declare_token(KEYS.alive_bridge)
+
+    def pose(self, x: float, y: float, stamp_s: float) -> None:
+        pose = RobotPose(stamp_s=stamp_s, x_m=x, y_m=y, yaw_rad=0.0)
+        self.bus.publish(KEYS.pose, pose.to_bytes())
+
+    def reach(self, stamp_s: float) -> None:
+        goal = self.goals[-1]
+        self.pose(goal.x_m, goal.y_m, stamp_s)
+        status = GoalStatus(goal_id=goal.goal_id, state="reached", stamp_s=stamp_s)
+        self.bus.publish(KEYS.status, status.to_bytes())
+
+
+@pytest.fixture
+def rig(tmp_path: Path) -> Iterator[tuple[PatrolService, FakeBridge, InMemoryBus, ManualClock]]:
+    hub = InMemoryHub()
+    clock = ManualClock()
+    service = PatrolService(make_config(tmp_path), bus=InMemoryBus(hub), clock=clock)
+    bridge = FakeBridge(hub)
+    service.start()
+    try:
+        yield service, bridge, InMemoryBus(hub), clock
+    finally:
+        service.stop()
+
+
+def test_goals_flow_on_reached_and_loops_are_counted(rig: Any) -> None:
+    service, bridge, _, clock = rig
+    bridge.pose(0.5, 0.5, 0.0)
+    service.pump()
+    assert service.patrol.state.value == "patrolling" and len(bridge.goals) == 1
+    count = len(service.active.plan.waypoints)
+    for _ in range(2 * count + 1):
+        clock.advance(5.0)
+        bridge.reach(clock.now_s())
+        service.pump()
+    assert service.patrol.loop_count == 2
+    seqs = [goal.seq for goal in bridge.goals]
+    assert seqs[1:] == [(seqs[0] + 1 + i) % count for i in range(len(seqs) - 1)]
+
+
+def test_status_and_plan_answer_queries_for_late_joiners(rig: Any) -> None:
+    service, _bridge, other, _ = rig
+    (status,) = other.get(KEYS.patrol_status)
+    assert PatrolStatus.model_validate_json(status).plan_id == service.active.plan_id
+    (plan,) = other.get(KEYS.patrol_plan)
+    assert len(PlanMessage.model_validate_json(plan).waypoints) == len(
+        service.active.plan.waypoints
+    )
+
+
+def test_remote_commands_are_off_by_default(rig: Any) -> None:
+    _service, _bridge, other, _ = rig
+    assert other.get(KEYS.cmd_pause) == []
+    assert other.get(KEYS.map_upload, b"{}") == []
+
+
+def test_bad_messages_are_counted_never_raised_and_alerted(rig: Any) -> None:
+    service, _bridge, other, _ = rig
+    for payload in (
+        b"",
+        b"{",
+        b'{"version": 9}',
+        b"\xff" * 10,
+        json.dumps({"stamp_s": "x"}).encode(),
+    ):
+        other.publish(KEYS.pose, payload)
+        other.publish(KEYS.status, payload)
+    other.publish(KEYS.pose, b'{"stamp_s": 1, "x_m": NaN, "y_m": 0, "yaw_rad": 0}')
+    service.pump()
+    assert service.decoders["pose"].rejected_total == 6
+    assert service.decoders["status"].rejected_total == 5
+    service._handle_job("status")
+    assert "bad_input" in service.active_alerts
+    service._handle_job("status")
+    assert "bad_input" not in service.active_alerts
+    assert other.callback_errors == 0
+
+
+def test_a_restarted_daemon_resumes_its_persisted_plan_and_loop_count(tmp_path: Path) -> None:
+    hub = InMemoryHub()
+    clock = ManualClock()
+    service = PatrolService(make_config(tmp_path), bus=InMemoryBus(hub), clock=clock)
+    bridge = FakeBridge(hub)
+    service.start()
+    bridge.pose(0.5, 0.5, 0.0)
+    service.pump()
+    for _ in range(len(service.active.plan.waypoints) + 1):
+        clock.advance(5.0)
+        bridge.reach(clock.now_s())
+        service.pump()
+    plan_id, loops = service.active.plan_id, service.patrol.loop_count
+    assert loops == 1
+    service.stop()
+    again = PatrolService(make_config(tmp_path), bus=InMemoryBus(hub), clock=clock)
+    again.start()
+    try:
+        assert again.active.plan_id == plan_id
+        assert again.patrol.loop_count == loops
+    finally:
+        again.stop()
+
+
+def remote_rig(tmp_path: Path) -> tuple[PatrolService, InMemoryBus]:
+    hub = InMemoryHub()
+    config = make_config(tmp_path, remote_commands={"enabled": True, "max_map_bytes": 100_000})
+    service = PatrolService(config, bus=InMemoryBus(hub), clock=ManualClock())
+    service.start()
+    return service, InMemoryBus(hub)
+
+
+def ask(service: PatrolService, bus: InMemoryBus, key: str, payload: bytes = b"") -> CommandReply:
+    """A query answered by the loop: the InMemoryBus calls the handler synchronously, so
+    the loop must run meanwhile; pump it from a thread."""
+    import threading
+
+    stop = threading.Event()
+
+    def loop() -> None:
+        while not stop.is_set():
+            service.pump()
+
+    thread = threading.Thread(target=loop)
+    thread.start()
+    try:
+        (reply,) = bus.get(key, payload)
+    finally:
+        stop.set()
+        thread.join(5.0)
+    return CommandReply.model_validate_json(reply)
+
+
+def test_remote_pause_resume_when_enabled(tmp_path: Path) -> None:
+    service, bus = remote_rig(tmp_path)
+    try:
+        reply = ask(service, bus, KEYS.cmd_pause)
+        assert reply.ok and reply.state == "paused"
+        reply = ask(service, bus, KEYS.cmd_resume)
+        assert reply.ok and reply.state != "paused"
+    finally:
+        service.stop()
+
+
+def test_map_uploads_are_validated_and_confined_to_the_state_dir(tmp_path: Path) -> None:
+    service, bus = remote_rig(tmp_path)
+    try:
+        grid = room_grid(pillar=False)
+        good = MapUpload(
+            name="yard2",
+            yaml_text=metadata_yaml(grid, "yard2.pgm"),
+            image_b64=base64.b64encode(encode_pgm(grid)).decode(),
+            image_format="pgm",
+        )
+        reply = ask(service, bus, KEYS.map_upload, good.to_bytes())
+        assert reply.ok, reply.message
+        not_b64 = good.model_copy(update={"image_b64": "%%%"})
+        assert not ask(service, bus, KEYS.map_upload, not_b64.to_bytes()).ok
+        huge = good.model_copy(update={"image_b64": base64.b64encode(b"\0" * 200_000).decode()})
+        assert not ask(service, bus, KEYS.map_upload, huge.to_bytes()).ok
+        assert not ask(service, bus, KEYS.map_upload, b'{"name": "../../etc"}').ok
+    finally:
+        service.stop()
+    assert not (tmp_path / "etc").exists()

@@ -1,0 +1,57 @@
+"""Helpers for the daemon integration tests: small hand-drawn maps and a ready ``DemoRig``.
+
+Maps are drawn in code and saved with ``planner.map_io.save_map`` into the test's tmp_path,
+so planning takes well under a second. ``rig(...)`` returns a started ``DemoRig`` (daemon +
+simulator over real Zenoh on a unix socket in tmp_path) at a high time scale.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from daemon.demo import DemoRig
+from planner.grid import OccupancyGrid
+from planner.map_io import save_map
+from sim.faults import SimFaults
+
+TIME_SCALE = 40.0
+
+
+def room_grid(cols: int = 60, rows: int = 40, pillar: bool = True) -> OccupancyGrid:
+    """A walled room of ``cols x rows`` cells at 0.1 m with an optional pillar in the middle."""
+    occupancy = np.zeros((rows, cols), np.int8)
+    occupancy[0, :] = occupancy[-1, :] = occupancy[:, 0] = occupancy[:, -1] = 100
+    if pillar:
+        occupancy[rows // 2 - 6 : rows // 2 + 6, cols // 2 - 2 : cols // 2 + 2] = 100
+    return OccupancyGrid(occupancy, 0.1)
+
+
+def write_room(directory: Path, name: str = "room", **kwargs: Any) -> Path:
+    directory.mkdir(parents=True, exist_ok=True)
+    return save_map(room_grid(**kwargs), directory / f"{name}.yaml")
+
+
+FAST_OVERRIDES: dict[str, Any] = {
+    "sensor": {"range_m": 2.5, "fov_deg": 90.0},
+    "planner": {"time_budget_s": 0.3, "heading_step_deg": 30.0},
+    "bridge": {"lost_after_s": 4.0, "lost_after_wall_s": 0.3},
+}
+
+
+def make_rig(
+    tmp_path: Path,
+    map_path: Path | None = None,
+    overrides: dict[str, Any] | None = None,
+    *,
+    time_scale: float = TIME_SCALE,
+    faults: SimFaults | None = None,
+) -> DemoRig:
+    """A configured (not started) rig on a room map (or ``map_path``)."""
+    if map_path is None:
+        map_path = write_room(tmp_path / "maps")
+    merged = {**FAST_OVERRIDES, **(overrides or {})}
+    config = DemoRig.config_for(tmp_path, map_path, merged)
+    return DemoRig(config, time_scale=time_scale, faults=faults)

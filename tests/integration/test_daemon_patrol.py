@@ -1,0 +1,72 @@
+"""Full patrols: daemon + simulator over real Zenoh (unix socket), sim time at a high scale."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from daemon.demo import DemoRig
+from tests.conftest import shared_map
+from tests.integration.daemon_harness import make_rig
+
+pytestmark = pytest.mark.integration
+
+
+def reached_per_loop(rig: DemoRig) -> list[list[int]]:
+    """Waypoint indices reached, split at each loop_completed event."""
+    loops: list[list[int]] = []
+    current: list[int] = []
+    with rig.observed.lock:
+        events = list(rig.observed.events)
+    for event in events:
+        if event.kind == "goal_reached":
+            current.append(int(event.data["seq"]))
+        elif event.kind == "loop_completed":
+            loops.append(current)
+            current = []
+    return loops
+
+
+def check_patrol(rig: DemoRig, loops: int, timeout_s: float) -> None:
+    assert rig.wait(lambda: len(rig.observed.kinds("loop_completed")) >= loops, timeout_s), (
+        f"only {len(rig.observed.kinds('loop_completed'))} loops; state {rig.service.patrol}"
+    )
+    active = rig.service.active
+    assert active is not None
+    count = len(active.plan.waypoints)
+    planned = active.plan.metrics.revisit_time_s
+    per_loop = reached_per_loop(rig)
+    # loop k (k >= 1) visits every waypoint once, in plan order, starting where loop 0 began
+    for seqs in per_loop[1:]:
+        assert len(seqs) == count, seqs
+        start = seqs[0]
+        assert seqs == [(start + i) % count for i in range(count)]
+    for event in rig.observed.kinds("loop_completed"):
+        measured = event.data["loop_time_s"]
+        assert abs(measured - planned) <= 0.15 * planned, (measured, planned)
+    overdue = [a for a in rig.observed.alerts if a.kind == "waypoint_overdue" and a.active]
+    assert overdue == []
+    assert not [a for a in rig.observed.alerts if a.active and a.kind != "waypoint_overdue"]
+
+
+def test_patrol_of_several_loops_on_a_small_map(tmp_path: Path) -> None:
+    with make_rig(tmp_path) as rig:
+        check_patrol(rig, loops=3, timeout_s=90.0)
+        status = rig.service.status()
+        assert status.state == "patrolling" and status.loop_count >= 3
+        assert rig.service.decoders["pose"].accepted > 100
+
+
+@pytest.mark.slow
+def test_patrol_on_the_bundled_map(tmp_path: Path, bundled_map: Path) -> None:
+    with make_rig(tmp_path, bundled_map, {"sensor": {"range_m": 5.0}}, time_scale=50.0) as rig:
+        check_patrol(rig, loops=2, timeout_s=240.0)
+
+
+@pytest.mark.slow
+def test_patrol_on_the_house_map(tmp_path: Path) -> None:
+    house = shared_map("house")
+    overrides = {"sensor": {"range_m": 5.0}, "planner": {"time_budget_s": 2.0}}
+    with make_rig(tmp_path, house, overrides, time_scale=50.0) as rig:
+        check_patrol(rig, loops=2, timeout_s=300.0)

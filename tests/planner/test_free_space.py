@@ -1,0 +1,119 @@
+"""Free space: exact inflation rule, reachable component, floor, default start and start errors."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from planner.errors import NoReachableFreeSpace, StartNotNavigable
+from planner.free_space import clearance_cells, compute_free_space, start_pose
+from planner.grid import FREE, OCCUPIED, UNKNOWN, Cell, OccupancyGrid, Pose
+from planner.map_io import load_map
+from tests.conftest import shared_map
+
+
+def _grid(rows: list[str], resolution_m: float = 0.05) -> OccupancyGrid:
+    """'.' free, '#' occupied, '?' unknown."""
+    lookup = {".": FREE, "#": OCCUPIED, "?": UNKNOWN}
+    cells = np.array([[lookup[ch] for ch in row] for row in rows], dtype=np.int8)
+    return OccupancyGrid(cells, resolution_m)
+
+
+def _two_rooms() -> OccupancyGrid:
+    # two 9 x 9 rooms; a door of 7 cells in the middle wall; a closed closet on the right
+    rows = ["#" * 30]
+    for r in range(1, 20):
+        wall = "." if 6 <= r <= 12 else "#"
+        rows.append("#" + "." * 9 + wall + "." * 9 + "#" + "..." + "#" + "?" * 4 + "#")
+    rows.append("#" * 30)
+    return _grid(rows)
+
+
+def test_clearance_is_exact_euclidean_with_outside_non_free() -> None:
+    rng = np.random.default_rng(1)
+    free = rng.random((40, 50)) > 0.05
+    padded = np.pad(free, 1, constant_values=False)
+    expected = ndimage.distance_transform_edt(padded)[1:-1, 1:-1]
+    np.testing.assert_allclose(clearance_cells(free), expected, atol=1e-4)
+
+
+def test_inflation_rule_strictly_farther_than_radius() -> None:
+    grid = _grid(["#" * 9] + ["#" + "." * 7 + "#"] * 7 + ["#" * 9])
+    # radius 3 cells: the centre cell is exactly 4 cells from every wall -> traversable;
+    # cells 3 from a wall are not farther than the radius
+    space = compute_free_space(grid, 0.15)
+    assert space.traversable.sum() == 1 and space.traversable[4, 4]
+    space = compute_free_space(grid, 0.1499)
+    assert space.traversable.sum() == 9
+    assert space.start == Cell(4, 4)
+    assert math.isclose(float(space.clearance_m[4, 4]), 0.2, rel_tol=1e-6)
+
+
+def test_unknown_counts_as_obstacle_and_reachable_is_start_component() -> None:
+    grid = _two_rooms()
+    space = compute_free_space(grid, 0.1)  # 2 cells: the door of 7 stays open
+    assert space.reachable[10, 5] and space.reachable[10, 15]
+    assert not space.reachable[10, 22]  # the closet is a separate component
+    assert not space.traversable[:, 25:].any()  # unknown
+    assert space.floor[10, 1] and space.floor[10, 15] and not space.floor[10, 22]
+    assert space.floor.sum() == 9 * 19 * 2 + 7
+    # narrower door closes at radius 0.2 m (4 cells): two components, start in the larger
+    closed = compute_free_space(grid, 0.2)
+    assert not (closed.reachable[:, 1:10].any() and closed.reachable[:, 11:20].any())
+    for array in (space.traversable, space.reachable, space.floor, space.clearance_m):
+        assert not array.flags.writeable
+
+
+def test_start_pose_selects_component_and_default_start_pose() -> None:
+    grid = _two_rooms()
+    closet = grid.cell_to_world(Cell(10, 22))
+    space = compute_free_space(grid, 0.0, Pose(closet.x_m, closet.y_m, 0.0))
+    assert space.reachable.sum() == 19 * 3
+    assert space.floor.sum() == 19 * 3
+    pose = start_pose(space, 1.0)
+    assert grid.world_to_cell((pose.x_m, pose.y_m)) == space.start == Cell(10, 22)
+    assert pose.yaw_rad == 1.0
+
+
+@pytest.mark.parametrize(
+    ("cell", "message"),
+    [
+        (Cell(0, 0), "in an obstacle"),
+        (Cell(10, 26), "in unknown space"),
+        (Cell(1, 1), "in the inflated zone"),
+    ],
+)
+def test_start_errors_say_why(cell: Cell, message: str) -> None:
+    grid = _two_rooms()
+    point = grid.cell_to_world(cell)
+    with pytest.raises(StartNotNavigable, match=message) as caught:
+        compute_free_space(grid, 0.1, Pose(point.x_m, point.y_m, 0.5))
+    assert f"({point.x_m:.3f}, {point.y_m:.3f}, 0.500)" in str(caught.value)
+
+
+def test_start_outside_map() -> None:
+    with pytest.raises(StartNotNavigable, match="outside the map"):
+        compute_free_space(_two_rooms(), 0.1, Pose(-1.0, 0.3, 0.0))
+    with pytest.raises(StartNotNavigable, match="outside the map"):
+        compute_free_space(_two_rooms(), 0.1, Pose(0.3, 99.0, 0.0))
+
+
+def test_no_reachable_free_space() -> None:
+    with pytest.raises(NoReachableFreeSpace, match="no free cell"):
+        compute_free_space(_grid(["###", "#?#"]), 0.1)
+    with pytest.raises(NoReachableFreeSpace, match="farther than the robot radius"):
+        compute_free_space(_grid(["#####", "#...#", "#####"]), 0.1)
+    with pytest.raises(ValueError, match="robot_radius_m"):
+        compute_free_space(_two_rooms(), -1.0)
+
+
+def test_house_default_start() -> None:
+    grid = load_map(shared_map("house"))
+    space = compute_free_space(grid, 0.15)
+    assert space.reachable[space.start]
+    assert space.reachable.sum() > 30_000
+    assert space.floor.sum() >= space.reachable.sum()
+    assert not (space.reachable & ~space.floor).any()

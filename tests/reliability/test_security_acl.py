@@ -1,0 +1,166 @@
+"""Zenoh-level proof of configs/zenoh/secure-router.json5: authentication and access control.
+
+The router is opened from the shipped json5 (through ``daemon.zenoh_config.build_config``, so
+the loopback/no-multicast checks run on it too) with only its listen endpoint and credentials
+file replaced. Its own session plays the daemon: the cmd queryables, the map subscriber, the
+status queryable and publications are local to the router, exactly as when the daemon opens the
+file itself. Remote sessions are clients using configs/zenoh/secure-client.json5 with the user
+swapped. Each test fails if the ACL or the authentication is switched off (``enabled: false`` /
+no ``dictionary_file``): the denied operations would then succeed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from daemon.bus import ZenohBus
+from daemon.protocol import Keys
+from daemon.zenoh_config import ZenohSettings, build_config
+from tests.conftest import ROOT
+from tests.zenoh_util import unix_endpoint, wait_until
+
+ROUTER_JSON5 = ROOT / "configs" / "zenoh" / "secure-router.json5"
+CLIENT_JSON5 = ROOT / "configs" / "zenoh" / "secure-client.json5"
+CREDENTIALS = ROOT / "configs" / "zenoh" / "credentials.example.txt"
+KEYS = Keys("r1")
+NEGATIVE_WAIT_S = 0.3  # how long a denied message is given to (wrongly) arrive
+
+
+def _credentials() -> dict[str, str]:
+    users: dict[str, str] = {}
+    for line in CREDENTIALS.read_text().splitlines():
+        if line.strip():
+            user, password = line.split(":", 1)
+            users[user] = password
+    return users
+
+
+@dataclass
+class Router:
+    """The router session (standing in for the daemon) and what reached it."""
+
+    endpoint: str
+    bus: ZenohBus
+    commands: list[str] = field(default_factory=list)
+    maps: list[bytes] = field(default_factory=list)
+    goals: list[bytes] = field(default_factory=list)
+    poses: list[bytes] = field(default_factory=list)
+
+
+def open_client(endpoint: str, user: str | None, password: str | None) -> ZenohBus:
+    options: dict[str, object] = {}
+    if user is None:
+        options["transport/auth/usrpwd"] = {"user": None, "password": None}
+    else:
+        options["transport/auth/usrpwd/user"] = user
+        options["transport/auth/usrpwd/password"] = password
+    settings = ZenohSettings(file=str(CLIENT_JSON5), connect=(endpoint,), options=options)
+    return ZenohBus.open(build_config(settings))
+
+
+@pytest.fixture
+def router(tmp_path: Path) -> Iterator[Router]:
+    endpoint = unix_endpoint(tmp_path, "acl")
+    settings = ZenohSettings(
+        file=str(ROUTER_JSON5),
+        listen=(endpoint,),
+        options={"transport/auth/usrpwd/dictionary_file": str(CREDENTIALS)},
+    )
+    bus = ZenohBus.open(build_config(settings))
+    state = Router(endpoint, bus)
+
+    def on_command(key: str, payload: bytes) -> bytes:
+        state.commands.append(key)
+        return b'{"ok": true}'
+
+    for key in (KEYS.cmd_pause, KEYS.cmd_resume, KEYS.cmd_replan):
+        bus.declare_queryable(key, on_command)
+    bus.declare_queryable(KEYS.patrol_status, lambda key, payload: b'{"state": "patrolling"}')
+    bus.subscribe(KEYS.map_upload, lambda key, payload: state.maps.append(payload))
+    bus.subscribe(KEYS.goal, lambda key, payload: state.goals.append(payload))
+    bus.subscribe(KEYS.pose, lambda key, payload: state.poses.append(payload))
+    try:
+        yield state
+    finally:
+        bus.close()
+
+
+@pytest.fixture
+def users() -> dict[str, str]:
+    return _credentials()
+
+
+def test_shipped_files_are_loopback_only_and_enable_acl_and_auth() -> None:
+    config = build_config(ZenohSettings(file=str(ROUTER_JSON5)))
+    assert config.get_json("access_control/enabled") == "true"
+    assert config.get_json("access_control/default_permission") == '"deny"'
+    assert config.get_json("scouting/multicast/enabled") == "false"
+    assert config.get_json("scouting/gossip/enabled") == "false"
+    assert "dictionary_file" in config.get_json("transport/auth/usrpwd")
+    client = build_config(ZenohSettings(file=str(CLIENT_JSON5)))
+    assert client.get_json("mode") == '"client"'
+    assert client.get_json("transport/auth/usrpwd/user") == '"operator"'
+    assert "EXAMPLE" in CREDENTIALS.read_text()  # the example file is marked as such
+
+
+def test_operator_may_command_and_upload_maps(router: Router, users: dict[str, str]) -> None:
+    with open_client(router.endpoint, "operator", users["operator"]) as operator:
+        assert operator.get(KEYS.cmd_pause, timeout_s=2.0) == [b'{"ok": true}']
+        assert operator.get(KEYS.cmd_replan, timeout_s=2.0) == [b'{"ok": true}']
+        operator.publish(KEYS.map_upload, b"map-from-operator")
+        assert wait_until(lambda: router.maps == [b"map-from-operator"], 2.0)
+    assert router.commands == [KEYS.cmd_pause, KEYS.cmd_replan]
+
+
+def test_authenticated_non_operator_can_watch_but_not_command(
+    router: Router, users: dict[str, str]
+) -> None:
+    statuses: list[bytes] = []
+    with open_client(router.endpoint, "monitor", users["monitor"]) as monitor:
+        # reading stays open: the status queryable answers and publications arrive
+        assert monitor.get(KEYS.patrol_status, timeout_s=2.0) == [b'{"state": "patrolling"}']
+        monitor.subscribe(KEYS.patrol_status, lambda key, payload: statuses.append(payload))
+        assert wait_until(
+            lambda: (router.bus.publish(KEYS.patrol_status, b"tick"), bool(statuses))[1], 3.0
+        )
+        # commands are denied: the query never reaches the queryable, no reply comes back
+        assert monitor.get(KEYS.cmd_pause, timeout_s=1.0) == []
+        assert monitor.get(KEYS.cmd_resume, timeout_s=1.0) == []
+        # a map upload and a forged goal are dropped by the router
+        monitor.publish(KEYS.map_upload, b"map-from-monitor")
+        monitor.publish(KEYS.goal, b"forged-goal")
+        monitor.get(KEYS.patrol_status, timeout_s=2.0)  # a round trip behind the puts
+        assert not wait_until(lambda: router.maps or router.goals, NEGATIVE_WAIT_S)
+    assert router.commands == []
+
+
+def test_bridge_user_may_publish_poses_but_not_command(
+    router: Router, users: dict[str, str]
+) -> None:
+    with open_client(router.endpoint, "bridge", users["bridge"]) as bridge:
+        bridge.publish(KEYS.pose, b"pose")
+        assert wait_until(lambda: router.poses, 2.0)
+        assert bridge.get(KEYS.cmd_pause, timeout_s=1.0) == []
+    assert router.commands == []
+
+
+@pytest.mark.parametrize(
+    ("user", "password"),
+    [
+        ("operator", "wrong-password"),
+        ("intruder", "whatever"),
+        (None, None),  # no credentials at all
+    ],
+    ids=["wrong-password", "unknown-user", "anonymous"],
+)
+def test_sessions_without_valid_credentials_are_refused(
+    router: Router, user: str | None, password: str | None
+) -> None:
+    with pytest.raises(zenoh.ZError, match="Unable to connect"):
+        open_client(router.endpoint, user, password).close()
+    assert router.commands == [] and router.maps == []
