@@ -150,6 +150,8 @@ def bench_case(case: Case, runs: int, workdir: Path, seed: int) -> dict[str, Any
         str(out),
         "--quiet",
     ]
+    if case.coverage_target is not None:
+        cmd += ["--coverage-target", str(case.coverage_target)]
     walls, mems = [], []
     n_runs = 1 if case.slow else runs
     for _ in range(n_runs):

@@ -216,6 +216,68 @@ def revisit_cost(grid: OccupancyGrid, plan: PatrolPlan, runs: int) -> tuple[floa
     return per_pose_us, computed
 
 
+def large_map_costs() -> dict[str, float] | None:
+    """warehouse_large (0.02 m cells, range 5 m = 250 cells): construct, swap, worst pose."""
+    path = ROOT.parent / "shared" / "maps" / "warehouse_large" / "map.yaml"
+    if not path.exists():
+        return None
+    from daemon.revisit import RevisitMonitor
+    from planner.map_io import load_map
+
+    grid = load_map(path)
+    plans = []
+    for seed in (0, 1):
+        rows, cols = np.nonzero(grid.free)
+        rng = np.random.default_rng(seed)
+        pick = rng.choice(len(rows), 100, replace=False)
+        xs, ys = grid.cells_to_world(rows[pick], cols[pick])
+        waypoints = tuple(Waypoint(float(x), float(y), 0.0) for x, y in zip(xs, ys, strict=True))
+        plans.append(
+            PatrolPlan(
+                grid=grid,
+                options=PlanOptions(sensor=SensorModel(math.radians(90.0), 5.0)),
+                start=waypoints[0].pose,
+                waypoints=waypoints,
+                path_m=np.array([(w.x_m, w.y_m) for w in waypoints]),
+                waypoint_path_index=tuple(range(100)),
+                seen=grid.free,  # stand-in: the cell figures only need a mask
+                metrics=PlanMetrics(100, 1.0, 0.0, 600.0, 0.9, 1, 1, 0.0),
+            )
+        )
+    clock = ManualClock()
+    started = time.perf_counter()
+    monitor = RevisitMonitor(grid, plans[0], "a", deadline_factor=1.5, clock=clock, robot_id="r1")
+    construct_s = time.perf_counter() - started
+    worst_pose_s = 0.0
+    for waypoint in plans[0].waypoints[:20]:
+        for step in range(8):
+            clock.advance(0.05)
+            pose = RobotPose(
+                stamp_s=0.0, x_m=waypoint.x_m + 0.1 * step, y_m=waypoint.y_m, yaw_rad=0.3 * step
+            )
+            started = time.perf_counter()
+            monitor.on_pose(pose)
+            worst_pose_s = max(worst_pose_s, time.perf_counter() - started)
+    started = time.perf_counter()
+    monitor.swap_plan(plans[1], "b")
+    swap_s = time.perf_counter() - started
+    started = time.perf_counter()
+    monitor.report()
+    report_s = time.perf_counter() - started
+    started = time.perf_counter()
+    snapshot = monitor.snapshot()
+    snapshot_s = time.perf_counter() - started
+    size = len(str(snapshot))
+    return {
+        "construct_ms": construct_s * 1e3,
+        "swap_ms": swap_s * 1e3,
+        "worst_pose_ms": worst_pose_s * 1e3,
+        "report_ms": report_s * 1e3,
+        "snapshot_ms": snapshot_s * 1e3,
+        "snapshot_kib": size / 1024,
+    }
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=5)
@@ -226,7 +288,12 @@ def main() -> int:
     rate, per_pose_us = write_rate(args.poses, args.runs)
     sizes = bytes_per_hour(grid, plan)
     revisit_us, computed_share = revisit_cost(grid, plan, max(1, args.runs // 2))
-    machine = f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}"
+    large = large_map_costs()
+    load = ", ".join(f"{value:.1f}" for value in os.getloadavg())
+    machine = (
+        f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
+        f"load average at the end {load}"
+    )
     lines = [
         "## MCAP recorder and revisit monitor (`benchmarks/bench_recorder.py`)",
         "",
@@ -248,8 +315,22 @@ def main() -> int:
         f"| RevisitMonitor.on_pose, driving a loop | {revisit_us:.0f} us per pose |",
         f"| share of poses that recompute visibility | {computed_share:.0%} |",
         f"| RevisitMonitor CPU at 20 Hz poses, 1x | {revisit_us * 20 / 1e4:.2f} % of one core |",
-        "",
     ]
+    if large is not None:
+        lines += [
+            "",
+            "warehouse_large (1536 x 1504 cells of 0.02 m, 100 random waypoints, 90 deg / 5 m):",
+            "",
+            "| figure | value |",
+            "|---|---|",
+            f"| RevisitMonitor construction | {large['construct_ms']:.0f} ms |",
+            f"| swap_plan to another 100-waypoint plan | {large['swap_ms']:.0f} ms |",
+            f"| longest single on_pose (visibility + lazy footprints) | "
+            f"{large['worst_pose_ms']:.0f} ms |",
+            f"| report() | {large['report_ms']:.1f} ms |",
+            f"| snapshot() | {large['snapshot_ms']:.0f} ms, {large['snapshot_kib']:.0f} KiB JSON |",
+        ]
+    lines.append("")
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text("\n".join(lines))
     print("\n".join(lines))

@@ -49,7 +49,11 @@ class Bus(Protocol):
 
     def publish(self, key_expr: str, payload: bytes) -> None: ...
 
-    def subscribe(self, key_expr: str, handler: SampleHandler) -> Subscription: ...
+    def subscribe(
+        self, key_expr: str, handler: SampleHandler, *, queue_size: int = 0
+    ) -> Subscription:
+        """``handler(key, payload)`` per sample; ``queue_size > 0``: a slow consumer's ring."""
+        ...
 
     def declare_queryable(self, key_expr: str, handler: QueryHandler) -> Subscription: ...
 
@@ -133,7 +137,10 @@ class InMemoryBus:
             if key_matches(pattern, key_expr) or key_matches(key_expr, pattern):
                 self._call(handler, key_expr, bytes(payload))  # type: ignore[arg-type]
 
-    def subscribe(self, key_expr: str, handler: SampleHandler) -> Subscription:
+    def subscribe(
+        self, key_expr: str, handler: SampleHandler, *, queue_size: int = 0
+    ) -> Subscription:
+        """Delivery is synchronous in the publisher's thread; ``queue_size`` is ignored."""
         return self._add("sub", (key_expr, handler))
 
     def declare_queryable(self, key_expr: str, handler: QueryHandler) -> Subscription:

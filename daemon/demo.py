@@ -263,7 +263,7 @@ def write_trajectory_png(rig: DemoRig, path: Path) -> Path:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--map", type=Path, default=None, help="map_server YAML (default: bundled)")
     parser.add_argument("--config", type=Path, default=None, help="daemon config to start from")
-    parser.add_argument("--loops", type=int, default=3, help="loops to patrol (default 3)")
+    parser.add_argument("--loops", type=int, default=2, help="loops to patrol (default 2)")
     parser.add_argument("--time-scale", type=float, default=20.0, help="sim speed-up (default 20)")
     parser.add_argument("--out", type=Path, default=Path("out/demo"), help="output directory")
     parser.add_argument(

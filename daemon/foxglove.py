@@ -22,6 +22,7 @@ from __future__ import annotations
 import base64
 import copy
 import itertools
+import json
 import math
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -446,14 +447,13 @@ def _occupancy_rgba_table() -> NDArray[np.uint8]:
 
 
 _RGBA_TABLE = _occupancy_rgba_table()
+_CELL_TABLE = np.concatenate([_RGBA_TABLE, np.arange(256, dtype=np.uint8)[:, None]], axis=1)
 
 
 def grid_message(grid: OccupancyGrid, timestamp_ns: int) -> dict[str, Any]:
     """A ``foxglove.Grid`` of ``grid`` in the map frame (rows flipped: row 0 at the origin)."""
     occupancy = np.ascontiguousarray(grid.occupancy[::-1]).view(np.uint8)
-    cells = np.empty((grid.rows, grid.cols, GRID_CELL_STRIDE), dtype=np.uint8)
-    cells[..., :4] = _RGBA_TABLE[occupancy]
-    cells[..., 4] = occupancy
+    cells = np.take(_CELL_TABLE, occupancy, axis=0)  # (rows, cols, 5): RGBA + occupancy
     origin = grid.origin
     return {
         "timestamp": time_of(timestamp_ns),
@@ -466,6 +466,18 @@ def grid_message(grid: OccupancyGrid, timestamp_ns: int) -> dict[str, Any]:
         "fields": [{"name": n, "offset": o, "type": t} for n, o, t in GRID_FIELDS],
         "data": base64.b64encode(cells.tobytes()).decode("ascii"),
     }
+
+
+def grid_json(grid: OccupancyGrid, timestamp_ns: int) -> bytes:
+    """``grid_message`` serialised as compact JSON, fast for big maps.
+
+    The base64 payload needs no JSON escaping, so it is spliced in rather than passed
+    through ``json.dumps`` (which is slow on a string of tens of megabytes).
+    """
+    message = grid_message(grid, timestamp_ns)
+    data = message.pop("data")
+    head = json.dumps(message, separators=(",", ":"), allow_nan=False)
+    return f'{head[:-1]},"data":"{data}"}}'.encode("ascii")
 
 
 def grid_from_message(message: Mapping[str, Any], *, source: str = "<mcap>") -> OccupancyGrid:

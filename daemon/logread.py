@@ -31,12 +31,12 @@ import io
 import json
 import struct
 import zlib
-from collections.abc import Callable, Collection, Iterator, Sequence
+from collections.abc import Callable, Collection, Generator, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-import lz4.frame
+import lz4.frame  # type: ignore[import-untyped]
 import zstandard
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
@@ -59,6 +59,10 @@ _MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel_id, sequence, log_time, publis
 _CHUNK_TIMES = struct.Struct("<QQ")
 # a record bigger than this is corruption, not data (the recorder's chunks are ~1 MiB)
 _MAX_RECORD_BYTES = 1 << 30
+
+_OP_MESSAGE = int(Opcode.MESSAGE)
+_OP_SCHEMA = int(Opcode.SCHEMA)
+_OP_CHANNEL = int(Opcode.CHANNEL)
 
 FOREIGN_PROFILES = frozenset({"ros1", "ros2"})
 SCHEMA_PREFIXES = ("fare.", "foxglove.")
@@ -416,25 +420,44 @@ class _Scanner:
         return data
 
     def _inner(self, data: bytes) -> Iterator[LogRecord]:
+        """Records of one decompressed chunk: the hot loop of a long log (kept flat and local)."""
         view = memoryview(data)
         position = 0
         total = len(data)
-        head = _RECORD_HEAD
-        while position + head.size <= total:
-            opcode, length = head.unpack_from(view, position)
-            start = position + head.size
+        unpack_head = _RECORD_HEAD.unpack_from
+        unpack_message = _MESSAGE_HEAD.unpack_from
+        head_size = _RECORD_HEAD.size
+        body_offset = _MESSAGE_HEAD.size
+        channels = self.channels
+        info = self.info
+        while position + head_size <= total:
+            opcode, length = unpack_head(view, position)
+            start = position + head_size
             end = start + length
             if end > total:
-                raise LogFormatError(self.info.path, "a record inside a chunk overruns the chunk")
-            if opcode == Opcode.MESSAGE:
-                record = self._message(view, start, end)
-                if record is not None:
-                    yield record
-            elif opcode == Opcode.SCHEMA:
-                self._schema(bytes(view[start:end]))
-            elif opcode == Opcode.CHANNEL:
-                self._channel(bytes(view[start:end]))
+                raise LogFormatError(info.path, "a record inside a chunk overruns the chunk")
             position = end
+            if opcode == _OP_MESSAGE:
+                channel_id, _sequence, log_ns, publish_ns = unpack_message(view, start)
+                info.messages += 1
+                if info.first_log_ns is None:
+                    info.first_log_ns = log_ns
+                info.last_log_ns = log_ns
+                if publish_ns > 0:
+                    if info.first_publish_ns is None or publish_ns < info.first_publish_ns:
+                        info.first_publish_ns = publish_ns
+                    if info.last_publish_ns is None or publish_ns > info.last_publish_ns:
+                        info.last_publish_ns = publish_ns
+                channel = channels.get(channel_id)
+                if channel is None:
+                    raise LogFormatError(info.path, f"message on unknown channel id {channel_id}")
+                if channel[2]:
+                    data_bytes = bytes(view[start + body_offset : end])
+                    yield LogRecord(channel[0], channel[1], log_ns, publish_ns, data_bytes)
+            elif opcode == _OP_SCHEMA:
+                self._schema(bytes(view[start:end]))
+            elif opcode == _OP_CHANNEL:
+                self._channel(bytes(view[start:end]))
 
     def _top(self, handle: IO[bytes]) -> Iterator[LogRecord]:
         for opcode, body in self._records(handle):
@@ -468,7 +491,7 @@ class _Scanner:
             elif opcode == Opcode.DATA_END:
                 self.info.data_end = True  # summary records follow; we never need them
 
-    def run(self) -> Iterator[LogRecord]:
+    def run(self) -> Generator[LogRecord, None, None]:
         try:
             with self.info.path.open("rb") as handle:
                 yield from self._top(handle)

@@ -161,13 +161,21 @@ class MonitorState:
         with self._lock:
             return [
                 RobotView(
-                    v.robot_id, v.alive, v.status, v.revisit, v.plan, dict(v.alerts), v.updated_wall_s
+                    v.robot_id,
+                    v.alive,
+                    v.status,
+                    v.revisit,
+                    v.plan,
+                    dict(v.alerts),
+                    v.updated_wall_s,
                 )
                 for _, v in sorted(self.robots.items())
             ]
 
 
-def attach(bus: Bus, state: MonitorState, robot_id: str = "*", *, query_timeout_s: float = 1.0) -> list[Subscription]:
+def attach(
+    bus: Bus, state: MonitorState, robot_id: str = "*", *, query_timeout_s: float = 1.0
+) -> list[Subscription]:
     """Subscribe ``state`` to one robot (or ``*``) on ``bus`` and fetch the late-join state."""
     keys = Keys(robot_id)
     if robot_id != "*":
@@ -183,9 +191,9 @@ def attach(bus: Bus, state: MonitorState, robot_id: str = "*", *, query_timeout_
         if message is not None:
             state.feed_status(Keys(message.robot_id).patrol_status, reply)
     for reply in bus.get(keys.patrol_plan, timeout_s=query_timeout_s):
-        message = state.plan_decoder.decode(reply)
-        if message is not None:
-            state.feed_plan(Keys(message.robot_id).patrol_plan, reply)
+        plan = state.plan_decoder.decode(reply)
+        if plan is not None:
+            state.feed_plan(Keys(plan.robot_id).patrol_plan, reply)
     return handles
 
 
@@ -200,7 +208,11 @@ def rows(state: MonitorState) -> list[tuple[str, ...]]:
     for view in state.views():
         status = view.status
         revisit = view.revisit
-        plan_id = status.plan_id if status and status.plan_id else (view.plan.plan_id if view.plan else "-")
+        plan_id = (
+            status.plan_id
+            if status and status.plan_id
+            else (view.plan.plan_id if view.plan else "-")
+        )
         state_text = status.state if status else "unknown"
         if view.lost:
             state_text = f"LOST (was {state_text})" if status else "LOST"
@@ -209,13 +221,18 @@ def rows(state: MonitorState) -> list[tuple[str, ...]]:
             waypoint = f"{status.waypoint_index}/{status.waypoint_count}"
         planned = status.planned_revisit_s if status else None
         loop = f"{_seconds(status.last_loop_time_s if status else None)} / {_seconds(planned)} s"
-        worst = revisit.worst_idleness_s if revisit else (status.worst_idleness_s if status else None)
+        worst = (
+            revisit.worst_idleness_s if revisit else (status.worst_idleness_s if status else None)
+        )
         deadline = revisit.deadline_s if revisit else (status.deadline_s if status else None)
         idle = f"{_seconds(worst)} / {_seconds(deadline)} s"
         if worst is not None and deadline and worst > deadline:
             idle += " OVERDUE"
         kinds = sorted(
-            {a.kind + (f"#{a.waypoint_index}" if a.waypoint_index is not None else "") for a in view.alerts.values()}
+            {
+                a.kind + (f"#{a.waypoint_index}" if a.waypoint_index is not None else "")
+                for a in view.alerts.values()
+            }
             | (set(status.active_alerts) if status else set())
         )
         out.append(
@@ -237,7 +254,9 @@ def render_text(state: MonitorState) -> str:
     """A plain-text table (no colour, no ANSI), one line per robot."""
     table = [COLUMNS, *rows(state)]
     widths = [max(len(row[i]) for row in table) for i in range(len(COLUMNS))]
-    lines = ["  ".join(cell.ljust(widths[i]) for i, cell in enumerate(row)).rstrip() for row in table]
+    lines = [
+        "  ".join(cell.ljust(widths[i]) for i, cell in enumerate(row)).rstrip() for row in table
+    ]
     lines.insert(1, "  ".join("-" * w for w in widths))
     if len(table) == 1:
         lines.append("(no robot seen)")
@@ -252,7 +271,11 @@ def render_rich(state: MonitorState) -> Any:
     for column in COLUMNS:
         table.add_column(column)
     for row in rows(state):
-        style = "bold red" if row[1].startswith("LOST") else ("yellow" if "OVERDUE" in row[6] or row[7] != "-" else "")
+        style = (
+            "bold red"
+            if row[1].startswith("LOST")
+            else ("yellow" if "OVERDUE" in row[6] or row[7] != "-" else "")
+        )
         table.add_row(*row, style=style)
     return table
 
@@ -262,12 +285,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robot-id", default="*", help="robot to watch, or '*' for every robot")
     parser.add_argument("--zenoh-config", default=None, help="Zenoh json5 config file")
     parser.add_argument(
-        "--connect", action="append", default=None, metavar="ENDPOINT",
+        "--connect",
+        action="append",
+        default=None,
+        metavar="ENDPOINT",
         help="endpoint of the daemon (e.g. tcp/127.0.0.1:7447 or unixsock-stream/PATH); repeatable",
     )
     parser.add_argument("--once", action="store_true", help="print one snapshot and exit")
     parser.add_argument(
-        "--timeout-s", type=float, default=None,
+        "--timeout-s",
+        type=float,
+        default=None,
         help="--once: how long to wait for data (default 2 s); live: stop after this long",
     )
 
@@ -312,7 +340,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"fare-patrol monitor: {error}", file=sys.stderr)
         return 2
     except Exception as error:  # noqa: BLE001 - zenoh.ZError and friends: one line, no traceback
-        print(f"fare-patrol monitor: cannot open Zenoh: {' '.join(str(error).split())}", file=sys.stderr)
+        print(
+            f"fare-patrol monitor: cannot open Zenoh: {' '.join(str(error).split())}",
+            file=sys.stderr,
+        )
         return 1
     state = MonitorState()
     try:

@@ -6,12 +6,14 @@ Contract (docs/mcap.md lists every topic):
   are named after the Foxglove type (``foxglove.Grid`` ...); our pydantic messages are
   ``fare.<ClassName>`` with the model's schema inlined (see ``daemon/foxglove.py``).
 * ``log_time`` is wall time [ns] at recording (``wall_ns``); ``publish_time`` is the
-  message's ``stamp_s`` (bridge/sim time) in ns when known, else the log time.
+  message's ``stamp_s`` (bridge/sim time) in ns when known, else the log time. The
+  ``timestamp`` fields inside Foxglove messages carry the log time.
 * Crash safety: the open chunk is closed and the stream flushed at least every
   ``flush_interval_s`` of wall time (on the next record, and by a background flusher
-  thread when ``autoflush``), so a SIGKILL loses at most that much; ``close()`` finishes
-  the file (summary + index). A file cut short is read back with mcap's NonSeekingReader
-  (``daemon/logread.py``).
+  thread when ``autoflush``), so a SIGKILL loses at most that much; that thread also
+  fsyncs every ``fsync_interval_s`` (power cuts) and rotates quiet files on time.
+  ``close()`` finishes the file (summary + index) and fsyncs it. A file cut short is read
+  back with mcap's NonSeekingReader (``daemon/logread.py``).
 * Rotation: a new file when the current one reaches ``rotate_bytes`` or is ``rotate_s``
   old (wall time). Every file starts with metadata (robot id, software version, plan id,
   map sha256) and repeats the latest map and plan messages, so each file stands alone.
@@ -23,13 +25,15 @@ Contract (docs/mcap.md lists every topic):
   counted in ``dropped``.
 
 Files are ``<directory>/<robot_id>-<UTC yyyymmddTHHMMSS>-<n>.mcap`` (``n`` counts the
-files of this recorder from 0, so names stay unique and sort in order).
+files of this recorder from 0, skipping names already taken, so names stay unique and
+sort in order).
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
 import threading
 import time
 from collections.abc import Callable
@@ -109,7 +113,10 @@ class Recorder:
 
     ``compression`` is ``"zstd"`` (default), ``"lz4"`` or ``"none"``; ``chunk_size`` bounds
     the in-memory chunk between flushes. ``autoflush`` starts a daemon thread that flushes
-    every ``flush_interval_s`` of real time even when no message arrives.
+    every ``flush_interval_s`` of real time even when no message arrives, retries a new
+    file while degraded, and ``fsync``s the open file every ``fsync_interval_s`` (outside
+    the lock) so a power cut loses little more than that; finished files are fsynced.
+    The constructor never raises for I/O problems: it starts degraded instead.
     """
 
     def __init__(
@@ -129,6 +136,7 @@ class Recorder:
         autoflush: bool = True,
         version: str | None = None,
         opener: Callable[[Path], IO[bytes]] | None = None,
+        fsync_interval_s: float = 10.0,
     ) -> None:
         if rotate_bytes <= 0 or rotate_s <= 0 or flush_interval_s <= 0:
             raise ValueError("rotate_bytes, rotate_s and flush_interval_s must be positive")
@@ -138,6 +146,8 @@ class Recorder:
         self.rotate_s = float(rotate_s)
         self.flush_interval_s = float(flush_interval_s)
         self.retry_interval_s = float(retry_interval_s)
+        self.fsync_interval_s = float(fsync_interval_s)
+        self.fsync_errors = 0
         self.on_degraded = on_degraded
         self.on_recovered = on_recovered
         self._wall_ns = wall_ns
@@ -184,10 +194,10 @@ class Recorder:
     def record(self, topic: str, message: BaseModel, *, stamp_s: float | None = None) -> None:
         """Record a pydantic message as JSON on ``topic`` (schema ``fare.<ClassName>``).
 
-        ``stamp_s`` defaults to the message's own ``stamp_s`` field when it has one.
+        ``stamp_s`` defaults to the message's own ``stamp_s`` (or ``sim_time_s``) field.
         """
         if stamp_s is None:
-            stamp = getattr(message, "stamp_s", None)
+            stamp = getattr(message, "stamp_s", getattr(message, "sim_time_s", None))
             stamp_s = float(stamp) if isinstance(stamp, int | float) else None
         schema_name = self._model_schema_name(type(message))
         self._write(topic, schema_name, message.model_dump_json().encode(), _ns(stamp_s))
@@ -217,7 +227,7 @@ class Recorder:
             origin_y_m=grid.origin.y_m,
             origin_yaw_rad=grid.origin.yaw_rad,
         )
-        grid_data = _dumps(foxglove.grid_message(grid, now))
+        grid_data = foxglove.grid_json(grid, now)
         info_name = self._model_schema_name(foxglove.MapInfo)
         with self._lock:
             self._meta["map_sha256"] = grid.sha256
@@ -444,8 +454,11 @@ class Recorder:
         """Open the next file; write metadata and the sticky map/plan (lock held)."""
         now = self._wall_ns() if now is None else now
         stamp = datetime.fromtimestamp(now / 1e9, tz=UTC).strftime("%Y%m%dT%H%M%S")
-        path = self.directory / f"{self.robot_id}-{stamp}-{self._file_index}.mcap"
-        self._file_index += 1
+        for _ in range(10_000):  # a restarted daemon may reuse the same second: skip taken names
+            path = self.directory / f"{self.robot_id}-{stamp}-{self._file_index}.mcap"
+            self._file_index += 1
+            if not path.exists():
+                break
         stream: IO[bytes] | None = None
         try:
             self.directory.mkdir(parents=True, exist_ok=True)
@@ -479,6 +492,10 @@ class Recorder:
             return
         try:
             file.writer.finish()  # type: ignore[no-untyped-call]
+            file.stream.flush()
+            fd = _fileno(file.stream)
+            if fd >= 0:
+                os.fsync(fd)  # a finished file survives a power cut
             file.stream.close()
             self._file = None
         except OSError as error:
@@ -517,7 +534,9 @@ class Recorder:
         # wake 4x per interval, flush data older than 3/4 interval: nothing waits longer
         # than flush_interval_s unflushed, and chunks stay about one interval long
         period_s = self.flush_interval_s / 4.0
+        last_sync = time.monotonic()
         while not self._stop.wait(period_s):
+            fd = -1
             with self._lock:
                 if self._closed:
                     return
@@ -525,9 +544,29 @@ class Recorder:
                 if self._file is None:
                     if self.degraded and now >= self._next_retry_ns:
                         self._open_new_file(now)
+                elif now - self._file.opened_ns >= self.rotate_s * 1e9:
+                    self._finish_file()  # a quiet stream still rotates on time
+                    self._open_new_file(now)
                 elif now - self._last_flush_ns >= 0.75 * self.flush_interval_s * 1e9:
                     self._flush_locked(now)
+                sync_due = time.monotonic() - last_sync >= self.fsync_interval_s
+                if self._file is not None and sync_due:
+                    fd = _fileno(self._file.stream)
+            if fd >= 0:
+                # outside the lock: a slow disk must not stall the callers
+                last_sync = time.monotonic()
+                try:
+                    os.fsync(fd)
+                except OSError:
+                    self.fsync_errors += 1  # rotated/closed meanwhile, or an I/O error
             self._drain()
+
+
+def _fileno(stream: IO[bytes]) -> int:
+    try:
+        return int(stream.fileno())
+    except (AttributeError, OSError, ValueError):
+        return -1
 
 
 def plan_message(plan: PatrolPlan, plan_id: str, robot_id: str, stamp_s: float) -> foxglove.Plan:

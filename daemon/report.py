@@ -68,11 +68,13 @@ __all__ = [
 
 DEFAULT_GAP_FACTOR = 5.0
 DEFAULT_STALL_MIN_S = 10.0
-DEFAULT_SAMPLE_STEP_M = 0.10
-DEFAULT_SAMPLE_STEP_DEG = 8.0
-DEFAULT_SAMPLE_MAX_DT_S = 2.0
+DEFAULT_SAMPLE_STEP_M = 0.25
+DEFAULT_SAMPLE_STEP_DEG = 15.0
+DEFAULT_SAMPLE_MAX_DT_S = 5.0
 POSE_KEEP_PERIOD_S = 0.2
 """Poses are decoded at most this often (sim time); every stamp still counts for gaps."""
+_EPOCH_S = 1e-3
+"""Run-relative times start at 1 ms, so 0 can mean "never seen"."""
 _STILL_M = 0.05
 _STILL_RAD = math.radians(3.0)
 _TERMINAL_KINDS = frozenset({"goal_reached", "goal_failed", "goal_timeout"})
@@ -169,6 +171,22 @@ def _wanted(topic: str) -> bool:
     return topic in _WANTED_TOPICS or _suffix(topic)[1] in _WANTED_SUFFIXES
 
 
+class _TopicChooser:
+    """The report's topic filter: ``/robot/pose`` duplicates the bridge poses, so it is read
+    only until a ``fare/<id>/bridge/pose`` channel has been seen (a fallback for logs of
+    recorders that keep only the Foxglove pose)."""
+
+    def __init__(self) -> None:
+        self.bridge_pose_seen = False
+
+    def __call__(self, topic: str) -> bool:
+        if topic == "/robot/pose":
+            return not self.bridge_pose_seen
+        if _suffix(topic)[1] == "bridge/pose":
+            self.bridge_pose_seen = True
+        return _wanted(topic)
+
+
 class _PoseStream:
     """Every stamp, and decoded poses thinned to one per ``keep_period_s``."""
 
@@ -209,11 +227,15 @@ def extract(result: ReadResult, *, keep_period_s: float = POSE_KEEP_PERIOD_S) ->
     data = LogData(result=result)
     bridge = _PoseStream(keep_period_s)
     fox = _PoseStream(keep_period_s)
+    suffixes: dict[str, str] = {}
     for record in result.records:
         data.messages += 1
-        robot, suffix = _suffix(record.topic)
-        if robot is not None and robot not in data.robot_ids:
-            data.robot_ids.append(robot)
+        suffix = suffixes.get(record.topic)
+        if suffix is None:
+            robot, suffix = _suffix(record.topic)
+            suffixes[record.topic] = suffix
+            if robot is not None and robot not in data.robot_ids:
+                data.robot_ids.append(robot)
         try:
             if suffix == "bridge/pose":
                 bridge.add(record, foxglove=False)
@@ -404,7 +426,9 @@ def _visits(data: LogData) -> list[tuple[float, int, str]]:
     return sorted(visits)
 
 
-def _goal_plan(data: LogData, goal_id: str, stamp_s: float, segments: Sequence[tuple[str, float, float]]) -> str:
+def _goal_plan(
+    data: LogData, goal_id: str, stamp_s: float, segments: Sequence[tuple[str, float, float]]
+) -> str:
     goal = data.goals.get(goal_id)
     if goal is not None and goal.get("plan_id"):
         return str(goal["plan_id"])
@@ -425,9 +449,7 @@ def _first_sent(data: LogData) -> dict[str, float]:
             if pending_start is None:
                 pending_start = float(event["stamp_s"])
             first[str(info.get("goal_id"))] = pending_start
-        elif kind in ("goal_reached", "goal_skipped") or kind == "plan_swapped":
-            pending_start = None
-        elif kind in ("paused", "stopped"):
+        elif kind in ("goal_reached", "goal_skipped", "plan_swapped", "paused", "stopped"):
             pending_start = None
     return first
 
@@ -642,21 +664,27 @@ def _stalled_goal(
     stop_s: float,
     where: NDArray[np.float64],
 ) -> Interval | None:
-    """The outstanding goal (away from the robot) overlapping a standstill most, as a stall."""
-    best: Interval | None = None
+    """The waypoint whose goals (away from the robot; retries add up) overlap a standstill most."""
+    overlaps: dict[int, list[float]] = {}
     at = int(np.searchsorted(sent_times, stop_s, side="left")) - 1
     while at >= 0:
         sent_s, ended_s, seq, target = goals[at]
         if ended_s <= start_s and sent_s < start_s:
             break  # older goals ended before the standstill began
         overlap = min(stop_s, ended_s) - max(start_s, sent_s)
-        away = not math.isfinite(target[0]) or math.hypot(
-            float(where[0]) - target[0], float(where[1]) - target[1]
-        ) > 0.3
-        if away and overlap > 0 and (best is None or overlap > best.duration_s):
-            best = Interval(max(start_s, sent_s), overlap, seq)
+        away = (
+            not math.isfinite(target[0])
+            or math.hypot(float(where[0]) - target[0], float(where[1]) - target[1]) > 0.3
+        )
+        if away and overlap > 0:
+            entry = overlaps.setdefault(seq, [max(start_s, sent_s), 0.0])
+            entry[0] = min(entry[0], max(start_s, sent_s))
+            entry[1] += overlap
         at -= 1
-    return best
+    if not overlaps:
+        return None
+    seq, (first_s, total_s) = max(overlaps.items(), key=lambda item: item[1][1])
+    return Interval(first_s, total_s, seq)
 
 
 def _floor(grid: OccupancyGrid, plan: PlanInfo | None) -> NDArray[np.bool_]:
@@ -683,11 +711,13 @@ class _Seen:
         self.cache: dict[tuple[int, int, int, float, float], NDArray[np.intp]] = {}
         self.max_entries = 20000
 
-    def cells(self, x_m: float, y_m: float, yaw_rad: float, sensor: SensorModel) -> NDArray[np.intp]:
+    def cells(
+        self, x_m: float, y_m: float, yaw_rad: float, sensor: SensorModel
+    ) -> NDArray[np.intp]:
         from planner.visibility import sector_mask, visible_disk
 
         cell = self.grid.world_to_cell((x_m, y_m))
-        heading = int(round(yaw_rad / self.bin_rad))
+        heading = round(yaw_rad / self.bin_rad)
         key = (cell.row, cell.col, heading, sensor.fov_rad, sensor.range_m)
         found = self.cache.get(key)
         if found is not None:
@@ -726,9 +756,10 @@ def _coverage_pass(
     floor = _floor(grid, last_plan or next(iter(data.plans.values()), None))
     flat_floor = floor.ravel()
     start_s, end_s = data.start_s, data.end_s
-    last_seen = np.full(grid.rows * grid.cols, start_s, dtype=np.float64)
-    worst = np.zeros(grid.rows * grid.cols, dtype=np.float64)
-    ever = np.zeros(grid.rows * grid.cols, dtype=np.bool_)
+    # times relative to the start in float32: half the memory traffic of the hot updates,
+    # and 1 ms resolution even after 24 h
+    last_seen = np.zeros(grid.rows * grid.cols, dtype=np.float32)
+    worst = np.zeros(grid.rows * grid.cols, dtype=np.float32)
     loop_seen = np.zeros(grid.rows * grid.cols, dtype=np.bool_)
     seen = _Seen(grid, step_rad)
     plan_starts = [s for _, s, _ in segments]
@@ -761,15 +792,16 @@ def _coverage_pass(
         cells = seen.cells(x_m, y_m, yaw_rad, sensor)
         if not len(cells):
             continue
-        gap = stamp_s - last_seen[cells]
-        worst[cells] = np.maximum(worst[cells], gap)
-        last_seen[cells] = stamp_s
-        ever[cells] = True
+        now = np.float32(stamp_s - start_s + _EPOCH_S)
+        worst[cells] = np.maximum(worst[cells], now - last_seen[cells])
+        last_seen[cells] = now
         if loop_index < len(loops) and stamp_s >= loops[loop_index].start_s:
             loop_seen[cells] = True
     close_loops(math.inf)
-    worst = np.maximum(worst, end_s - last_seen)
-    worst_grid = worst.reshape(grid.shape)
+    ever = last_seen > 0.0
+    final = np.float32(end_s - start_s + _EPOCH_S)
+    longest = np.maximum(worst, final - np.maximum(last_seen, np.float32(_EPOCH_S)))
+    worst_grid: NDArray[np.float64] = longest.astype(np.float64).reshape(grid.shape)
     arrays.floor = floor
     arrays.worst_cell_s = worst_grid
     arrays.never_seen = floor & ~ever.reshape(grid.shape)
@@ -908,7 +940,7 @@ def analyse(
 
 def build_report(paths: Sequence[Path | str], **options: Any) -> tuple[Report, LogData, _Arrays]:
     """Read ``paths`` and analyse them (``options`` go to ``analyse``)."""
-    result = read_logs(paths, topics=_wanted)
+    result = read_logs(paths, topics=_TopicChooser())
     data = extract(result)
     report, arrays = analyse(data, **options)
     return report, data, arrays
@@ -938,7 +970,10 @@ def _table(header: Sequence[str], rows: Iterable[Sequence[object]]) -> list[str]
 def markdown(report: Report, *, limit: int = 50) -> str:
     """report.md text (long tables are cut at ``limit`` rows, the JSON has them all)."""
     t0 = report.start_s
-    rel = lambda t: _fmt_s(t - t0)  # noqa: E731 - local shorthand for run-relative times
+
+    def rel(stamp_s: float) -> str:
+        return _fmt_s(stamp_s - t0)
+
     out = [f"# Patrol report: {', '.join(report.robot_ids) or 'unknown robot'}", ""]
     span = report.end_s - report.start_s
     out += [
@@ -1000,8 +1035,17 @@ def markdown(report: Report, *, limit: int = 50) -> str:
         out.append("No loop was completed.")
     out += ["", "## Waypoint idleness", ""]
     out += _table(
-        ["plan", "waypoint", "visits", "average", "worst", "worst ended at", "mean revisit",
-         "worst arrival", "planned leg"],
+        [
+            "plan",
+            "waypoint",
+            "visits",
+            "average",
+            "worst",
+            "worst ended at",
+            "mean revisit",
+            "worst arrival",
+            "planned leg",
+        ],
         (
             (
                 w.plan_id,
@@ -1021,7 +1065,10 @@ def markdown(report: Report, *, limit: int = 50) -> str:
     if report.problems:
         out += _table(
             ["time", "waypoint", "what", "attempt", "reason"],
-            ((rel(p.stamp_s), p.waypoint, p.kind, p.attempt, p.reason) for p in report.problems[:limit]),
+            (
+                (rel(p.stamp_s), p.waypoint, p.kind, p.attempt, p.reason)
+                for p in report.problems[:limit]
+            ),
         )
     else:
         out.append("None.")
@@ -1046,7 +1093,10 @@ def markdown(report: Report, *, limit: int = 50) -> str:
     if report.replans:
         out += _table(
             ["time", "from", "to", "start waypoint"],
-            ((rel(r["stamp_s"]), r["old_plan_id"], r["plan_id"], r["start_index"]) for r in report.replans),
+            (
+                (rel(r["stamp_s"]), r["old_plan_id"], r["plan_id"], r["start_index"])
+                for r in report.replans
+            ),
         )
     else:
         out.append("None.")
@@ -1058,7 +1108,11 @@ def markdown(report: Report, *, limit: int = 50) -> str:
         )
     else:
         out.append("None.")
-    out += ["", f"## Gaps in the pose stream (nominal period {report.pose_period_s * 1000:.0f} ms)", ""]
+    out += [
+        "",
+        f"## Gaps in the pose stream (nominal period {report.pose_period_s * 1000:.0f} ms)",
+        "",
+    ]
     if report.pose_gaps:
         longest = sorted(report.pose_gaps, key=lambda g: -g.duration_s)[:limit]
         out += _table(["start", "gap"], ((rel(g.start_s), _fmt_s(g.duration_s)) for g in longest))
@@ -1092,15 +1146,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, default=Path("report"), help="output directory")
     parser.add_argument("--json", action="store_true", help="also write report.json")
     parser.add_argument(
-        "--gap-factor", type=float, default=DEFAULT_GAP_FACTOR,
+        "--gap-factor",
+        type=float,
+        default=DEFAULT_GAP_FACTOR,
         help="a pose gap is a stamp step > this x the nominal period (default %(default)s)",
     )
     parser.add_argument(
-        "--stall-min-s", type=float, default=DEFAULT_STALL_MIN_S,
+        "--stall-min-s",
+        type=float,
+        default=DEFAULT_STALL_MIN_S,
         help="shortest standstill with a goal outstanding reported as a stall",
     )
     parser.add_argument(
-        "--sample-step-m", type=float, default=DEFAULT_SAMPLE_STEP_M,
+        "--sample-step-m",
+        type=float,
+        default=DEFAULT_SAMPLE_STEP_M,
         help="evaluate the sensor model every this much motion (default %(default)s m)",
     )
 
@@ -1118,7 +1178,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"fare-patrol report: {error}", file=sys.stderr)
         return 2
     except OSError as error:
-        print(f"fare-patrol report: {error.filename or args.out}: {error.strerror}", file=sys.stderr)
+        print(
+            f"fare-patrol report: {error.filename or args.out}: {error.strerror}", file=sys.stderr
+        )
         return 1
     for line in report.files:
         if not line["complete"]:

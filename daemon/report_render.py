@@ -77,7 +77,8 @@ def _base_map(grid: OccupancyGrid, scale: int) -> Image:
     grey[grid.free] = 248
     grey[grid.occupied] = 45
     image = cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR)
-    return cv2.resize(image, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
+    resized = cv2.resize(image, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
+    return np.asarray(resized, dtype=np.uint8)
 
 
 def _px(grid: OccupancyGrid, scale: int, points: NDArray[np.float64]) -> NDArray[np.int32]:
@@ -108,18 +109,24 @@ def _draw_waypoints(
 ) -> None:
     radius = max(4, min(8, 2 * scale))
     for index, ((x_m, y_m, yaw_rad), color) in enumerate(zip(waypoints, colors, strict=True)):
-        (cx, cy), = _px(grid, scale, np.array([[x_m, y_m]]))
+        ((cx, cy),) = _px(grid, scale, np.array([[x_m, y_m]]))
         tip_x = cx + round(2.4 * radius * math.cos(yaw_rad - grid.origin.yaw_rad))
         tip_y = cy - round(2.4 * radius * math.sin(yaw_rad - grid.origin.yaw_rad))
         cv2.arrowedLine(image, (cx, cy), (tip_x, tip_y), INK, 2, cv2.LINE_AA, tipLength=0.4)
         cv2.circle(image, (cx, cy), radius, color, -1, cv2.LINE_AA)
         cv2.circle(image, (cx, cy), radius, INK, 1, cv2.LINE_AA)
-        cv2.putText(image, str(index), (cx + radius + 2, cy - radius), FONT, 0.45, INK, 1, cv2.LINE_AA)
+        cv2.putText(
+            image, str(index), (cx + radius + 2, cy - radius), FONT, 0.45, INK, 1, cv2.LINE_AA
+        )
 
 
 def _fov_wedges(
-    image: Image, grid: OccupancyGrid, scale: int, waypoints: Sequence[tuple[float, float, float]],
-    fov_rad: float, range_m: float,
+    image: Image,
+    grid: OccupancyGrid,
+    scale: int,
+    waypoints: Sequence[tuple[float, float, float]],
+    fov_rad: float,
+    range_m: float,
 ) -> None:
     overlay = image.copy()
     for x_m, y_m, yaw_rad in waypoints:
@@ -130,7 +137,9 @@ def _fov_wedges(
     cv2.addWeighted(overlay, 0.35, image, 0.65, 0.0, dst=image)
 
 
-def _legend(image: Image, items: Sequence[tuple[str, tuple[int, int, int], str]], origin: tuple[int, int]) -> None:
+def _legend(
+    image: Image, items: Sequence[tuple[str, tuple[int, int, int], str]], origin: tuple[int, int]
+) -> None:
     """A boxed legend; each item is ``(label, colour, style)`` with style line/dash/dot/box."""
     x0, y0 = origin
     width = 24 + max(cv2.getTextSize(label, FONT, 0.45, 1)[0][0] for label, _, _ in items) + 36
@@ -163,9 +172,13 @@ def _legend_row(
             for start in range(x, x + 26, 8):
                 cv2.line(image, (start, y - 4), (start + 4, y - 4), color, 2, cv2.LINE_AA)
         elif style == "cross":
-            cv2.drawMarker(image, (x + 13, y - 4), color, cv2.MARKER_TILTED_CROSS, 11, 2, cv2.LINE_AA)
+            cv2.drawMarker(
+                image, (x + 13, y - 4), color, cv2.MARKER_TILTED_CROSS, 11, 2, cv2.LINE_AA
+            )
         elif style == "triangle":
-            cv2.drawMarker(image, (x + 13, y - 4), color, cv2.MARKER_TRIANGLE_DOWN, 12, 2, cv2.LINE_AA)
+            cv2.drawMarker(
+                image, (x + 13, y - 4), color, cv2.MARKER_TRIANGLE_DOWN, 12, 2, cv2.LINE_AA
+            )
         else:
             cv2.rectangle(image, (x, y - 10), (x + 26, y + 2), color, -1)
         cv2.putText(image, label, (x + 32, y), FONT, 0.48, INK, 1, cv2.LINE_AA)
@@ -293,12 +306,16 @@ def render_idleness(
     heat = np.where(seen[..., None], colors, 0).astype(np.uint8)
     heat[never_seen] = MAGENTA
     heat = cv2.resize(heat, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
-    mask = cv2.resize(floor.astype(np.uint8), None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
+    mask = cv2.resize(
+        floor.astype(np.uint8), None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST
+    )
     blended = cv2.addWeighted(heat, 0.85, image, 0.15, 0.0)
     image[mask > 0] = blended[mask > 0]
     _draw_waypoints(image, grid, scale, waypoints, [WHITE] * len(waypoints))
     image = np.hstack([image, _colorbar(image.shape[0], vmax)])
-    return _title_bar(image, title, [f"colour: longest time unseen (99.5th percentile = {_fmt_time(vmax)})"])
+    return _title_bar(
+        image, title, [f"colour: longest time unseen (99.5th percentile = {_fmt_time(vmax)})"]
+    )
 
 
 # --- timeline ------------------------------------------------------------------------------
@@ -318,7 +335,7 @@ def nice_ticks(low: float, high: float, count: int = 6) -> list[float]:
     magnitude = 10 ** math.floor(math.log10(raw))
     step = next(m * magnitude for m in (1, 2, 5, 10) if m * magnitude >= raw)
     first = math.ceil(low / step) * step
-    ticks = []
+    ticks: list[float] = []
     value = first
     while value <= high + 1e-9 * step and len(ticks) < 50:
         ticks.append(round(value, 10))
@@ -330,7 +347,10 @@ class _Panel:
     """One plot area: data -> pixel transforms, axes, ticks and labels."""
 
     def __init__(
-        self, image: Image, box: tuple[int, int, int, int], x_range: tuple[float, float],
+        self,
+        image: Image,
+        box: tuple[int, int, int, int],
+        x_range: tuple[float, float],
         y_range: tuple[float, float],
     ) -> None:
         self.image = image
@@ -340,11 +360,11 @@ class _Panel:
 
     def x(self, value: float) -> int:
         span = self.x1 - self.x0 or 1.0
-        return int(round(self.left + (value - self.x0) / span * (self.right - self.left)))
+        return round(self.left + (value - self.x0) / span * (self.right - self.left))
 
     def y(self, value: float) -> int:
         span = self.y1 - self.y0 or 1.0
-        return int(round(self.bottom - (value - self.y0) / span * (self.bottom - self.top)))
+        return round(self.bottom - (value - self.y0) / span * (self.bottom - self.top))
 
     def axes(self, x_label: str, y_label: str, x_unit_s: float, x_unit: str) -> None:
         image = self.image
@@ -354,20 +374,30 @@ class _Panel:
             cv2.line(image, (self.left, y), (self.right, y), GRID_GREY, 1)
             text = f"{tick:g}"
             size = cv2.getTextSize(text, FONT, 0.45, 1)[0]
-            cv2.putText(image, text, (self.left - 8 - size[0], y + 5), FONT, 0.45, INK, 1, cv2.LINE_AA)
+            cv2.putText(
+                image, text, (self.left - 8 - size[0], y + 5), FONT, 0.45, INK, 1, cv2.LINE_AA
+            )
         for tick in nice_ticks(self.x0 / x_unit_s, self.x1 / x_unit_s, 8):
             x = self.x(tick * x_unit_s)
             cv2.line(image, (x, self.top), (x, self.bottom), GRID_GREY, 1)
             cv2.line(image, (x, self.bottom), (x, self.bottom + 5), INK, 1)
             text = f"{tick:g}"
             size = cv2.getTextSize(text, FONT, 0.45, 1)[0]
-            cv2.putText(image, text, (x - size[0] // 2, self.bottom + 20), FONT, 0.45, INK, 1, cv2.LINE_AA)
+            cv2.putText(
+                image, text, (x - size[0] // 2, self.bottom + 20), FONT, 0.45, INK, 1, cv2.LINE_AA
+            )
         cv2.rectangle(image, (self.left, self.top), (self.right, self.bottom), INK, 1)
         label = f"{x_label} [{x_unit}]"
         size = cv2.getTextSize(label, FONT, 0.5, 1)[0]
         cv2.putText(
-            image, label, ((self.left + self.right - size[0]) // 2, self.bottom + 42), FONT, 0.5,
-            INK, 1, cv2.LINE_AA,
+            image,
+            label,
+            ((self.left + self.right - size[0]) // 2, self.bottom + 42),
+            FONT,
+            0.5,
+            INK,
+            1,
+            cv2.LINE_AA,
         )
         self._vertical_label(y_label)
 
@@ -375,7 +405,7 @@ class _Panel:
         size = cv2.getTextSize(text, FONT, 0.5, 1)[0]
         strip = np.full((size[1] + 10, size[0] + 10, 3), 255, dtype=np.uint8)
         cv2.putText(strip, text, (5, size[1] + 3), FONT, 0.5, INK, 1, cv2.LINE_AA)
-        strip = cv2.rotate(strip, cv2.ROTATE_90_COUNTERCLOCKWISE)
+        strip = np.asarray(cv2.rotate(strip, cv2.ROTATE_90_COUNTERCLOCKWISE), dtype=np.uint8)
         height, width = strip.shape[:2]
         y0 = max(0, (self.top + self.bottom - height) // 2)
         x0 = max(0, self.left - 62 - width)
@@ -383,7 +413,9 @@ class _Panel:
         self.image[y0 : y0 + h, x0 : x0 + width] = strip[:h]
 
     def clip_poly(self, xs: Sequence[float], ys: Sequence[float]) -> NDArray[np.int32]:
-        points = [(self.x(x), self.y(min(max(y, self.y0), self.y1))) for x, y in zip(xs, ys, strict=True)]
+        points = [
+            (self.x(x), self.y(min(max(y, self.y0), self.y1))) for x, y in zip(xs, ys, strict=True)
+        ]
         return np.asarray(points, dtype=np.int32).reshape(-1, 1, 2)
 
     def dashed_hline(self, value: float, color: tuple[int, int, int]) -> None:
@@ -401,7 +433,9 @@ class _Panel:
             cv2.line(self.image, (x, self.top + 1), (x, self.bottom - 1), color, 1, cv2.LINE_AA)
             return
         for start in range(self.top, self.bottom, 10):
-            cv2.line(self.image, (x, start), (x, min(start + 5, self.bottom)), color, 1, cv2.LINE_AA)
+            cv2.line(
+                self.image, (x, start), (x, min(start + 5, self.bottom)), color, 1, cv2.LINE_AA
+            )
 
     def span(self, start: float, end: float, color: tuple[int, int, int]) -> None:
         x0, x1 = max(self.left, self.x(start)), min(self.right, self.x(end))
@@ -418,14 +452,22 @@ def render_timeline(report: Report, *, width: int = 1400, height: int = 860) -> 
     image = np.full((height, width, 3), 255, dtype=np.uint8)
     t0 = report.start_s
     span_s = max(report.end_s - t0, 1e-6)
-    unit_s, unit = (3600.0, "h") if span_s >= 4 * 3600 else (60.0, "min") if span_s >= 600 else (1.0, "s")
+    unit_s, unit = (
+        (3600.0, "h") if span_s >= 4 * 3600 else (60.0, "min") if span_s >= 600 else (1.0, "s")
+    )
     times = [t - t0 for t in report.timeline.get("t_s", [])]
     worst = report.timeline.get("worst_idleness_s", [])
     planned = max((p["revisit_time_s"] for p in report.plans), default=0.0)
     left, right = 110, width - 30
     cv2.putText(
-        image, f"Patrol timeline: {', '.join(report.robot_ids) or 'robot'}", (left, 30), FONT,
-        0.75, INK, 2, cv2.LINE_AA,
+        image,
+        f"Patrol timeline: {', '.join(report.robot_ids) or 'robot'}",
+        (left, 30),
+        FONT,
+        0.75,
+        INK,
+        2,
+        cv2.LINE_AA,
     )
     y_max = max([*worst, planned * 1.15, 1.0]) * 1.08
     top = _Panel(image, (left, 90, right, 430), (0.0, span_s), (0.0, y_max))
@@ -454,7 +496,9 @@ def render_timeline(report: Report, *, width: int = 1400, height: int = 860) -> 
             for start in range(x0, x1, 12):
                 cv2.line(image, (start, yp), (min(start + 7, x1), yp), GREEN, 2, cv2.LINE_AA)
     if not report.loops:
-        cv2.putText(image, "no loop completed", (left + 20, low.top + 30), FONT, 0.55, INK, 1, cv2.LINE_AA)
+        cv2.putText(
+            image, "no loop completed", (left + 20, low.top + 30), FONT, 0.55, INK, 1, cv2.LINE_AA
+        )
     for alert in report.alerts:
         x = top.x(alert.raised_s - t0)
         top.vline(alert.raised_s - t0, RED)
@@ -465,7 +509,9 @@ def render_timeline(report: Report, *, width: int = 1400, height: int = 860) -> 
         cv2.polylines(image, [top.clip_poly(times, worst)], False, PURPLE, 2, cv2.LINE_AA)
     for problem in report.problems:
         x = top.x(problem.stamp_s - t0)
-        cv2.drawMarker(image, (x, top.bottom - 8), ORANGE, cv2.MARKER_TILTED_CROSS, 11, 2, cv2.LINE_AA)
+        cv2.drawMarker(
+            image, (x, top.bottom - 8), ORANGE, cv2.MARKER_TILTED_CROSS, 11, 2, cv2.LINE_AA
+        )
     _legend_row(
         image,
         [
@@ -505,14 +551,26 @@ def write_pictures(report: Report, data: LogData, arrays: _Arrays, out_dir: Path
             f"planned revisit {_fmt_time(plan.revisit_time_s) if plan else '-'}",
         ]
         image = render_trajectory(
-            data.grid, plan, arrays.trajectory, worst, title=f"{robot}: driven trajectory, plan {plan_id}",
+            data.grid,
+            plan,
+            arrays.trajectory,
+            worst,
+            title=f"{robot}: driven trajectory, plan {plan_id}",
             lines=lines,
         )
         written.append(write_png(out_dir / "trajectory.png", image))
-        if arrays.worst_cell_s is not None and arrays.floor is not None and arrays.never_seen is not None:
+        if (
+            arrays.worst_cell_s is not None
+            and arrays.floor is not None
+            and arrays.never_seen is not None
+        ):
             image = render_idleness(
-                data.grid, arrays.worst_cell_s, arrays.floor, arrays.never_seen,
-                plan.waypoints if plan else (), title=f"{robot}: longest time unseen per place",
+                data.grid,
+                arrays.worst_cell_s,
+                arrays.floor,
+                arrays.never_seen,
+                plan.waypoints if plan else (),
+                title=f"{robot}: longest time unseen per place",
             )
             written.append(write_png(out_dir / "idleness.png", image))
     written.append(write_png(out_dir / "timeline.png", render_timeline(report)))

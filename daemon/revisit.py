@@ -7,13 +7,13 @@ an injected ``Clock`` (never wall time). Definitions (docs/revisit.md):
   rule: range, FoV, wall occlusion) from the robot pose processed at ``t``. The position
   is snapped to its cell centre, and a new visibility set is computed only when the robot
   moved at least ``min_move_m`` or turned ``min_turn_rad`` since the last computed set, or
-  ``refresh_s`` passed; in between, every pose re-stamps the last set. So last-seen times
-  have that spatial/angular granularity, and the cost per pose is tiny when the robot
-  stands still or creeps.
+  ``refresh_s`` passed; in between, every pose keeps the last set in view (stamped lazily,
+  O(1) per pose). So last-seen times have that spatial/angular granularity, and the cost
+  follows the distance driven and the turning rather than the pose rate.
 * A **waypoint** is seen when (a) the robot is within ``xy_tolerance_m`` of it and its yaw
   within ``yaw_tolerance_rad`` of the waypoint's yaw, or (b) at least ``footprint_fraction``
-  of the waypoint's footprint (the cells seen from the waypoint pose) is visible from the
-  current pose.
+  of the waypoint's footprint (the cells seen from the waypoint's cell centre with its yaw;
+  computed lazily, ``footprints_per_pose`` per pose) is visible from the current pose.
 * **Idleness** of waypoint ``i`` at ``now`` is ``now - last_seen[i]``; everything counts as
   seen at the monitor's start (idleness starts at 0, as in the patrolling literature).
   ``current`` = max over waypoints now; ``average`` = the time-average since the plan
@@ -28,7 +28,8 @@ an injected ``Clock`` (never wall time). Definitions (docs/revisit.md):
 
 ``swap_plan`` keeps the cell history (mapped by world position if the map geometry
 changed); a new waypoint's last-seen time is the time by which ``footprint_fraction`` of its
-footprint had been seen. ``snapshot()``/``restore()`` carry last-seen times across restarts.
+area (its sensor sector without occlusion, within the plan's seen cells, sampled) had been
+seen. ``snapshot()``/``restore()`` carry last-seen times across restarts (cells per block).
 Poses with NaN/inf or outside the map are ignored and counted in ``ignored``.
 """
 
@@ -58,7 +59,7 @@ IndexArray = NDArray[np.intp]
 
 
 def _encode_floats(values: FloatArray) -> str:
-    return base64.b64encode(zlib.compress(values.astype("<f8").tobytes(), 6)).decode("ascii")
+    return base64.b64encode(zlib.compress(values.astype("<f8").tobytes(), 1)).decode("ascii")
 
 
 def _decode_floats(text: str, count: int) -> FloatArray:
@@ -88,9 +89,10 @@ class RevisitMonitor:
         xy_tolerance_m: float = 0.25,
         yaw_tolerance_rad: float = 0.35,
         footprint_fraction: float = 0.9,
-        min_move_m: float = 0.15,
-        min_turn_rad: float = math.radians(10.0),
+        min_move_m: float = 0.25,
+        min_turn_rad: float = math.radians(15.0),
         refresh_s: float = 1.0,
+        footprints_per_pose: int = 1,
     ) -> None:
         if not deadline_factor > 0:
             raise ValueError(f"deadline_factor must be positive, got {deadline_factor}")
@@ -102,6 +104,7 @@ class RevisitMonitor:
         self.min_move_m = float(min_move_m)
         self.min_turn_rad = float(min_turn_rad)
         self.refresh_s = float(refresh_s)
+        self.footprints_per_pose = int(footprints_per_pose)
         self._clock = clock
         self._lock = threading.RLock()
         self.ignored: Counter[str] = Counter()
@@ -114,6 +117,10 @@ class RevisitMonitor:
         self._cell_ever = np.zeros(grid.rows * grid.cols, dtype=np.bool_)
         self._pending_alerts: list[Alert] = []
         self._install_plan(plan, plan_id, now, initial_last_seen=None)
+        if plan.waypoints:
+            # warm the visibility kernel's per-range cache here, not on the first pose
+            first = plan.waypoints[0]
+            self._visible_cells(first.x_m, first.y_m, first.yaw_rad, snap=True)
 
     # --- setup --------------------------------------------------------------------------
     def _set_grid(self, grid: OccupancyGrid) -> None:
@@ -121,25 +128,56 @@ class RevisitMonitor:
         self._occupied = grid.occupied
         self._scratch = np.zeros(grid.rows * grid.cols, dtype=np.bool_)
         self._last_visible: IndexArray = np.zeros(0, dtype=np.intp)
+        self._visible_until_s = -math.inf  # the last pose time the last visible set held
+        self._visible_stamped_s = -math.inf  # ... and the time written into _cell_last
         self._last_pose: Pose | None = None
         self._last_compute_s = -math.inf
+        self._template: _SectorTemplate | None = None
 
     def _visible_cells(self, x_m: float, y_m: float, yaw_rad: float, snap: bool) -> IndexArray:
-        """Flat indices of the cells visible from a world pose (position snapped if asked)."""
+        """Flat indices of the cells visible from a world pose.
+
+        ``snap``: the position is snapped to its cell centre and the FoV sector is taken
+        from a precomputed template (cost proportional to the cells in the sector);
+        otherwise the exact continuous position and ``sector_mask`` are used.
+        """
         grid = self.grid
+        range_cells = self.sensor.range_m / grid.resolution_m
         if snap:
             cell = grid.world_to_cell((x_m, y_m))
             center = (cell.row + 0.5, cell.col + 0.5)
         else:
             center = grid.world_to_rc((x_m, y_m))
-        window = visible_disk(self._occupied, center, self.sensor.range_m / grid.resolution_m)
+        window = visible_disk(self._occupied, center, range_cells)
         if window.mask.size == 0:
             return np.zeros(0, dtype=np.intp)
-        mask = window.mask & sector_mask(
-            window, center, grid.yaw_to_grid(yaw_rad), self.sensor.fov_rad
+        yaw_grid = grid.yaw_to_grid(yaw_rad)
+        if not snap:
+            mask = window.mask & sector_mask(window, center, yaw_grid, self.sensor.fov_rad)
+            rows, cols = np.nonzero(mask)
+            return ((rows + window.row0) * grid.cols + (cols + window.col0)).astype(np.intp)
+        template = self._template
+        if template is None or template.range_cells != range_cells:
+            template = self._template = _SectorTemplate(range_cells)
+        d_rows, d_cols = template.select(yaw_grid, self.sensor.fov_rad)
+        rows = d_rows + cell.row
+        cols = d_cols + cell.col
+        win_rows, win_cols = window.shape
+        inside = (
+            (rows >= window.row0)
+            & (rows < window.row0 + win_rows)
+            & (cols >= window.col0)
+            & (cols < window.col0 + win_cols)
         )
-        rows, cols = np.nonzero(mask)
-        return ((rows + window.row0) * grid.cols + (cols + window.col0)).astype(np.intp)
+        rows, cols = rows[inside], cols[inside]
+        seen = window.mask[rows - window.row0, cols - window.col0]
+        return (rows[seen] * grid.cols + cols[seen]).astype(np.intp)
+
+    def _stamp_visible(self) -> None:
+        """Write the time up to which the last visible set stayed in view (lazy re-stamp)."""
+        if self._visible_until_s > self._visible_stamped_s and self._last_visible.size:
+            self._cell_last[self._last_visible] = self._visible_until_s
+        self._visible_stamped_s = self._visible_until_s
 
     def _install_plan(
         self, plan: PatrolPlan, plan_id: str, now: float, initial_last_seen: FloatArray | None
@@ -155,9 +193,8 @@ class RevisitMonitor:
         self._wp_xy = np.array([(w.x_m, w.y_m) for w in plan.waypoints], dtype=np.float64)
         self._wp_xy = self._wp_xy.reshape(-1, 2)
         self._wp_yaw = np.array([w.yaw_rad for w in plan.waypoints], dtype=np.float64)
-        self._footprints = [
-            self._visible_cells(w.x_m, w.y_m, w.yaw_rad, snap=False) for w in plan.waypoints
-        ]
+        # footprints are computed lazily (a few per pose), so a plan swap never stalls
+        self._footprints: list[IndexArray | None] = [None] * len(plan.waypoints)
         self._plan_cells = np.flatnonzero(plan.seen.reshape(-1)).astype(np.intp)
         count = len(plan.waypoints)
         if initial_last_seen is None:
@@ -176,13 +213,46 @@ class RevisitMonitor:
         self.planned_revisit_s = revisit if math.isfinite(revisit) and revisit > 0 else 0.0
         self.deadline_s = self.deadline_factor * self.planned_revisit_s
 
+    def _footprint(self, index: int) -> IndexArray:
+        """The cells seen from waypoint ``index`` (computed on first use, then kept)."""
+        footprint = self._footprints[index]
+        if footprint is None:
+            waypoint = self.plan.waypoints[index]
+            footprint = self._visible_cells(waypoint.x_m, waypoint.y_m, waypoint.yaw_rad, True)
+            self._footprints[index] = footprint
+        return footprint
+
     def _footprint_last_seen(self) -> FloatArray:
-        """Per waypoint: the time by which ``footprint_fraction`` of its footprint was seen."""
+        """Per waypoint: the time by which ``footprint_fraction`` of its area was seen.
+
+        For speed (a swap must not stall the pose stream) the area is the waypoint's
+        sensor sector *without* occlusion restricted to the plan's seen cells, sampled to
+        at most ~2000 cells; the exact footprint is computed later, lazily.
+        """
+        self._stamp_visible()
         quantile = 1.0 - self.footprint_fraction
-        result = np.empty(len(self._footprints), dtype=np.float64)
-        for index, footprint in enumerate(self._footprints):
-            times = self._cell_last[footprint]
-            result[index] = float(np.quantile(times, quantile)) if times.size else self._start_s
+        grid = self.grid
+        template = self._template
+        range_cells = self.sensor.range_m / grid.resolution_m
+        if template is None or template.range_cells != range_cells:
+            template = self._template = _SectorTemplate(range_cells)
+        plan_seen = self.plan.seen.reshape(-1)
+        stride = max(1, template.sector_size(self.sensor.fov_rad) // 2048)
+        result = np.full(len(self.plan.waypoints), self._start_s, dtype=np.float64)
+        for index, waypoint in enumerate(self.plan.waypoints):
+            cell = grid.world_to_cell((waypoint.x_m, waypoint.y_m))
+            d_rows, d_cols = template.select(
+                grid.yaw_to_grid(waypoint.yaw_rad), self.sensor.fov_rad, stride
+            )
+            rows, cols = d_rows + cell.row, d_cols + cell.col
+            inside = (rows >= 0) & (rows < grid.rows) & (cols >= 0) & (cols < grid.cols)
+            flat = rows[inside] * grid.cols + cols[inside]
+            flat = flat[plan_seen[flat]]
+            if flat.size:
+                # the k-th oldest time: at least footprint_fraction of the area is younger
+                times = self._cell_last[flat]
+                k = int(quantile * (times.size - 1))
+                result[index] = float(np.partition(times, k)[k])
         return result
 
     # --- poses --------------------------------------------------------------------------
@@ -202,17 +272,20 @@ class RevisitMonitor:
             now = self._clock.now_s()
             self.poses_used += 1
             if self._needs_compute(x_m, y_m, yaw_rad, now):
-                self._last_visible = self._visible_cells(x_m, y_m, yaw_rad, snap=True)
+                self._stamp_visible()
+                visible = self._visible_cells(x_m, y_m, yaw_rad, snap=True)
+                self._last_visible = visible
                 self._last_pose = Pose(x_m, y_m, yaw_rad)
                 self._last_compute_s = now
                 self.visibility_computations += 1
-                computed = True
+                self._cell_last[visible] = now
+                self._cell_ever[visible] = True
+                self._visible_until_s = self._visible_stamped_s = now
+                self._update_waypoints(x_m, y_m, yaw_rad, now, visible)
             else:
-                computed = False
-            visible = self._last_visible
-            self._cell_last[visible] = now
-            self._cell_ever[visible] = True
-            self._update_waypoints(x_m, y_m, yaw_rad, now, visible if computed else None)
+                # the last visible set is still in view: stamped lazily (O(1) per pose)
+                self._visible_until_s = now
+                self._update_waypoints(x_m, y_m, yaw_rad, now, None)
 
     def _needs_compute(self, x_m: float, y_m: float, yaw_rad: float, now: float) -> bool:
         last = self._last_pose
@@ -242,11 +315,23 @@ class RevisitMonitor:
                     distance <= 2.0 * self.sensor.range_m + self.grid.resolution_m
                 )
                 self._scratch[visible] = True
+                budget = self.footprints_per_pose
                 for index in near.tolist():
                     footprint = self._footprints[index]
-                    if footprint.size:
-                        fraction = float(self._scratch[footprint].mean())
-                        footprint_seen[index] = fraction >= self.footprint_fraction
+                    if footprint is None:
+                        if budget <= 0:
+                            continue  # computed on a later pose
+                        budget -= 1
+                        footprint = self._footprint(index)
+                    need = self.footprint_fraction * footprint.size
+                    if not footprint.size or visible.size < need:
+                        continue
+                    # a strided sample first: most nearby footprints are far from 90 % seen
+                    sample = footprint[:: max(1, footprint.size // 256)]
+                    share = np.count_nonzero(self._scratch[sample]) / sample.size
+                    if share < self.footprint_fraction - 0.15:
+                        continue
+                    footprint_seen[index] = np.count_nonzero(self._scratch[footprint]) >= need
                 self._scratch[visible] = False
             self._footprint_seen = footprint_seen
         seen |= self._footprint_seen
@@ -273,6 +358,7 @@ class RevisitMonitor:
     def report(self) -> RevisitReport:
         """The current idleness figures as the wire ``RevisitReport``."""
         with self._lock:
+            self._stamp_visible()
             now = self._clock.now_s()
             idleness = np.maximum(now - self._wp_last, 0.0)
             current = float(idleness.max()) if idleness.size else 0.0
@@ -378,6 +464,7 @@ class RevisitMonitor:
             self._wp_last = np.minimum(self._footprint_last_seen(), now)
 
     def _remap_cells(self, grid: OccupancyGrid, now: float) -> None:
+        self._stamp_visible()
         old = self.grid
         rows, cols = np.divmod(np.arange(grid.rows * grid.cols), grid.cols)
         xs, ys = grid.cells_to_world(rows, cols)
@@ -398,6 +485,7 @@ class RevisitMonitor:
     def snapshot(self) -> dict[str, Any]:
         """JSON-serialisable last-seen state (for the daemon's persisted state)."""
         with self._lock:
+            self._stamp_visible()
             grid = self.grid
             return {
                 "version": SNAPSHOT_VERSION,
@@ -418,17 +506,41 @@ class RevisitMonitor:
                 "waypoint_integral_closed": [float(v) for v in self._integral_closed],
                 "worst_closed_s": self._worst_closed,
                 "visits": [int(v) for v in self.visits],
-                "cell_last_seen_s": _encode_floats(self._cell_last),
+                "cell_block": self._snapshot_block(),
+                "cell_last_seen_s": _encode_floats(self._cell_blocks(self._snapshot_block())),
                 "cell_ever_seen": base64.b64encode(
-                    zlib.compress(np.packbits(self._cell_ever).tobytes(), 6)
+                    zlib.compress(np.packbits(self._cell_ever).tobytes(), 1)
                 ).decode("ascii"),
                 "overdue": sorted(self._overdue),
             }
 
+    def _snapshot_block(self) -> int:
+        """Block size for persisting cell times: at most ~150k blocks."""
+        cells = self.grid.rows * self.grid.cols
+        return max(1, math.ceil(math.sqrt(cells / 150_000)))
+
+    def _cell_blocks(self, block: int) -> FloatArray:
+        """Per ``block x block`` square: the oldest last-seen time of its ever-seen cells.
+
+        Taking the oldest is conservative (idleness is never understated after a restore);
+        squares with no ever-seen cell get the monitor's start.
+        """
+        grid = self.grid
+        block_rows, block_cols = -(-grid.rows // block), -(-grid.cols // block)
+        padded = np.full((block_rows * block, block_cols * block), np.inf)
+        values = np.where(self._cell_ever, self._cell_last, np.inf)
+        padded[: grid.rows, : grid.cols] = values.reshape(grid.shape)
+        blocks = padded.reshape(block_rows, block, block_cols, block).min(axis=(1, 3))
+        blocks[~np.isfinite(blocks)] = self._start_s
+        flat: FloatArray = blocks.reshape(-1)
+        return flat
+
     def restore(self, snapshot: dict[str, Any]) -> bool:
         """Resume from ``snapshot()``; ``True`` if applied, ``False`` if it does not fit.
 
-        Cell history is restored when the map geometry matches; waypoint history when the
+        Cell history is restored when the map geometry matches (at the snapshot's block
+        granularity: each seen cell gets the oldest time of its block, see
+        ``_cell_blocks``); waypoint history when the
         plan id and waypoint count match too (else it restarts from the cells). Times are
         kept on the clock's time line if the clock has not gone back (downtime counts as
         idleness); if it has (a restarted bridge clock), they are shifted so that the ages
@@ -457,13 +569,21 @@ class RevisitMonitor:
         then = float(snapshot["now_s"])
         shift = 0.0 if now >= then else now - then
         count = grid.rows * grid.cols
-        cell_last = _decode_floats(snapshot["cell_last_seen_s"], count) + shift
+        block = int(snapshot["cell_block"])
+        if not 1 <= block <= 64:
+            raise ValueError(f"cell_block {block} out of range")
+        block_rows, block_cols = -(-grid.rows // block), -(-grid.cols // block)
+        blocks = _decode_floats(snapshot["cell_last_seen_s"], block_rows * block_cols)
+        blocks = blocks.reshape(block_rows, block_cols) + shift
         packed = np.frombuffer(
             zlib.decompress(base64.b64decode(snapshot["cell_ever_seen"])), np.uint8
         )
         cell_ever = np.unpackbits(packed)[:count].astype(np.bool_)
         if cell_ever.size != count:
             raise ValueError("cell_ever_seen has the wrong size")
+        start = float(snapshot["start_s"]) + shift
+        per_cell = np.repeat(np.repeat(blocks, block, axis=0), block, axis=1)
+        cell_last = np.where(cell_ever, per_cell[: grid.rows, : grid.cols].reshape(-1), start)
         self._cell_last = np.minimum(cell_last, now)
         self._cell_ever = cell_ever
         self._start_s = float(snapshot["start_s"]) + shift
@@ -482,6 +602,56 @@ class RevisitMonitor:
         else:
             self._wp_last = np.minimum(self._footprint_last_seen(), now)
         return True
+
+
+class _SectorTemplate:
+    """Cell offsets within ``range_cells`` of a cell centre, sorted by bearing.
+
+    Selecting a FoV sector is then a ``searchsorted`` range (two when it wraps at +-pi).
+    Same rule as ``planner.visibility.sector_mask``: bearing (grid frame, x = +col,
+    y = -row) within +-fov/2 of the yaw. The centre cell (no bearing) is always included,
+    as ``seen_from_pose`` does for a position a rounding error off the centre.
+    """
+
+    def __init__(self, range_cells: float) -> None:
+        self.range_cells = range_cells
+        half = math.ceil(range_cells) + 1
+        d_rows, d_cols = np.mgrid[-half : half + 1, -half : half + 1]
+        d_rows, d_cols = d_rows.ravel(), d_cols.ravel()
+        keep = (d_rows**2 + d_cols**2 <= range_cells**2) & ((d_rows != 0) | (d_cols != 0))
+        d_rows, d_cols = d_rows[keep], d_cols[keep]
+        bearing = np.arctan2(-d_rows.astype(np.float64), d_cols.astype(np.float64))
+        order = np.argsort(bearing, kind="stable")
+        self.bearing = bearing[order]
+        self.d_rows = d_rows[order].astype(np.intp)
+        self.d_cols = d_cols[order].astype(np.intp)
+
+    def select(
+        self, yaw_grid_rad: float, fov_rad: float, stride: int = 1
+    ) -> tuple[IndexArray, IndexArray]:
+        """Offsets in the sector (every ``stride``-th), plus the centre cell (the floor the
+        robot stands on)."""
+        if fov_rad >= 2.0 * math.pi:
+            picks = np.arange(0, len(self.bearing), stride)
+        else:
+            low = wrap_angle(yaw_grid_rad - fov_rad / 2.0)
+            high = low + fov_rad
+            first = int(np.searchsorted(self.bearing, low, side="left"))
+            if high < math.pi:
+                last = int(np.searchsorted(self.bearing, high, side="right"))
+                picks = np.arange(first, last, stride)
+            else:
+                wrapped = int(np.searchsorted(self.bearing, high - 2.0 * math.pi, side="right"))
+                picks = np.r_[first : len(self.bearing), 0:wrapped][::stride]
+        zero = np.zeros(1, dtype=np.intp)
+        return (
+            np.concatenate([zero, self.d_rows[picks]]),
+            np.concatenate([zero, self.d_cols[picks]]),
+        )
+
+    def sector_size(self, fov_rad: float) -> int:
+        """About how many offsets a sector of ``fov_rad`` selects."""
+        return int(len(self.bearing) * min(1.0, fov_rad / (2.0 * math.pi))) + 1
 
 
 def _same_geometry(a: OccupancyGrid, b: OccupancyGrid) -> bool:

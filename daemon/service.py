@@ -67,11 +67,11 @@ from daemon.protocol import (
     PatrolStatus,
     PlanMessage,
     PlanWaypoint,
-    RevisitReport,
     RobotPose,
 )
 from daemon.protocol import Clock as ClockMessage
 from daemon.replanner import MapWatcher, PlanRequest, PlanResult, Replanner, map_digest, upload_path
+from daemon.systemd import notify, watchdog_interval_s
 from planner.grid import OccupancyGrid
 from planner.types import PatrolPlan
 
@@ -151,66 +151,11 @@ class _InertRecorder:
         pass
 
 
-class _InertRevisit:
-    """Stand-in used only when daemon.revisit is unavailable: reports the planned figures."""
-
-    def __init__(self, plan: PatrolPlan, plan_id: str, factor: float, robot_id: str) -> None:
-        self.plan, self.plan_id, self.factor, self.robot_id = plan, plan_id, factor, robot_id
-
-    def on_pose(self, pose: RobotPose) -> None:
-        pass
-
-    def report(self) -> RevisitReport:
-        revisit = float(self.plan.metrics.revisit_time_s)
-        return RevisitReport(
-            robot_id=self.robot_id,
-            plan_id=self.plan_id,
-            stamp_s=0.0,
-            planned_revisit_s=revisit,
-            deadline_s=revisit * self.factor,
-            waypoint_idleness_s=[0.0] * len(self.plan.waypoints),
-            current_idleness_s=0.0,
-            average_idleness_s=0.0,
-            worst_idleness_s=0.0,
-        )
-
-    def check(self) -> list[Alert]:
-        return []
-
-    def swap_plan(self, plan: PatrolPlan, plan_id: str) -> None:
-        self.plan, self.plan_id = plan, plan_id
-
-    def snapshot(self) -> dict[str, Any]:
-        return {}
-
-    def restore(self, snapshot: dict[str, Any]) -> None:
-        pass
-
-
 def _notify(*lines: str) -> bool:
-    try:
-        from daemon.systemd import notify
-    except ImportError:
-        return False
     try:
         return bool(notify(*lines))
     except Exception:  # noqa: BLE001 - systemd notification is best effort
         return False
-
-
-def watchdog_interval_s() -> float | None:
-    """Half of ``$WATCHDOG_USEC`` [s] when the watchdog is meant for this process, else None."""
-    usec = os.environ.get("WATCHDOG_USEC")
-    pid = os.environ.get("WATCHDOG_PID")
-    if not usec:
-        return None
-    if pid and pid.isdigit() and int(pid) != os.getpid():
-        return None
-    try:
-        value = int(usec)
-    except ValueError:
-        return None
-    return value / 2e6 if value > 0 else None
 
 
 # --- the service ---------------------------------------------------------------------------
@@ -391,15 +336,8 @@ class PatrolService:
             raise ServiceError(f"logging.mcap_dir {logging_config.mcap_dir}: {error}") from None
 
     def _make_monitor(self, active: ActivePlan) -> Any:
-        try:
-            from daemon.revisit import RevisitMonitor
-        except ImportError:
-            return _InertRevisit(
-                active.plan,
-                active.plan_id,
-                self.config.revisit.deadline_factor,
-                self.config.robot_id,
-            )
+        from daemon.revisit import RevisitMonitor
+
         return RevisitMonitor(
             active.grid,
             active.plan,

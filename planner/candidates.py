@@ -99,8 +99,8 @@ def _best_per_block(
     # a tie-break below any clearance difference that matters: prefer the block centre
     offs = np.arange(spacing) - (spacing - 1) / 2.0
     centre_pen = (offs[:, None] ** 2 + offs[None, :] ** 2).ravel() * 1e-9
-    blocks = score.reshape(brows, spacing, bcols, spacing).transpose(0, 2, 1, 3)
-    blocks = blocks.reshape(brows, bcols, spacing * spacing)
+    tiles = score.reshape(brows, spacing, bcols, spacing).transpose(0, 2, 1, 3)
+    blocks = tiles.reshape(brows, bcols, spacing * spacing)
     valid = blocks.max(axis=2) >= 0.0
     best = np.argmax(blocks - centre_pen[None, None, :], axis=2)
     br, bc = np.nonzero(valid)
@@ -229,7 +229,7 @@ class _RayTables:
     disk_row: NDArray[np.int64]
     disk_col: NDArray[np.int64]
     disk_local: NDArray[np.int64]
-    disk_bearing: NDArray[np.float32]
+    disk_bearing: NDArray[np.float64]
     disk_ray: NDArray[np.int64]
     disk_before: NDArray[np.int64]
 
@@ -252,13 +252,14 @@ def _ray_tables(range_cells: float) -> _RayTables:
     drow = drow.ravel()
     dcol = dcol.ravel()
     dist = np.hypot(drow, dcol)
-    keep = dist <= range_cells
+    # the position's own cell has no bearing; it is left out of the scored footprint
+    keep = (dist <= range_cells) & (dist > 0.0)
     drow, dcol, dist = drow[keep], dcol[keep], dist[keep]
-    bearing = np.mod(np.arctan2(-drow, dcol), _TWO_PI).astype(np.float32)
-    bearing[bearing >= np.float32(_TWO_PI)] = 0.0
+    bearing = np.mod(np.arctan2(-drow, dcol), _TWO_PI)
+    bearing[bearing >= _TWO_PI] = 0.0
     order = np.lexsort((dist, bearing))
     drow, dcol, dist, bearing = drow[order], dcol[order], dist[order], bearing[order]
-    ray = np.rint(bearing.astype(np.float64) * (rays / _TWO_PI)).astype(np.int64) % rays
+    ray = np.rint(bearing * (rays / _TWO_PI)).astype(np.int64) % rays
     before = np.floor((dist - _NEAR_CELL - _FIRST_SAMPLE) / _SAMPLE_STEP).astype(np.int64) + 1
     before = np.clip(before, 0, samples)
     return _RayTables(
@@ -280,41 +281,61 @@ class Footprints:
     """Approximate footprints of candidate positions for every heading, stored compactly.
 
     Position ``p`` sees the pooled floor cells ``index[offset[p]:offset[p + 1]]`` (flat
-    ``ScoringGrid`` indices, sorted by bearing). Its footprint at heading ``h``
-    is the index range ``[lo[p, h], hi[p, h])`` relative to ``offset[p]``, or, where
-    ``wraps[p, h]``, the two ranges ``[lo, n_p)`` and ``[0, hi)`` across the +-pi seam.
-    ``cells`` are the fine-grid positions ``(N, 2)``; ``headings_rad`` are grid-frame.
+    ``ScoringGrid`` indices, sorted by bearing). The sector edges of all headings cut the
+    circle into arcs; ``piece_start[p, j]`` (relative to ``offset[p]``) is where piece ``j``
+    of that bearing order begins, and ``piece_heading[j, h]`` is 1 where piece ``j`` lies in
+    the sector of heading ``h``. A sector's gain is then a sum of a few piece sums, and all
+    piece sums of all positions are one ``np.add.reduceat``. ``cells`` are the fine-grid
+    positions ``(N, 2)``; ``headings_rad`` are grid-frame.
     """
 
     cells: NDArray[np.int32]
     headings_rad: NDArray[np.float64]
     index: NDArray[np.int64]
     offset: NDArray[np.int64]
-    lo: NDArray[np.int64]
-    hi: NDArray[np.int64]
-    wraps: NDArray[np.bool_]
+    piece_start: NDArray[np.int64]
+    piece_heading: NDArray[np.float64]
 
     @property
     def count(self) -> int:
         return int(self.cells.shape[0])
 
+    def _piece_gains(
+        self, vals: NDArray[np.int32], starts: NDArray[np.int64], ends: NDArray[np.int64]
+    ) -> NDArray[np.int64]:
+        """Sector gains from the weights ``vals`` of concatenated segments.
+
+        ``starts`` (rows x pieces) are absolute piece starts into ``vals``; ``ends`` the
+        absolute segment ends per row.
+        """
+        rows, pieces = starts.shape
+        if rows == 0:
+            return np.zeros((0, self.headings_rad.size), dtype=np.int64)
+        flat = starts.ravel()
+        padded = np.concatenate((vals, np.zeros(1, dtype=vals.dtype)))
+        sums = np.add.reduceat(padded, np.minimum(flat, vals.size)).reshape(rows, pieces)
+        nxt = np.empty_like(starts)
+        nxt[:, :-1] = starts[:, 1:]
+        nxt[:, -1] = ends
+        sums = np.where(nxt > starts, sums, 0)
+        gains = sums.astype(np.float64) @ self.piece_heading
+        return np.rint(gains).astype(np.int64)
+
     def all_gains(self, weight: NDArray[np.int32]) -> NDArray[np.int64]:
         """``(N, H)`` scored gain of every position and heading for the weights left."""
-        vals = weight[self.index].astype(np.int64)
-        csum = np.concatenate(([0], np.cumsum(vals)))
-        start = self.offset[:-1, None]
-        low = csum[start + self.lo]
-        high = csum[start + self.hi]
-        total = (csum[self.offset[1:]] - csum[self.offset[:-1]])[:, None]
-        return np.where(self.wraps, total - (low - high), high - low)
+        vals = np.take(weight, self.index)
+        starts = self.piece_start + self.offset[:-1, None]
+        return self._piece_gains(vals, starts, self.offset[1:])
 
     def gains(self, weight: NDArray[np.int32], position: int) -> NDArray[np.int64]:
         """``(H,)`` scored gain of one position for every heading."""
         seg = self.index[self.offset[position] : self.offset[position + 1]]
-        csum = np.concatenate(([0], np.cumsum(weight[seg], dtype=np.int64)))
-        low = csum[self.lo[position]]
-        high = csum[self.hi[position]]
-        return np.where(self.wraps[position], csum[-1] - (low - high), high - low)
+        vals = np.take(weight, seg)
+        starts = self.piece_start[position : position + 1]
+        row: NDArray[np.int64] = self._piece_gains(
+            vals, starts, np.array([seg.size], dtype=np.int64)
+        )[0]
+        return row
 
     def gains_of(
         self, weight: NDArray[np.int32], positions: NDArray[np.int64]
@@ -322,28 +343,29 @@ class Footprints:
         """``(len(positions), H)`` scored gains of some positions (one vectorised pass)."""
         if positions.size == 0:
             return np.zeros((0, self.headings_rad.size), dtype=np.int64)
+        if positions.size * 2 > self.count:
+            return self.all_gains(weight)[positions]
         starts = self.offset[positions]
-        ends = self.offset[positions + 1]
-        lengths = ends - starts
+        lengths = self.offset[positions + 1] - starts
         seg_offset = np.concatenate(([0], np.cumsum(lengths)))
-        # flat positions of the wanted entries without a Python loop
         gather = np.arange(int(seg_offset[-1]), dtype=np.int64)
         gather += np.repeat(starts - seg_offset[:-1], lengths)
-        csum = np.concatenate(([0], np.cumsum(weight[self.index[gather]], dtype=np.int64)))
-        base = seg_offset[:-1, None]
-        low = csum[base + self.lo[positions]]
-        high = csum[base + self.hi[positions]]
-        total = (csum[seg_offset[1:]] - csum[seg_offset[:-1]])[:, None]
-        return np.where(self.wraps[positions], total - (low - high), high - low)
+        vals = np.take(weight, np.take(self.index, gather))
+        return self._piece_gains(
+            vals, self.piece_start[positions] + seg_offset[:-1, None], seg_offset[1:]
+        )
 
     def sector(self, position: int, heading: int) -> NDArray[np.int64]:
         """Flat pooled indices seen by ``position`` at heading index ``heading``."""
         seg = self.index[self.offset[position] : self.offset[position + 1]]
-        low = int(self.lo[position, heading])
-        high = int(self.hi[position, heading])
-        if self.wraps[position, heading]:
-            return np.concatenate((seg[low:], seg[:high]))
-        return seg[low:high]
+        starts = self.piece_start[position]
+        ends = np.append(starts[1:], seg.size)
+        parts = [
+            seg[a:b]
+            for a, b, inside in zip(starts, ends, self.piece_heading[:, heading], strict=True)
+            if inside > 0.5
+        ]
+        return np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
 
 
 def compute_footprints(
@@ -357,9 +379,10 @@ def compute_footprints(
 ) -> Footprints | None:
     """Scored footprints of ``cells`` (fine grid) for every heading; ``None`` if stopped.
 
-    Rays are processed for chunks of positions at once (one gather of opacity samples, a
-    running OR along each ray, one gather per disk cell), so the cost is a few numpy calls
-    per chunk, about ``4 pi R^2`` samples per position for a range of ``R`` pooled cells.
+    Rays are processed for chunks of positions at once (one gather of opacity samples, the
+    first opaque sample of each ray, one gather per disk cell), so the cost is a few numpy
+    calls per chunk, about ``4 pi R^2`` samples per position for a range of ``R`` pooled
+    cells.
     """
     tables = _ray_tables(scoring.range_cells)
     half = tables.half
@@ -372,13 +395,12 @@ def compute_footprints(
     floor_windows = sliding_window_view(floor2d, (side, side))
     corner_row = base // scoring.width - half
     corner_col = base % scoring.width - half
-    disk_lo, disk_hi, wraps_h = _disk_sector_bounds(tables.disk_bearing, headings_rad, fov_rad)
+    disk_piece_start, piece_heading = _disk_pieces(tables.disk_bearing, headings_rad, fov_rad)
     per_position = max(tables.rays * tables.samples, side * side)
     chunk = max(1, min(256, 2_000_000 // per_position))
     index_parts: list[NDArray[np.int64]] = []
     count_parts: list[NDArray[np.int64]] = []
-    lo_parts: list[NDArray[np.int64]] = []
-    hi_parts: list[NDArray[np.int64]] = []
+    piece_parts: list[NDArray[np.int64]] = []
     n = base.size
     for first in range(0, n, chunk):
         if should_stop is not None and should_stop():
@@ -398,49 +420,47 @@ def compute_footprints(
         which, column = np.nonzero(visible)
         index_parts.append(base[first : first + chunk][which] + disk_offset[column])
         count_parts.append(np.bincount(which, minlength=size).astype(np.int64))
-        # visible cells are a bearing-sorted subsequence of the disk: a sector's bounds are
-        # the number of visible cells before the disk's own bounds
+        # visible cells are a bearing-sorted subsequence of the disk: a piece starts after
+        # the visible cells that precede the disk's own piece start
         rank = np.zeros((size, visible.shape[1] + 1), dtype=np.int32)
         np.cumsum(visible, axis=1, dtype=np.int32, out=rank[:, 1:])
-        lo_parts.append(rank[:, disk_lo].astype(np.int64))
-        hi_parts.append(rank[:, disk_hi].astype(np.int64))
+        piece_parts.append(rank[:, disk_piece_start].astype(np.int64))
         if progress is not None:
             progress(min(1.0, (first + size) / n))
-    heads = headings_rad.size
+    pieces = disk_piece_start.size
     index = np.concatenate(index_parts) if index_parts else np.zeros(0, np.int64)
     counts = np.concatenate(count_parts) if count_parts else np.zeros(0, np.int64)
     offset = np.concatenate(([0], np.cumsum(counts))).astype(np.int64)
-    lo = np.concatenate(lo_parts) if lo_parts else np.zeros((0, heads), np.int64)
-    hi = np.concatenate(hi_parts) if hi_parts else np.zeros((0, heads), np.int64)
-    wraps = np.repeat(wraps_h[None, :], counts.size, axis=0)
+    piece_start = np.concatenate(piece_parts) if piece_parts else np.zeros((0, pieces), np.int64)
     return Footprints(
         cells=np.asarray(cells, dtype=np.int32),
         headings_rad=headings_rad,
         index=index,
         offset=offset,
-        lo=lo,
-        hi=hi,
-        wraps=wraps,
+        piece_start=piece_start,
+        piece_heading=piece_heading,
     )
 
 
-def _disk_sector_bounds(
-    disk_bearing: NDArray[np.float32], headings_rad: NDArray[np.float64], fov_rad: float
-) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_]]:
-    """Per heading, the bearing-sorted disk index range ``[lo, hi)`` of the sector.
+def _disk_pieces(
+    disk_bearing: NDArray[np.float64], headings_rad: NDArray[np.float64], fov_rad: float
+) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """Cut the bearing-sorted disk at every sector edge.
 
-    Where the sector crosses bearing 0 (``wraps``) it is ``[lo, end) + [0, hi)``.
+    Returns the disk index where each piece starts (the first piece starts at 0) and the
+    ``(pieces, H)`` 0/1 matrix of which piece lies in which heading's sector (a piece is in
+    a sector when its middle bearing is).
     """
-    size = disk_bearing.size
     heads = headings_rad.size
     if fov_rad >= _TWO_PI:
-        lo = np.zeros(heads, dtype=np.int64)
-        hi = np.full(heads, size, dtype=np.int64)
-        return lo, hi, np.zeros(heads, dtype=bool)
+        return np.zeros(1, dtype=np.int64), np.ones((1, heads), dtype=np.float64)
     half = fov_rad / 2.0
-    start = np.mod(headings_rad - half, _TWO_PI)
-    end = np.mod(headings_rad + half, _TWO_PI)
-    bearing = disk_bearing.astype(np.float64)
-    lo = np.searchsorted(bearing, start, side="left").astype(np.int64)
-    hi = np.searchsorted(bearing, end, side="right").astype(np.int64)
-    return lo, hi, start > end
+    edges = np.unique(np.mod(np.concatenate((headings_rad - half, headings_rad + half)), _TWO_PI))
+    starts = np.concatenate(([0], np.searchsorted(disk_bearing, edges, side="left")))
+    # piece j spans bearings [edges[j - 1], edges[j]); piece 0 wraps around from the last edge
+    lower = np.concatenate(([edges[-1] - _TWO_PI], edges))
+    upper = np.concatenate((edges, [edges[0] + _TWO_PI]))
+    middle = (lower + upper) / 2.0
+    offset = np.abs((middle[:, None] - headings_rad[None, :] + math.pi) % _TWO_PI - math.pi)
+    inside = (offset <= half).astype(np.float64)
+    return starts.astype(np.int64), inside

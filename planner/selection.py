@@ -27,13 +27,15 @@ Deterministic: no randomness, ties broken by candidate order.
 
 from __future__ import annotations
 
-import heapq
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
+from scipy.spatial import cKDTree
 
 from planner.candidates import (
     Footprints,
@@ -49,9 +51,6 @@ from planner.errors import PlanningCancelled
 from planner.grid import Cell, Pose
 from planner.types import FreeSpace, PlanOptions, Selection, Viewpoint
 from planner.visibility import seen_by_poses, visible_disk
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import dijkstra
-from scipy.spatial import cKDTree
 
 __all__ = [
     "COVERAGE_MARGIN",
@@ -63,17 +62,14 @@ __all__ = [
 COVERAGE_MARGIN = 0.003
 #: The lattice strategy gives up on an unreachable target when the best gain is below this.
 NEGLIGIBLE_GAIN_FRACTION = 5e-4
-#: Pair trials of the k -> k - 1 local search, neighbours tried per viewpoint, poses verified.
-MERGE_ATTEMPTS = 200
-MERGE_NEIGHBOURS = 4
-MERGE_VERIFY = 3
 #: Decisions use the range shrunk by this much [m] and the FoV by this much [rad].
 _RANGE_GUARD_M = 1e-3
 _FOV_GUARD_RAD = 2e-3
 _TWO_PI = 2.0 * math.pi
-_SHARE_SLACK = True
-_TRAVEL = True
 _STOP_OVERHEAD_RAD = 1.5
+_TURN_WEIGHT = 1.0
+_RESCORE_BATCH = 16
+_DISCONNECTED_FACTOR = 4.0
 
 ShouldStop = Callable[[], bool]
 Progress = Callable[[float], None]
@@ -106,18 +102,37 @@ def select_viewpoints(
 
 @dataclass(frozen=True, slots=True, eq=False)
 class _ExactView:
-    """The floor cells one position sees in 360 deg (exact rule, conservative sensor)."""
+    """The floor cells one position sees in 360 deg (exact rule, conservative sensor).
 
-    flat: NDArray[np.int64]  # flat fine indices of floor cells, any bearing
-    bearing: NDArray[np.float64]  # their bearing from the position, grid frame
-    centre: NDArray[np.bool_]  # the cell at the position itself (no bearing)
+    ``flat`` (fine flat indices) is sorted by ``bearing`` (grid frame, in (-pi, pi]) so a
+    sector is one or two index ranges. The position's own cell has no bearing and is kept
+    apart in ``centre`` (it counts only for a FoV of 360 deg, as in ``sector_mask``).
+    """
 
-    def in_sector(self, heading_rad: float, fov_rad: float) -> NDArray[np.bool_]:
+    flat: NDArray[np.int64]
+    bearing: NDArray[np.float64]
+    centre: NDArray[np.int64]
+
+    def ranges(self, heading_rad: float, fov_rad: float) -> list[tuple[int, int]]:
+        """Index ranges of the cells within +-fov/2 of ``heading_rad`` (closed interval)."""
+        size = self.flat.size
         if fov_rad >= _TWO_PI:
-            return np.ones(self.flat.size, dtype=bool)
-        offset = np.abs((self.bearing - heading_rad + math.pi) % _TWO_PI - math.pi)
-        selected: NDArray[np.bool_] = (offset <= fov_rad / 2.0) & ~self.centre
-        return selected
+            return [(0, size)]
+        centre = (heading_rad + math.pi) % _TWO_PI - math.pi
+        low = centre - fov_rad / 2.0
+        high = centre + fov_rad / 2.0
+        find = self.bearing.searchsorted
+        if low < -math.pi:
+            return [(int(find(low + _TWO_PI, "left")), size), (0, int(find(high, "right")))]
+        if high > math.pi:
+            return [(int(find(low, "left")), size), (0, int(find(high - _TWO_PI, "right")))]
+        return [(int(find(low, "left")), int(find(high, "right")))]
+
+    def cells(self, heading_rad: float, fov_rad: float) -> NDArray[np.int64]:
+        parts = [self.flat[a:b] for a, b in self.ranges(heading_rad, fov_rad)]
+        if fov_rad >= _TWO_PI:
+            parts.append(self.centre)
+        return np.concatenate(parts)
 
 
 @dataclass(slots=True)
@@ -208,17 +223,18 @@ class _Context:
         abs_c = local_c + window.col0
         dy = -(abs_r.astype(np.float64) - row)
         dx = abs_c.astype(np.float64) - col
+        flat = abs_r.astype(np.int64) * self.free.grid.cols + abs_c
+        at_centre = (dy == 0.0) & (dx == 0.0)
+        bearing = np.arctan2(dy[~at_centre], dx[~at_centre])
+        order = np.argsort(bearing, kind="stable")
         view = _ExactView(
-            flat=abs_r.astype(np.int64) * self.free.grid.cols + abs_c,
-            bearing=np.arctan2(dy, dx),
-            centre=(dy == 0.0) & (dx == 0.0),
+            flat=flat[~at_centre][order], bearing=bearing[order], centre=flat[at_centre]
         )
         self.views[cell] = view
         return view
 
     def footprint(self, cell: tuple[int, int], heading: int) -> NDArray[np.int64]:
-        view = self.view(cell)
-        return view.flat[view.in_sector(float(self.headings[heading]), self.fov_rad)]
+        return self.view(cell).cells(float(self.headings[heading]), self.fov_rad)
 
     def commit(self, cell: tuple[int, int], heading: int) -> _Pick:
         """Add a pose: mark its floor cells seen and take them out of the scorer's weights."""
@@ -270,7 +286,7 @@ class _Context:
             seen=seen,
             coverage=coverage,
             strategy=self.options.strategy,
-            stop_reason=reason,
+            stop_reason=f"{reason}; {len(viewpoints)} viewpoints see {coverage:.2%}",
         )
 
 
@@ -294,58 +310,14 @@ def _lattice(context: _Context) -> tuple[list[_Pick], str]:
     target = min(1.0, context.options.coverage_target + COVERAGE_MARGIN)
     target_cells = math.ceil(target * context.floor_total - 1e-9)
     negligible = max(1, math.ceil(NEGLIGIBLE_GAIN_FRACTION * context.floor_total))
-    if _TRAVEL:
-        graph = _lattice_graph(context, footprints.cells, spacing)
-        picks, reason = _travel_greedy(context, footprints, graph, target_cells, negligible)
-    else:
-        picks, reason = _lazy_greedy(context, footprints, target_cells, negligible)
+    graph = _lattice_graph(context, footprints.cells, spacing)
+    picks, reason = _travel_greedy(context, footprints, graph, target_cells, negligible)
     context.report(0.9)
     picks = _prune(context, picks, target_cells)
-    picks = _merge_pairs(context, footprints, picks, target_cells)
     return picks, reason
 
 
-def _lazy_greedy(
-    context: _Context, footprints: Footprints, target_cells: int, negligible: int
-) -> tuple[list[_Pick], str]:
-    """Accelerated greedy over (position, heading) until the exact seen floor hits the target."""
-    dead = np.zeros((footprints.count, context.headings.size), dtype=bool)
-    bounds = footprints.all_gains(context.weight)
-    heap = [(-int(bounds[p].max()), p) for p in range(footprints.count)]
-    heapq.heapify(heap)
-    picks: list[_Pick] = []
-    # every round either commits a pose (at most count * headings) or kills one
-    for _ in range(2 * footprints.count * context.headings.size + 1):
-        if context.seen_count >= target_cells:
-            return picks, _reached(context, target_cells)
-        if context.stopped():
-            if not picks:
-                raise PlanningCancelled("waypoint selection cancelled before any viewpoint")
-            return picks, "stopped by the caller before the target"
-        if not heap or -heap[0][0] < negligible:
-            return picks, _exhausted(context, target_cells)
-        _, position = heapq.heappop(heap)
-        gains = np.where(dead[position], -1, footprints.gains(context.weight, position))
-        best = int(np.argmax(gains))
-        if heap and gains[best] < -heap[0][0]:
-            heapq.heappush(heap, (-int(gains[best]), position))
-            continue
-        if gains[best] < negligible:
-            continue  # position worthless now; dropped from the heap
-        cell = (int(footprints.cells[position, 0]), int(footprints.cells[position, 1]))
-        if context.new_cells(cell, best) < negligible:
-            # the scorer saw floor the exact rule does not: never offer this pose again
-            dead[position, best] = True
-        else:
-            picks.append(context.commit(cell, best))
-            context.report(0.5 + 0.4 * min(1.0, context.seen_count / max(1, target_cells)))
-        heapq.heappush(heap, (-int(gains[best]), position))
-    return picks, _exhausted(context, target_cells)
-
-
-def _lattice_graph(
-    context: _Context, cells: NDArray[np.int32], spacing: int
-) -> csr_matrix:
+def _lattice_graph(context: _Context, cells: NDArray[np.int32], spacing: int) -> csr_matrix:
     """Lattice positions joined where the straight segment between them stays reachable.
 
     Pairs closer than ``2.5 spacing`` are candidates (neighbouring blocks and knight moves);
@@ -372,9 +344,7 @@ def _lattice_graph(
     np.logical_or.at(bad, owner, blocked)
     keep = ~bad
     weight = length[keep] * res
-    return csr_matrix(
-        (weight, (pairs[keep, 0], pairs[keep, 1])), shape=(n, n)
-    )
+    return csr_matrix((weight, (pairs[keep, 0], pairs[keep, 1])), shape=(n, n))
 
 
 def _travel_greedy(
@@ -384,23 +354,29 @@ def _travel_greedy(
     target_cells: int,
     negligible: int,
 ) -> tuple[list[_Pick], str]:
-    """Cost-benefit greedy: most new floor per second of patrol time it adds.
+    """Cost-benefit greedy: the pose adding the most new floor per second of patrol time.
 
-    The time a pose adds is its cheapest insertion into the loop of the poses chosen so far
-    (geodesic on the lattice graph) over ``v_lin`` plus a fixed turn allowance per stop.
-    Gains are cached and re-scored only for positions within twice the range of a new pick.
+    The time a pose adds is its cheapest insertion into the loop through the poses chosen
+    so far (geodesic length on the lattice graph over ``v_lin``), plus the turns it costs
+    there (from the direction of arrival to the heading and on to the direction of
+    departure, over ``v_ang``), plus a small allowance per stop. Scored gains only shrink
+    as the floor gets seen, so a stale gain over the current added time bounds a pose's
+    ratio from above: each step re-scores only the positions whose bound is on top until a
+    freshly scored one is the best (lazy evaluation, exact for the scored gains).
     """
     robot = context.options.robot
     overhead_s = _STOP_OVERHEAD_RAD / robot.v_ang_radps
     n = footprints.count
+    res = context.free.grid.resolution_m
     cells = footprints.cells.astype(np.float64)
-    gains = footprints.all_gains(context.weight)
-    dead = np.zeros(gains.shape, dtype=bool)
-    used = np.zeros(n, dtype=bool)
-    tour: list[int] = []
-    rows: list[NDArray[np.float64]] = []
+    table = footprints.all_gains(context.weight).astype(np.float64)
+    dead = table < negligible
+    loop = _Loop(n)
     picks: list[_Pick] = []
-    refresh = 2.0 * context.range_cells + 2.0 * context.scoring.factor
+    batch = min(n, _RESCORE_BATCH)
+    # equal ratios go to the more open position (far below any real ratio difference)
+    clearance = np.asarray(context.free.clearance_m)[footprints.cells[:, 0], footprints.cells[:, 1]]
+    tie_break = 1e-9 * clearance.astype(np.float64) / max(1e-9, float(clearance.max(initial=0.0)))
     for _ in range(2 * n * context.headings.size + 1):
         if context.seen_count >= target_cells:
             return picks, _reached(context, target_cells)
@@ -408,62 +384,143 @@ def _travel_greedy(
             if not picks:
                 raise PlanningCancelled("waypoint selection cancelled before any viewpoint")
             return picks, "stopped by the caller before the target"
-        live = np.where(dead, -1, gains)
-        best_h = np.argmax(live, axis=1)
-        best_g = live[np.arange(n), best_h]
-        best_g[used] = -1
-        if not tour:
-            added_s = np.full(n, overhead_s)
-        else:
-            stack = np.stack(rows)
-            nxt = np.roll(stack, -1, axis=0)
-            here = np.array(tour)
-            edge = stack[:, np.roll(here, -1)].diagonal() if len(tour) > 1 else np.zeros(1)
-            insert = (stack + nxt - edge[:, None]).min(axis=0) if len(tour) > 1 else 2 * stack[0]
-            added_s = insert / robot.v_lin_mps + overhead_s
-        ratio = np.where(best_g >= negligible, best_g / added_s, -1.0)
-        p = int(np.argmax(ratio))
-        if ratio[p] < 0:
+        added_s = (
+            loop.cost_m[:, None] / robot.v_lin_mps
+            + _TURN_WEIGHT * _turns_rad(loop, cells, context.headings) / robot.v_ang_radps
+            + overhead_s
+        )
+        ratio = np.where(dead, -1.0, table / added_s)
+        bound = ratio.max(axis=1) + tie_break
+        fresh = np.zeros(n, dtype=bool)
+        choice = -1
+        for _ in range(n + 1):
+            top = int(np.argmax(bound))
+            if bound[top] < 0.0:
+                break
+            if fresh[top]:
+                choice = top
+                break
+            stale = np.argpartition(np.where(fresh, 1.0, -bound), batch - 1)[:batch]
+            stale = np.sort(stale[(bound[stale] >= 0.0) & ~fresh[stale]])
+            table[stale] = footprints.gains_of(context.weight, stale.astype(np.int64))
+            dead[stale] |= table[stale] < negligible
+            ratio[stale] = np.where(dead[stale], -1.0, table[stale] / added_s[stale])
+            bound[stale] = ratio[stale].max(axis=1) + tie_break[stale]
+            fresh[stale] = True
+        if choice < 0:
             return picks, _exhausted(context, target_cells)
-        h = int(best_h[p])
-        cell = (int(footprints.cells[p, 0]), int(footprints.cells[p, 1]))
-        if context.new_cells(cell, h) < negligible:
-            dead[p, h] = True
+        heading = int(np.argmax(ratio[choice]))
+        cell = (int(footprints.cells[choice, 0]), int(footprints.cells[choice, 1]))
+        if context.new_cells(cell, heading) < negligible:
+            # the scorer saw floor the exact rule does not: never offer this pose again
+            dead[choice, heading] = True
             continue
-        picks.append(context.commit(cell, h))
-        used[p] = True
-        row = dijkstra(graph, directed=False, indices=p)
-        row = np.where(np.isfinite(row), row, 4.0 * np.hypot(*(cells - cells[p]).T) * context.free.grid.resolution_m)
-        if len(tour) < 2:
-            tour.append(p)
-            rows.append(row)
-        else:
-            stack = np.stack(rows)
-            nxt = np.roll(stack, -1, axis=0)
-            here = np.array(tour)
-            edge = stack[:, np.roll(here, -1)].diagonal()
-            k = int(np.argmin(stack[:, p] + nxt[:, p] - edge))
-            tour.insert(k + 1, p)
-            rows.insert(k + 1, row)
-        near = np.flatnonzero(np.hypot(*(cells - cells[p]).T) <= refresh)
-        gains[near] = footprints.gains_of(context.weight, near)
+        picks.append(context.commit(cell, heading))
+        dead[choice] = True  # one viewpoint per position
+        row = dijkstra(graph, directed=False, indices=choice)
+        # positions the lattice graph does not connect: a generous straight-line guess
+        fallback = _DISCONNECTED_FACTOR * np.hypot(*(cells - cells[choice]).T) * res
+        loop.insert(choice, np.where(np.isfinite(row), row, fallback))
         context.report(0.5 + 0.4 * min(1.0, context.seen_count / max(1, target_cells)))
     return picks, _exhausted(context, target_cells)
+
+
+def _turns_rad(
+    loop: _Loop, cells: NDArray[np.float64], headings: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """``(N, H)`` turning [rad] at each position and heading if inserted at its best edge.
+
+    Arrival and departure directions are the straight lines from and to the edge's ends
+    (grid frame); an empty loop turns nowhere.
+    """
+    n = cells.shape[0]
+    if not loop.nodes:
+        return np.zeros((n, headings.size))
+    nodes = np.asarray(loop.nodes, dtype=np.int64)
+    succ = np.asarray(loop.succ, dtype=np.int64)
+    before = cells[nodes[loop.edge]]
+    after = cells[nodes[succ[loop.edge]]]
+    arrive = np.arctan2(-(cells[:, 0] - before[:, 0]), cells[:, 1] - before[:, 1])
+    depart = np.arctan2(-(after[:, 0] - cells[:, 0]), after[:, 1] - cells[:, 1])
+    turn_in = np.abs((headings[None, :] - arrive[:, None] + math.pi) % _TWO_PI - math.pi)
+    turn_out = np.abs((depart[:, None] - headings[None, :] + math.pi) % _TWO_PI - math.pi)
+    result: NDArray[np.float64] = turn_in + turn_out
+    return result
+
+
+class _Loop:
+    """A loop through chosen positions, grown by cheapest insertion.
+
+    Keeps, for every candidate position, the least extra length [m] of inserting it
+    (``cost_m``) and the loop edge where that happens, updated incrementally: only the
+    positions whose best edge was split are recomputed over all edges.
+    """
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.nodes: list[int] = []  # slot -> position
+        self.succ: list[int] = []  # slot -> next slot along the loop
+        self.rows = np.zeros((0, n))  # slot -> distances [m] to every position
+        self.cost_m = np.zeros(n)
+        self.edge = np.zeros(n, dtype=np.int64)  # slot where the best edge starts
+
+    def _edge_costs(
+        self, slots: NDArray[np.int64], targets: NDArray[np.int64]
+    ) -> NDArray[np.float64]:
+        nxt = np.asarray(self.succ, dtype=np.int64)[slots]
+        here = np.asarray(self.nodes, dtype=np.int64)
+        span = self.rows[slots, here[nxt]]
+        result: NDArray[np.float64] = (
+            self.rows[slots][:, targets] + self.rows[nxt][:, targets] - span[:, None]
+        )
+        return result
+
+    def insert(self, node: int, row: NDArray[np.float64]) -> None:
+        slot = len(self.nodes)
+        if slot == len(self.rows):
+            grown = np.zeros((max(8, 2 * slot), self.n))
+            grown[:slot] = self.rows[:slot]
+            self.rows = grown
+        self.rows[slot] = row
+        self.nodes.append(node)
+        if slot == 0:
+            self.succ.append(0)
+            self.cost_m = 2.0 * row
+            self.edge[:] = 0
+            return
+        before = int(self.edge[node])
+        after = self.succ[before]
+        self.succ[before] = slot
+        self.succ.append(after)
+        everyone = np.arange(self.n, dtype=np.int64)
+        new_edges = np.array([before, slot], dtype=np.int64)
+        via = self._edge_costs(new_edges, everyone)
+        pick = np.argmin(via, axis=0)
+        via_cost = via[pick, everyone]
+        split = self.edge == before
+        better = (via_cost < self.cost_m) & ~split
+        self.cost_m = np.where(better, via_cost, self.cost_m)
+        self.edge = np.where(better, new_edges[pick], self.edge)
+        if split.any():
+            targets = np.flatnonzero(split)
+            slots = np.arange(slot + 1, dtype=np.int64)
+            costs = self._edge_costs(slots, targets)
+            best = np.argmin(costs, axis=0)
+            self.cost_m[targets] = costs[best, np.arange(targets.size)]
+            self.edge[targets] = slots[best]
 
 
 def _reached(context: _Context, target_cells: int) -> str:
     return (
         f"coverage target {context.options.coverage_target:.1%} reached "
-        f"({context.seen_count / max(1, context.floor_total):.2%} of the floor, "
-        f"aiming {target_cells / max(1, context.floor_total):.2%})"
+        f"(aiming {target_cells / max(1, context.floor_total):.2%})"
     )
 
 
 def _exhausted(context: _Context, target_cells: int) -> str:
     return (
         f"coverage target {context.options.coverage_target:.1%} unreachable: no candidate "
-        f"adds {NEGLIGIBLE_GAIN_FRACTION:.2%} of the floor any more; stopped at "
-        f"{context.seen_count / max(1, context.floor_total):.2%}"
+        f"adds {NEGLIGIBLE_GAIN_FRACTION:.2%} of the floor any more"
     )
 
 
@@ -493,99 +550,6 @@ def _prune(context: _Context, picks: list[_Pick], target_cells: int) -> list[_Pi
     return alive
 
 
-def _merge_pairs(
-    context: _Context, footprints: Footprints, picks: list[_Pick], target_cells: int
-) -> list[_Pick]:
-    """Local search k -> k - 1: replace two nearby viewpoints by one pose that keeps the target.
-
-    For each viewpoint ``i`` (least unique floor first) and each of its nearest neighbours
-    ``j``, the floor only ``i`` and ``j`` see is the deficit; the candidate positions within
-    range of ``i`` are scored against it and the best pose is checked with the exact rule.
-    Bounded by ``MERGE_ATTEMPTS`` pair trials, so it is deterministic and cheap.
-    """
-    if len(picks) < 2:
-        return picks
-    floor = context.floor_flat
-    count = np.zeros(floor.size, dtype=np.int32)
-    for pick in picks:
-        count[pick.cells] += 1
-    seen = int(np.count_nonzero(count))
-    need = min(target_cells, seen)
-    reach = 2.0 * context.range_cells
-    positions = footprints.cells.astype(np.float64)
-    attempts = 0
-    improved = True
-    while improved and attempts < MERGE_ATTEMPTS and len(picks) >= 2:
-        improved = False
-        where = np.array([p.cell for p in picks], dtype=np.float64)
-        unique = [int(np.count_nonzero(count[p.cells] == 1)) for p in picks]
-        order = sorted(range(len(picks)), key=lambda k: (unique[k], k))
-        for i in order:
-            gap = np.hypot(*(where - where[i]).T)
-            gap[i] = np.inf
-            for j in [int(k) for k in np.argsort(gap, kind="stable")[:MERGE_NEIGHBOURS]]:
-                if not gap[j] <= reach or attempts >= MERGE_ATTEMPTS:
-                    break
-                attempts += 1
-                count[picks[i].cells] -= 1
-                count[picks[j].cells] -= 1
-                residual = floor & (count == 0)
-                deficit = need - (seen - int(np.count_nonzero(residual)) + (floor.size - int(np.count_nonzero(floor))) * 0)
-                deficit = need - (int(np.count_nonzero(floor)) - int(np.count_nonzero(residual)))
-                replacement = _best_replacement(
-                    context, footprints, positions, where[[i, j]], residual, deficit
-                )
-                if replacement is None:
-                    count[picks[i].cells] += 1
-                    count[picks[j].cells] += 1
-                    continue
-                count[replacement.cells] += 1
-                seen = int(np.count_nonzero(count))
-                picks = [p for k, p in enumerate(picks) if k not in (i, j)] + [replacement]
-                improved = True
-                break
-            if improved or attempts >= MERGE_ATTEMPTS:
-                break
-    _resync(context, count)
-    return picks
-
-
-def _best_replacement(
-    context: _Context,
-    footprints: Footprints,
-    positions: NDArray[np.float64],
-    pair: NDArray[np.float64],
-    residual: NDArray[np.bool_],
-    deficit: int,
-) -> _Pick | None:
-    """The pose near ``pair`` that sees at least ``deficit`` residual floor cells, if any."""
-    if deficit <= 0:
-        return None
-    grid = context.free.grid
-    weight = context.scoring.pooled_weights(residual.reshape(grid.shape))
-    near = np.flatnonzero(
-        np.hypot(*(positions - pair.mean(axis=0)).T)
-        <= context.range_cells + 0.5 * float(np.hypot(*(pair[0] - pair[1])))
-    )
-    scored = [(int(g.max()), int(g.argmax()), int(p)) for p in near for g in [footprints.gains(weight, int(p))]]
-    scored.sort(key=lambda t: (-t[0], t[2]))
-    for score, heading, position in scored[:MERGE_VERIFY]:
-        if score < deficit * 0.9:
-            break
-        cell = (int(footprints.cells[position, 0]), int(footprints.cells[position, 1]))
-        cells = context.footprint(cell, heading)
-        gain = int(np.count_nonzero(residual[cells]))
-        if gain >= deficit:
-            return _Pick(cell=cell, heading=heading, gain=gain, cells=cells)
-    return None
-
-
-def _resync(context: _Context, count: NDArray[np.int32]) -> None:
-    """Make the context's seen set match the final picks (their coverage count)."""
-    context.seen = count > 0
-    context.seen_count = int(np.count_nonzero(context.seen))
-
-
 # --- heading options --------------------------------------------------------------------
 
 
@@ -604,21 +568,25 @@ def _heading_options(context: _Context, picks: list[_Pick]) -> list[tuple[int, .
     seen = int(np.count_nonzero(count))
     target = min(1.0, context.options.coverage_target + COVERAGE_MARGIN)
     need = min(math.ceil(target * context.floor_total - 1e-9), seen)
-    share = (seen - need) / (len(picks) if _SHARE_SLACK else 1)
+    share = seen - need
     result: list[tuple[int, ...]] = []
     for pick in picks:
         view = context.view(pick.cell)
         here = count[view.flat]
-        current = view.in_sector(float(context.headings[pick.heading]), context.fov_rad)
-        only_mine = current & (here == 1)
-        unseen = here == 0
+        current = np.zeros(view.flat.size, dtype=bool)
+        for a, b in view.ranges(float(context.headings[pick.heading]), context.fov_rad):
+            current[a:b] = True
+        # prefix sums over the bearing order: a sector's counts are range sums
+        mine = np.concatenate(([0], np.cumsum(current & (here == 1))))
+        unseen = np.concatenate(([0], np.cumsum(here == 0)))
         allowed = [pick.heading]
         for h in range(context.headings.size):
             if h == pick.heading:
                 continue
-            other = view.in_sector(float(context.headings[h]), context.fov_rad)
-            lost = int(np.count_nonzero(only_mine & ~other))
-            won = int(np.count_nonzero(other & unseen))
+            spans = view.ranges(float(context.headings[h]), context.fov_rad)
+            kept = sum(int(mine[b] - mine[a]) for a, b in spans)
+            won = sum(int(unseen[b] - unseen[a]) for a, b in spans)
+            lost = int(mine[-1]) - kept
             if won - lost >= -share:
                 allowed.append(h)
         result.append(tuple(allowed))

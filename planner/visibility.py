@@ -2,9 +2,12 @@
 
 The rule (the evaluator's, docs/maps.md): a cell is *seen* from a point ``P`` if its centre
 ``Q`` is within range, within +-FoV/2 of the yaw, and the segment ``PQ`` crosses no occupied
-cell other than the target cell itself: it must not pass through the interior of an occupied
-cell, and where it passes exactly through a grid corner it is blocked only when both cells
-that share the corner and that it passes between are occupied. Unknown cells do not block.
+cell: it must not pass through the interior of an occupied cell (so an occupied cell, which
+contains its own centre, is never seen), and where it passes exactly through a grid corner it
+is blocked only when both cells that share the corner and that it passes between are
+occupied. Unknown cells do not block. Ties an evaluator would decide by float round-off are
+resolved towards "not seen": the cell whose centre is ``P`` (no bearing) is only seen with a
+360 deg FoV, and a centre at the range within 1e-9 (relative) is out of range.
 Cells outside the map do not exist (neither seen nor blocking). A segment can only run along a
 grid line when both ends lie on it, which a cell centre never does, so that case is absent.
 
@@ -33,6 +36,7 @@ equal floats. ``visibility_oracle`` is the literal segment-versus-cell test used
 
 from __future__ import annotations
 
+import contextlib
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -50,6 +54,7 @@ __all__ = [
     "sector_mask",
     "seen_by_poses",
     "seen_from_pose",
+    "snap_center",
     "visibility_oracle",
     "visible_disk",
 ]
@@ -120,13 +125,17 @@ class _QuadrantTargets:
 
 
 _TARGET_CACHE: dict[tuple[float, float, int, int, float, bool, bool], _QuadrantTargets] = {}
-_TARGET_CACHE_SIZE = 64
+_TARGET_CACHE_SIZE = 32
 
 
 def _quadrant_targets(
     py: float, px: float, rows: int, cols: int, range_cells: float, flip_rows: bool, flip_cols: bool
 ) -> _QuadrantTargets:
-    """Targets with centre row > py and centre col > px in the mirrored window, cached."""
+    """Targets with centre row > py and centre col > px in the mirrored window.
+
+    Cached (a few dozen entries) for positions on the half-cell lattice, which is where the
+    lattice selection asks; arbitrary robot poses are computed afresh.
+    """
     cache_key = (py, px, rows, cols, range_cells, flip_rows, flip_cols)
     cached = _TARGET_CACHE.get(cache_key)
     if cached is not None:
@@ -153,9 +162,12 @@ def _quadrant_targets(
         key_sorted=key,
         max_key=int(key.max()) if key.size else -1,
     )
-    if len(_TARGET_CACHE) >= _TARGET_CACHE_SIZE:
-        _TARGET_CACHE.pop(next(iter(_TARGET_CACHE)))
-    _TARGET_CACHE[cache_key] = targets
+    if (2.0 * py).is_integer() and (2.0 * px).is_integer():  # cell centres, edges, corners
+        if len(_TARGET_CACHE) >= _TARGET_CACHE_SIZE:
+            # a dict is safe enough if callers share it across threads: worst case a miss
+            with contextlib.suppress(RuntimeError, StopIteration, KeyError):
+                _TARGET_CACHE.pop(next(iter(_TARGET_CACHE)))
+        _TARGET_CACHE[cache_key] = targets
     return targets
 
 
@@ -253,7 +265,8 @@ def visible_disk(
     combine with ``sector_mask`` for the exact sector.
     """
     height, width = occupied.shape
-    py, px = float(center_rc[0]), float(center_rc[1])
+    py, px = snap_center(center_rc)
+    range_cells = _effective_range(range_cells)
     if not (math.isfinite(py) and math.isfinite(px) and range_cells >= 0.0):
         return Window(0, 0, np.zeros((0, 0), dtype=np.bool_))
     # an unclipped window around P (cells outside the map are padded as not occupied)
@@ -308,6 +321,7 @@ def visible_disk(
         visible = first_blocker >= np.concatenate(target_keys)
         mask.reshape(-1)[np.concatenate(flat_parts)] = visible
     _axis_rays(occ, ly, lx, range_cells, mask)
+    mask &= ~occ  # the segment ends inside an occupied target cell: crossed, so not seen
     mask = mask[clip_r0 - row0 : clip_r1 - row0, clip_c0 - col0 : clip_c1 - col0]
     return Window(clip_r0, clip_c0, mask)
 
@@ -328,11 +342,13 @@ def sector_mask(
     """Cells of ``window`` whose centre lies within +-fov/2 of ``yaw_grid_rad`` (grid frame).
 
     The grid frame has x = +col and y = -row. A FoV of 2 pi or more selects every cell; a
-    cell whose centre coincides with ``center_rc`` has no bearing and is selected only then.
+    cell whose centre coincides with ``center_rc`` has no bearing and is selected only then
+    (an evaluator would decide it from round-off noise, so we never claim it).
     """
     rows, cols = window.shape
     if fov_rad >= 2.0 * math.pi:
         return np.ones((rows, cols), dtype=np.bool_)
+    center_rc = snap_center(center_rc)
     dy = -(np.arange(window.row0, window.row0 + rows, dtype=np.float64) + 0.5 - center_rc[0])
     dx = np.arange(window.col0, window.col0 + cols, dtype=np.float64) + 0.5 - center_rc[1]
     bearing = np.arctan2(dy[:, None], dx[None, :])
@@ -340,6 +356,26 @@ def sector_mask(
     selected: BoolArray = offset <= fov_rad / 2.0
     selected &= (dy[:, None] != 0.0) | (dx[None, :] != 0.0)
     return selected
+
+
+def _effective_range(range_cells: float) -> float:
+    """The range shrunk by 1e-9 (relative): centres exactly at the range count as out."""
+    return float(range_cells) * (1.0 - 1e-9)
+
+
+def snap_center(center_rc: tuple[float, float]) -> tuple[float, float]:
+    """Undo world->grid round-off: coordinates within 1e-9 cell of the half-cell lattice.
+
+    A waypoint stored at a cell centre comes back from ``world_to_rc`` as e.g.
+    250.49999999999997; snapped, its rays through grid corners are exact ties again (as an
+    evaluator with a tolerance sees them) and the cached lattice geometry applies. Every
+    function of this module (and the oracle) applies it to its position first.
+    """
+    snapped = []
+    for value in center_rc:
+        nearest = round(value * 2.0) / 2.0
+        snapped.append(nearest if abs(value - nearest) < 1e-9 else float(value))
+    return snapped[0], snapped[1]
 
 
 def _pose_window(
@@ -423,7 +459,8 @@ def visibility_oracle(
     corner strictly inside the segment, the two cells it passes between.
     """
     rows, cols = occupied.shape
-    py, px = center_rc
+    py, px = snap_center(center_rc)
+    range_cells = _effective_range(range_cells)
     occ_cells = list(zip(*np.nonzero(occupied), strict=True))
     seen = np.zeros((rows, cols), dtype=np.bool_)
     for row in range(rows):
@@ -432,15 +469,16 @@ def visibility_oracle(
             dy, dx = qy - py, qx - px
             if dy * dy + dx * dx > range_cells * range_cells:
                 continue
-            if yaw_grid_rad is not None and fov_rad < 2.0 * math.pi:
-                if dy == 0.0 and dx == 0.0:
+            if occupied[row, col]:
+                continue  # the segment ends inside it
+            sectored = yaw_grid_rad is not None and fov_rad < 2.0 * math.pi
+            if sectored and dy == 0.0 and dx == 0.0:
+                continue
+            if sectored:
+                bearing = float(np.arctan2(-dy, dx))
+                if abs(wrap_angle(bearing - float(yaw_grid_rad or 0.0))) > fov_rad / 2.0:
                     continue
-                if abs(wrap_angle(float(np.arctan2(-dy, dx)) - yaw_grid_rad)) > fov_rad / 2.0:
-                    continue
-            blocked = any(
-                (r, c) != (row, col) and _segment_crosses_cell(py, px, qy, qx, r, c)
-                for r, c in occ_cells
-            )
+            blocked = any(_segment_crosses_cell(py, px, qy, qx, r, c) for r, c in occ_cells)
             if not blocked and dy != 0.0 and dx != 0.0:
                 blocked = _corner_squeeze(occupied, py, px, qy, qx)
             seen[row, col] = not blocked

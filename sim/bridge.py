@@ -14,9 +14,10 @@ if the machine cannot keep up for more than ``max_lag_s`` of wall time, the cloc
 (``SimConfig(manual=True)``) there is no thread and ``advance(sim_s)`` steps the world
 synchronously, for deterministic tests.
 
-Threads: bus callbacks only decode and queue messages (and wake the loop); all world
-changes happen on the loop thread (or the caller of ``advance``). A goal is answered
-``accepted`` before its path is planned, then ``active`` or ``failed``.
+Threads: bus callbacks decode and queue messages and wake the loop; a goal without an injected
+delay is answered ``accepted`` right in the callback (under the bridge lock, so the world is
+never changed by two threads at once), and the loop thread plans it (``active`` or
+``failed``) and does everything else.
 """
 
 from __future__ import annotations
@@ -30,8 +31,11 @@ from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 from daemon.protocol import Cancel, Clock, Decoder, Goal, GoalStatus, Keys, Message, RobotPose
+from planner.errors import StartNotNavigable
 from planner.free_space import compute_free_space, start_pose
-from planner.grid import OccupancyGrid, Pose
+from planner.grid import FREE, OccupancyGrid, Pose
+from planner.paths import graph_of
+from planner.types import FreeSpace
 from sim.faults import FaultDice, SimFaults
 from sim.kinematics import Limits, RobotState
 from sim.world import GoalRequest, World
@@ -73,7 +77,7 @@ class SimConfig:
             raise ValueError(f"SimConfig.robot_radius_m must be >= 0, got {self.robot_radius_m}")
 
 
-_MIN_WAIT_S = 0.002
+_MIN_WAIT_S = 0.004
 """Shortest sleep of the pacing loop: at high time scales several steps run per wake-up."""
 
 
@@ -101,7 +105,7 @@ class SimBridge:
         self.bus: BusLike | None = bus
         self._bus_factory = bus_factory
         cfg = self.config
-        self.free_space = compute_free_space(grid, cfg.robot_radius_m, cfg.start)
+        self.free_space = _free_space(grid, cfg.robot_radius_m, cfg.start)
         start = cfg.start or start_pose(self.free_space)
         self.faults: SimFaults = cfg.faults
         self.world = World(
@@ -112,6 +116,7 @@ class SimBridge:
             cfg.dt_s,
             blocked=self.faults.blocked_reason if self.faults.blocked else None,
         )
+        graph_of(self.free_space.traversable)  # build the path graph now, not at the first goal
         self.goal_decoder: Decoder[Goal] = Decoder(Goal)
         self.cancel_decoder: Decoder[Cancel] = Decoder(Cancel)
         self._dice = FaultDice(self.faults)
@@ -133,7 +138,8 @@ class SimBridge:
         self.ignored_while_dead = 0
         self.deaths = 0
         self.slipped_wall_s = 0.0
-        self.status_log: list[GoalStatus] = []
+        self.status_log: deque[GoalStatus] = deque(maxlen=1000)
+        """The latest statuses the bridge produced (sent or not), newest last."""
 
     # --- lifecycle ----------------------------------------------------------------------
     def start(self) -> SimBridge:
@@ -209,7 +215,13 @@ class SimBridge:
                 return
             if self._dice.drop_in():
                 return
-            self._inbox.append((self.world.time_s + self._dice.delay_s(), message))
+            delay_s = self._dice.delay_s()
+            if delay_s == 0.0 and isinstance(message, Goal):
+                # answer ``accepted`` from here, without a hop to the loop thread; the loop
+                # plans it (``active`` / ``failed``) at once
+                self._accept(message)
+            else:
+                self._inbox.append((self.world.time_s + delay_s, message))
         self._wake.set()
 
     # --- outgoing -----------------------------------------------------------------------
@@ -247,12 +259,14 @@ class SimBridge:
                 kept.append((release_s, message))
                 continue
             if isinstance(message, Goal):
-                self._handle_goal(message)
+                self._accept(message)
             elif isinstance(message, Cancel):
+                self._activate()  # a cancel applies to the goal accepted before it
                 self._send_status(self.world.cancel(message.goal_id, message.reason))
         self._inbox.extend(kept)
+        self._activate()
 
-    def _handle_goal(self, goal: Goal) -> None:
+    def _accept(self, goal: Goal) -> None:
         request = GoalRequest(
             goal.goal_id,
             goal.x_m,
@@ -266,7 +280,10 @@ class SimBridge:
             if stall.on_goal == self.world.goals_received and index not in self._stalls_done:
                 self._stalls_done.add(index)
                 self.world.stall(stall.duration_s)
-        self._send_status(self.world.activate())
+
+    def _activate(self) -> None:
+        if self.world.has_pending:
+            self._send_status(self.world.activate())
 
     def _apply_timeline(self) -> None:
         now = self.world.time_s
@@ -399,6 +416,21 @@ class SimBridge:
                 "goals_received": self.world.goals_received,
                 "slipped_wall_s": self.slipped_wall_s,
             }
+
+
+def _free_space(grid: OccupancyGrid, radius_m: float, start: Pose | None) -> FreeSpace:
+    """Free space for ``start``; a start on a free cell but inside the inflated zone (a robot
+    restarted where it stopped, close to a wall) is allowed: the world steers it back to
+    navigable space at its first goal. A start in an obstacle, unknown space or off the map
+    still raises ``StartNotNavigable``."""
+    try:
+        return compute_free_space(grid, radius_m, start)
+    except StartNotNavigable:
+        assert start is not None
+        cell = grid.world_to_cell((start.x_m, start.y_m))
+        if not (grid.in_bounds(cell) and int(grid.occupancy[cell.row, cell.col]) == FREE):
+            raise
+        return compute_free_space(grid, radius_m, None)
 
 
 def _next_tick(previous_s: float, now_s: float, period_s: float) -> float:

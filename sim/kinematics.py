@@ -25,6 +25,7 @@ slower (tests hold it within 10 %).
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
@@ -193,44 +194,56 @@ def predicted_time_s(
 
 # --- the follower -------------------------------------------------------------------------
 class _Polyline:
-    """Arc-length parametrisation of a run, with monotone projection of the robot on it."""
+    """Arc-length parametrisation of a run, with monotone projection of the robot on it.
+
+    Plain floats rather than numpy: runs have a handful of vertices and this is called every
+    step, where numpy's per-call overhead would dominate.
+    """
 
     def __init__(self, points: NDArray[np.float64]) -> None:
-        self.points = points
-        deltas = np.diff(points, axis=0)
-        self.lengths = np.hypot(deltas[:, 0], deltas[:, 1])
-        self.cumulative = np.concatenate(([0.0], np.cumsum(self.lengths)))
-        self.length_m = float(self.cumulative[-1])
+        self.xs = [float(x) for x in points[:, 0]]
+        self.ys = [float(y) for y in points[:, 1]]
+        self.lengths = [
+            math.hypot(self.xs[k + 1] - self.xs[k], self.ys[k + 1] - self.ys[k])
+            for k in range(len(self.xs) - 1)
+        ]
+        self.cumulative = [0.0]
+        for length in self.lengths:
+            self.cumulative.append(self.cumulative[-1] + length)
+        self.length_m = self.cumulative[-1]
         self.progress_m = 0.0
+        self._segment = 0  # the segment holding progress_m
 
     def point_at(self, s_m: float) -> tuple[float, float]:
         s_m = min(max(s_m, 0.0), self.length_m)
-        index = int(np.searchsorted(self.cumulative, s_m, side="right") - 1)
-        index = min(index, len(self.lengths) - 1)
+        index = min(bisect.bisect_right(self.cumulative, s_m) - 1, len(self.lengths) - 1)
         fraction = (s_m - self.cumulative[index]) / max(self.lengths[index], 1e-12)
-        point = self.points[index] + fraction * (self.points[index + 1] - self.points[index])
-        return float(point[0]), float(point[1])
+        x = self.xs[index] + fraction * (self.xs[index + 1] - self.xs[index])
+        y = self.ys[index] + fraction * (self.ys[index + 1] - self.ys[index])
+        return x, y
 
     def project(self, x_m: float, y_m: float) -> float:
         """Arc length of the closest point ahead of the last progress (never goes back)."""
-        best_s, best_d = self.progress_m, math.inf
-        first = int(np.searchsorted(self.cumulative, self.progress_m, side="right") - 1)
-        for index in range(max(first, 0), len(self.lengths)):
-            a = self.points[index]
-            b = self.points[index + 1]
-            ab = b - a
-            t = float(np.dot((x_m, y_m) - a, ab) / max(float(np.dot(ab, ab)), 1e-12))
-            t = min(max(t, 0.0), 1.0)
-            s = float(self.cumulative[index]) + t * float(self.lengths[index])
-            if s < self.progress_m:
-                continue
-            px, py = a + t * ab
-            d = math.hypot(x_m - px, y_m - py)
-            if d < best_d - 1e-12:
-                best_s, best_d = s, d
+        best_s, best_d2, best_index = self.progress_m, math.inf, self._segment
+        for index in range(self._segment, len(self.lengths)):
             if self.cumulative[index] > self.progress_m + 2.0:
                 break  # far enough ahead: the robot cannot be there
+            ax, ay = self.xs[index], self.ys[index]
+            abx, aby = self.xs[index + 1] - ax, self.ys[index + 1] - ay
+            t = ((x_m - ax) * abx + (y_m - ay) * aby) / max(abx * abx + aby * aby, 1e-12)
+            t = min(max(t, 0.0), 1.0)
+            s = self.cumulative[index] + t * self.lengths[index]
+            if s < self.progress_m:
+                s, t = (
+                    self.progress_m,
+                    (self.progress_m - self.cumulative[index]) / max(self.lengths[index], 1e-12),
+                )
+            dx, dy = x_m - (ax + t * abx), y_m - (ay + t * aby)
+            d2 = dx * dx + dy * dy
+            if d2 < best_d2 - 1e-15:
+                best_s, best_d2, best_index = s, d2, index
         self.progress_m = max(self.progress_m, best_s)
+        self._segment = best_index
         return self.progress_m
 
 

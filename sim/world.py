@@ -40,6 +40,10 @@ SNAP_RADIUS_CELLS = 6
 shave corners a little; a robot pushed farther than this is stuck)."""
 
 
+MAX_PREDICTIONS = 1000
+"""How many goals' predicted times ``World.predictions`` keeps (oldest dropped first)."""
+
+
 @dataclass(frozen=True, slots=True)
 class GoalRequest:
     goal_id: str
@@ -164,6 +168,8 @@ class World:
             return [self._status(request.goal_id, "failed", failure)]
         assert self.goal is not None
         self.predictions[request.goal_id] = self.goal.predicted_s
+        while len(self.predictions) > MAX_PREDICTIONS:  # bounded on a days-long run
+            del self.predictions[next(iter(self.predictions))]
         length_m = sum(
             math.dist(a, b) for a, b in zip(self.goal.path_m, self.goal.path_m[1:], strict=False)
         )
@@ -284,11 +290,13 @@ class World:
             if goal.follower.done:
                 events.extend(self._finish(goal))
                 goal = None
-        if self.stalled:
+        if self.goal is None and self.state.v_mps == 0.0 and self.state.w_radps == 0.0:
+            new_state = self.state  # at rest with nothing to do: nothing moves
+        elif self.stalled:
             new_state = replace(self.state, v_mps=0.0, w_radps=0.0)
         else:
             new_state = step_unicycle(self.state, v_cmd, w_cmd, self.dt_s, self.limits)
-        if self._move_is_safe(self.state, new_state):
+        if new_state is self.state or self._move_is_safe(self.state, new_state):
             self.state = new_state
         else:
             self.collisions_avoided += 1

@@ -119,7 +119,9 @@ def test_unfinished_file_without_footer_is_salvaged(tmp_path: Path) -> None:
         writer = Writer(handle, chunk_size=1024)
         writer.start(profile="", library="test")
         sid = writer.register_schema(name="fare.RobotPose", encoding="jsonschema", data=b"{}")
-        cid = writer.register_channel(topic="fare/r1/bridge/pose", message_encoding="json", schema_id=sid)
+        cid = writer.register_channel(
+            topic="fare/r1/bridge/pose", message_encoding="json", schema_id=sid
+        )
         for index in range(100):
             writer.add_message(channel_id=cid, log_time=index, publish_time=index, data=b"{}")
         writer.flush()  # a crash right after a periodic flush
@@ -167,7 +169,7 @@ def test_foreign_schema_is_refused(tmp_path: Path) -> None:
 
 def test_our_topic_with_unknown_schema_name_is_refused(tmp_path: Path) -> None:
     path = write_log(tmp_path / "x.mcap", schema_name="fare.Pose2")
-    with pytest.raises(LogFormatError, match="schema 'fare.Pose2', expected 'fare.RobotPose'"):
+    with pytest.raises(LogFormatError, match=r"schema 'fare\.Pose2', expected 'fare\.RobotPose'"):
         read_logs([path])
 
 

@@ -9,9 +9,17 @@ from daemon.protocol import Alert, Keys, PatrolStatus, RevisitReport
 
 def status(robot: str, stamp_s: float, **extra: object) -> PatrolStatus:
     fields: dict[str, object] = {
-        "robot_id": robot, "stamp_s": stamp_s, "state": "patrolling", "plan_id": "p1",
-        "waypoint_index": 2, "waypoint_count": 5, "loop_count": 3, "last_loop_time_s": 41.5,
-        "planned_revisit_s": 40.0, "worst_idleness_s": 30.0, "deadline_s": 80.0,
+        "robot_id": robot,
+        "stamp_s": stamp_s,
+        "state": "patrolling",
+        "plan_id": "p1",
+        "waypoint_index": 2,
+        "waypoint_count": 5,
+        "loop_count": 3,
+        "last_loop_time_s": 41.5,
+        "planned_revisit_s": 40.0,
+        "worst_idleness_s": 30.0,
+        "deadline_s": 80.0,
     }
     fields.update(extra)
     return PatrolStatus(**fields)  # type: ignore[arg-type]
@@ -19,8 +27,14 @@ def status(robot: str, stamp_s: float, **extra: object) -> PatrolStatus:
 
 def revisit(robot: str, worst_s: float) -> RevisitReport:
     return RevisitReport(
-        robot_id=robot, plan_id="p1", stamp_s=10.0, planned_revisit_s=40.0, deadline_s=80.0,
-        waypoint_idleness_s=[worst_s], current_idleness_s=worst_s, average_idleness_s=worst_s / 2,
+        robot_id=robot,
+        plan_id="p1",
+        stamp_s=10.0,
+        planned_revisit_s=40.0,
+        deadline_s=80.0,
+        waypoint_idleness_s=[worst_s],
+        current_idleness_s=worst_s,
+        average_idleness_s=worst_s / 2,
         worst_idleness_s=worst_s,
     )
 
@@ -45,8 +59,15 @@ def test_late_join_query_live_updates_alerts_and_lost() -> None:
     ]
     keys = Keys("r1")
     daemon.publish(keys.patrol_revisit, revisit("r1", 95.0).to_bytes())
-    alert = Alert(robot_id="r1", alert_id="waypoint_overdue/1", kind="waypoint_overdue", active=True,
-                  stamp_s=11.0, message="late", waypoint_index=1)
+    alert = Alert(
+        robot_id="r1",
+        alert_id="waypoint_overdue/1",
+        kind="waypoint_overdue",
+        active=True,
+        stamp_s=11.0,
+        message="late",
+        waypoint_index=1,
+    )
     daemon.publish(keys.patrol_alert, alert.to_bytes())
     row = rows(state)[0]
     assert row[6] == "95.0 / 80.0 s OVERDUE" and row[7] == "waypoint_overdue#1"

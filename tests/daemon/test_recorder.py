@@ -21,7 +21,7 @@ import pytest
 from mcap.reader import NonSeekingReader, make_reader
 
 from daemon import foxglove
-from daemon.protocol import Alert, Goal, Keys, RobotPose
+from daemon.protocol import Alert, Cancel, Clock, Goal, Keys, RobotPose
 from daemon.recorder import NullRecorder, Recorder
 from planner.grid import OccupancyGrid, Pose
 from planner.types import PatrolPlan, PlanMetrics, PlanOptions, SensorModel, Waypoint
@@ -496,3 +496,57 @@ def test_null_recorder_has_the_same_api() -> None:
 @pytest.mark.parametrize("level, expected", [("debug", 1), ("INFO", 2), ("error", 4), ("x", 0)])
 def test_log_levels(level: str, expected: int) -> None:
     assert foxglove.log_message(level, "m", "n", 0)["level"] == expected
+
+
+def test_an_unusable_directory_starts_degraded_without_raising(tmp_path: Path) -> None:
+    blocker = tmp_path / "not-a-dir"
+    blocker.write_text("x")
+    degraded: list[str] = []
+    recorder = Recorder(blocker / "mcap", "r1", autoflush=False, on_degraded=degraded.append)
+    recorder.record_log("info", "dropped", stamp_s=0.0)
+    recorder.close()
+    assert recorder.degraded and len(degraded) == 1 and recorder.files == []
+    assert str(blocker / "mcap") in degraded[0]
+
+
+def test_publish_time_from_the_message_stamp(tmp_path: Path) -> None:
+    wall = FakeWall()
+    recorder = new_recorder(tmp_path, wall)
+    keys = Keys("r1")
+    recorder.record(keys.clock, Clock(sim_time_s=5.0, time_scale=20.0))
+    recorder.record(keys.cancel, Cancel(goal_id="g"))  # no stamp: publish time = log time
+    recorder.close()
+    times = [(topic, log, pub) for topic, _s, _m, log, pub in read_all(recorder.files[0])]
+    assert times == [(keys.clock, T0_NS, 5 * 10**9), (keys.cancel, T0_NS, T0_NS)]
+
+
+def test_the_flusher_thread_rotates_a_quiet_file_on_time(tmp_path: Path) -> None:
+    wall = FakeWall()
+    recorder = Recorder(
+        tmp_path, "r1", wall_ns=wall, rotate_s=60.0, flush_interval_s=0.2, version="1"
+    )
+    try:
+        recorder.record_log("info", "only message", stamp_s=0.0)
+        wall.advance(61.0)  # no more messages: the background thread must rotate
+        deadline = time.monotonic() + 10.0
+        while len(recorder.files) < 2:
+            assert time.monotonic() < deadline, "no rotation by the flusher thread"
+            threading.Event().wait(0.02)
+    finally:
+        recorder.close()
+    assert [m["message"] for _t, _s, m, *_ in read_all(recorder.files[0])] == ["only message"]
+    assert read_all(recorder.files[1]) == []
+
+
+def test_a_restart_in_the_same_second_does_not_clash(tmp_path: Path) -> None:
+    wall = FakeWall()
+    first = new_recorder(tmp_path, wall)
+    first.close()
+    second = new_recorder(tmp_path, wall)  # same directory, same second
+    second.record_log("info", "after restart", stamp_s=0.0)
+    second.close()
+    assert not second.degraded
+    assert [p.name for p in (*first.files, *second.files)] == [
+        "r1-20231114T221320-0.mcap",
+        "r1-20231114T221320-1.mcap",
+    ]

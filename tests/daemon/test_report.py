@@ -30,7 +30,12 @@ from planner.types import PatrolPlan, PlanMetrics, PlanOptions, SensorModel, Way
 
 SPEED_MPS = 0.5
 RATE_HZ = 20.0
-WAYPOINTS = ((2.0, 2.0, 0.0), (8.0, 2.0, math.pi / 2), (8.0, 6.0, math.pi), (2.0, 6.0, -math.pi / 2))
+WAYPOINTS = (
+    (2.0, 2.0, 0.0),
+    (8.0, 2.0, math.pi / 2),
+    (8.0, 6.0, math.pi),
+    (2.0, 6.0, -math.pi / 2),
+)
 LEG_TIMES_S = (12.0, 8.0, 12.0, 8.0)
 LOOP_S = 40.0
 STALL_S = 30.0
@@ -104,7 +109,9 @@ class Script:
                 )
             if self.now_s < self.gap_until_s:
                 continue
-            pose = RobotPose(stamp_s=self.now_s, x_m=self.pose[0], y_m=self.pose[1], yaw_rad=self.pose[2])
+            pose = RobotPose(
+                stamp_s=self.now_s, x_m=self.pose[0], y_m=self.pose[1], yaw_rad=self.pose[2]
+            )
             self.recorder.record(self.keys.pose, pose)
             self.recorder.record_pose(pose)
 
@@ -112,7 +119,15 @@ class Script:
         self.goal_counter += 1
         goal_id = f"s-{self.goal_counter}"
         x_m, y_m, yaw = WAYPOINTS[seq]
-        goal = Goal(goal_id=goal_id, seq=seq, plan_id="p1", x_m=x_m, y_m=y_m, yaw_rad=yaw, stamp_s=self.now_s)
+        goal = Goal(
+            goal_id=goal_id,
+            seq=seq,
+            plan_id="p1",
+            x_m=x_m,
+            y_m=y_m,
+            yaw_rad=yaw,
+            stamp_s=self.now_s,
+        )
         self.recorder.record(self.keys.goal, goal)
         self.event("goal_sent", goal_id=goal_id, seq=seq, plan_id="p1", attempt=attempt)
         return goal_id
@@ -125,8 +140,13 @@ class Script:
 
     def alert(self, active: bool) -> None:
         message = Alert(
-            robot_id="r1", alert_id="waypoint_overdue/0", kind="waypoint_overdue", active=active,
-            stamp_s=self.now_s, message="waypoint 0 overdue", waypoint_index=0,
+            robot_id="r1",
+            alert_id="waypoint_overdue/0",
+            kind="waypoint_overdue",
+            active=active,
+            stamp_s=self.now_s,
+            message="waypoint 0 overdue",
+            waypoint_index=0,
         )
         self.recorder.record(self.keys.patrol_alert, message)
 
@@ -135,8 +155,12 @@ def record_scripted_patrol(directory: Path, *, rotate_s: float = 3600.0) -> list
     """Record the scripted patrol of the module docstring; returns the files written."""
     clock = [0.0]
     recorder = Recorder(
-        directory, "r1", wall_ns=lambda: int(1.7e18 + clock[0] * 1e9), autoflush=False,
-        rotate_s=rotate_s, chunk_size=16 * 1024,
+        directory,
+        "r1",
+        wall_ns=lambda: int(1.7e18 + clock[0] * 1e9),
+        autoflush=False,
+        rotate_s=rotate_s,
+        chunk_size=16 * 1024,
     )
     script = Script(recorder, Keys("r1"), clock=clock)
     grid = room_grid()
@@ -153,9 +177,13 @@ def record_scripted_patrol(directory: Path, *, rotate_s: float = 3600.0) -> list
             if loop == 2 and seq == 2:
                 failed = script.goal(seq)
                 script.tick(0.5, None)
-                status = GoalStatus(goal_id=failed, state="failed", reason="blocked: test", stamp_s=script.now_s)
+                status = GoalStatus(
+                    goal_id=failed, state="failed", reason="blocked: test", stamp_s=script.now_s
+                )
                 recorder.record(script.keys.status, status)
-                script.event("goal_failed", goal_id=failed, seq=seq, attempt=0, reason="blocked: test")
+                script.event(
+                    "goal_failed", goal_id=failed, seq=seq, attempt=0, reason="blocked: test"
+                )
                 script.event("goal_retry", seq=seq)
                 goal_id = script.goal(seq, attempt=1)
                 attempt = 1
@@ -167,7 +195,7 @@ def record_scripted_patrol(directory: Path, *, rotate_s: float = 3600.0) -> list
             if loop == 1 and seq == 2:
                 script.gap_until_s = script.now_s + GAP_S
             if loop == 3 and seq == 0:
-                script.tick(4.0, WAYPOINTS[0][:2] + (0.0,))  # half-way, then stall
+                script.tick(4.0, (*WAYPOINTS[0][:2], 0.0))  # half-way, then stall
                 script.pose = (2.0 + 0.0, 4.0, -math.pi / 2)
                 script.tick(STALL_S / 2, None)
                 script.alert(True)
@@ -178,7 +206,9 @@ def record_scripted_patrol(directory: Path, *, rotate_s: float = 3600.0) -> list
                 script.tick(leg_s, WAYPOINTS[seq])
             script.reach(goal_id, seq, attempt)
         loop_time = script.now_s - start_s
-        script.event("loop_completed", loop=loop, loop_time_s=loop_time, planned_s=LOOP_S, plan_id="p1")
+        script.event(
+            "loop_completed", loop=loop, loop_time_s=loop_time, planned_s=LOOP_S, plan_id="p1"
+        )
     recorder.close()
     return list(recorder.files)
 
@@ -265,7 +295,9 @@ def test_rotated_files_give_the_same_report(tmp_path: Path, scripted: list[Path]
     ]
 
 
-def test_truncated_copy_still_reports_and_says_what_was_lost(scripted: list[Path], tmp_path: Path) -> None:
+def test_truncated_copy_still_reports_and_says_what_was_lost(
+    scripted: list[Path], tmp_path: Path
+) -> None:
     data = scripted[0].read_bytes()
     for fraction in (0.45, 0.8):
         cut = tmp_path / f"cut-{fraction}.mcap"
@@ -282,7 +314,10 @@ def test_cli_refuses_a_foreign_file_in_one_line(tmp_path: Path) -> None:
     bogus.write_bytes(b"PK\x03\x04 definitely a zip")
     result = subprocess.run(
         [sys.executable, "-m", "daemon.cli", "report", str(bogus), "--out", str(tmp_path / "o")],
-        capture_output=True, text=True, timeout=60, check=False,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
     )
     assert result.returncode == 2
     assert result.stderr.strip().count("\n") == 0
@@ -293,8 +328,13 @@ def test_extract_without_events_falls_back_to_goal_statuses(tmp_path: Path) -> N
     recorder = Recorder(tmp_path, "r2", autoflush=False)
     keys = Keys("r2")
     for index, stamp in enumerate((1.0, 2.0, 3.0)):
-        recorder.record(keys.goal, Goal(goal_id=f"g{index}", seq=index % 2, plan_id="p", x_m=0, y_m=0, yaw_rad=0))
-        recorder.record(keys.status, GoalStatus(goal_id=f"g{index}", state="reached", stamp_s=stamp))
+        recorder.record(
+            keys.goal,
+            Goal(goal_id=f"g{index}", seq=index % 2, plan_id="p", x_m=0, y_m=0, yaw_rad=0),
+        )
+        recorder.record(
+            keys.status, GoalStatus(goal_id=f"g{index}", state="reached", stamp_s=stamp)
+        )
     recorder.close()
     data = extract(read_logs(recorder.files))
     from daemon.report import _visits

@@ -11,9 +11,9 @@ import pytest
 from daemon.clock import ManualClock
 from daemon.protocol import RobotPose
 from daemon.revisit import RevisitMonitor
-from planner.grid import OccupancyGrid, Pose
+from planner.grid import Cell, OccupancyGrid, Pose
 from planner.types import PatrolPlan, PlanMetrics, PlanOptions, SensorModel, Waypoint
-from planner.visibility import seen_by_poses
+from planner.visibility import sector_mask, seen_by_poses, visible_disk
 
 RES_M = 0.1
 SENSOR = SensorModel(math.radians(90.0), 0.8)
@@ -261,3 +261,75 @@ def test_swap_to_a_map_of_another_size_maps_cells_by_position() -> None:
     grid2 = OccupancyGrid(bigger, RES_M, Pose(0.0, 0.0, 0.0))
     mon.swap_plan(make_plan(grid2, [WP0, WP1]), "p3", grid2)
     assert mon.report().waypoint_idleness_s == [5.0, 15.0]
+
+
+def test_sector_template_matches_the_exact_sector_mask() -> None:
+    """The snapped fast path selects exactly visible_disk & sector_mask (plus the centre)."""
+    rng = np.random.default_rng(3)
+    occupancy = np.where(rng.random((40, 50)) < 0.12, 100, 0).astype(np.int8)
+    grid = OccupancyGrid(occupancy, 0.05, Pose(-1.0, 0.5, 0.3))
+    clock = ManualClock()
+    for fov_deg in (60.0, 90.0, 180.0, 360.0):
+        sensor = SensorModel(math.radians(fov_deg), 0.6)
+        plan = make_plan(grid, [(0.0, 1.0, 0.0)])
+        plan = PatrolPlan(
+            grid=grid,
+            options=PlanOptions(sensor=sensor),
+            start=plan.start,
+            waypoints=plan.waypoints,
+            path_m=plan.path_m,
+            waypoint_path_index=plan.waypoint_path_index,
+            seen=plan.seen,
+            metrics=plan.metrics,
+        )
+        mon = RevisitMonitor(grid, plan, "p", deadline_factor=1.5, clock=clock, robot_id="r1")
+        for _ in range(40):
+            row, col = int(rng.integers(0, 40)), int(rng.integers(0, 50))
+            yaw = float(rng.uniform(-math.pi, math.pi))
+            x_m, y_m = grid.cell_to_world(Cell(row, col))
+            fast = np.sort(mon._visible_cells(x_m, y_m, yaw, snap=True))
+            center = (row + 0.5, col + 0.5)
+            window = visible_disk(grid.occupied, center, sensor.range_m / grid.resolution_m)
+            mask = window.mask & sector_mask(window, center, grid.yaw_to_grid(yaw), sensor.fov_rad)
+            mask[row - window.row0, col - window.col0] = window.mask[
+                row - window.row0, col - window.col0
+            ]
+            rows, cols = np.nonzero(mask)
+            exact = np.sort((rows + window.row0) * grid.cols + cols + window.col0)
+            assert fast.tolist() == exact.tolist(), (fov_deg, row, col, yaw)
+
+
+def test_cells_stay_seen_while_standing_still() -> None:
+    clock = ManualClock()
+    mon = monitor(clock)
+    footprint = mon._visible_cells(*WP0, snap=True)
+    for _ in range(40):
+        clock.advance(0.05)
+        mon.on_pose(at(WP0))
+    clock.advance(1.0)
+    assert mon.visibility_computations == 1
+    mon.report()  # writes the lazily kept stamps
+    idle = clock.now_s() - mon._cell_last[footprint]
+    assert np.allclose(idle, 1.0)
+
+
+def test_cell_history_is_persisted_per_block_conservatively(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    clock = ManualClock()
+    mon = monitor(clock)
+    clock.advance(10.0)
+    mon.on_pose(at(WP0))
+    clock.advance(10.0)
+    mon.on_pose(at(WP1))
+    clock.advance(1.0)
+    monkeypatch.setattr(RevisitMonitor, "_snapshot_block", lambda self: 3)
+    state = json.loads(json.dumps(mon.snapshot()))
+    resumed = monitor(ManualClock(21.0))
+    assert resumed.restore(state)
+    before, after = mon._cell_last, resumed._cell_last
+    assert (resumed._cell_ever == mon._cell_ever).all()
+    assert (after <= before).all()  # never younger than it was: idleness not understated
+    seen = mon._cell_ever
+    assert set(np.unique(after[seen]).tolist()) <= {10.0, 20.0}
+    assert resumed.report().cell_worst_idleness_s == mon.report().cell_worst_idleness_s

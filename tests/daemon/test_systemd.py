@@ -79,7 +79,11 @@ def test_watchdog_helper_messages(server: NotifyServer) -> None:
     assert dog.stopping("shutting down")
     messages = server.wait_for(4)
     assert messages[0] == f"READY=1\nMAINPID={os.getpid()}\nSTATUS=plan p1: 12 waypoints"
-    assert messages[1:] == ["STATUS=patrolling waypoint 3", "WATCHDOG=1", "STOPPING=1\nSTATUS=shutting down"]
+    assert messages[1:] == [
+        "STATUS=patrolling waypoint 3",
+        "WATCHDOG=1",
+        "STOPPING=1\nSTATUS=shutting down",
+    ]
     assert dog.sent == 4
 
 

@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from planner.grid import FREE, OCCUPIED, Cell, OccupancyGrid, Pose
 from planner.types import SensorModel
 from planner.visibility import (
+    Window,
     full_mask,
     sector_mask,
     seen_by_poses,
@@ -32,14 +33,15 @@ def test_open_room_sees_every_cell_in_range() -> None:
     occ = np.zeros((9, 9), dtype=bool)
     seen = _disk(occ, (4.5, 4.5), 3.0)
     rows, cols = np.mgrid[0:9, 0:9]
-    np.testing.assert_array_equal(seen, (rows - 4) ** 2 + (cols - 4) ** 2 <= 9)
+    # a centre exactly at the range is out (ties never count as seen)
+    np.testing.assert_array_equal(seen, (rows - 4) ** 2 + (cols - 4) ** 2 < 9)
 
 
 def test_diagonal_squeeze_blocks_only_when_both_corner_cells_occupied() -> None:
     both = _occ([".#..", "#...", "....", "...."])
     seen = _disk(both, (0.5, 0.5), 10.0)
     assert not seen[1, 1] and not seen[2, 2] and not seen[3, 3]
-    assert seen[0, 1] and seen[1, 0]  # the occupied cells themselves are seen
+    assert not seen[0, 1] and not seen[1, 0]  # an occupied cell contains its centre: crossed
     one = _occ([".#..", "....", "....", "...."])
     seen = _disk(one, (0.5, 0.5), 10.0)
     assert seen[1, 1] and seen[2, 2] and seen[3, 3]
@@ -52,10 +54,10 @@ def test_wall_between_two_halves_with_a_gap() -> None:
     # (3, 5) is seen through the exact corner (row 2, col 3) beside one wall cell
     expected = np.array(
         [
+            [1, 1, 1, 0, 0, 0, 0],
+            [1, 1, 1, 0, 0, 0, 0],
             [1, 1, 1, 1, 0, 0, 0],
-            [1, 1, 1, 1, 0, 0, 0],
-            [1, 1, 1, 1, 0, 0, 0],
-            [1, 1, 1, 1, 0, 1, 0],
+            [1, 1, 1, 0, 0, 1, 0],
             [1, 1, 1, 0, 0, 0, 1],
         ],
         dtype=bool,
@@ -71,13 +73,13 @@ def test_unknown_does_not_block_and_world_pose_frame() -> None:
     grid = OccupancyGrid(cells, 0.5, Pose(10.0, -3.0, 0.0))
     centre = grid.cell_to_world(Cell(2, 4))
     east = seen_from_pose(grid, Pose(centre.x_m, centre.y_m, 0.0), SensorModel(math.pi / 2, 10.0))
-    assert east[2, 5] and east[2, 6] and not east[2, 7] and not east[2, 8]
+    assert east[2, 5] and not east[2, 6] and not east[2, 7] and not east[2, 8]
     assert not east[:, :4].any()  # behind the camera
-    assert not east[2, 4]  # its own cell has no bearing
+    assert not east[2, 4]  # its own cell has no bearing: only seen with a 360 deg FoV
     west = seen_from_pose(
         grid, Pose(centre.x_m, centre.y_m, math.pi), SensorModel(math.pi / 2, 10.0)
     )
-    assert west[2, 0] and west[2, 2] and not west[:, 5:].any()
+    assert west[2, 0] and west[2, 2] and not west[:, 5:].any() and not west[2, 4]
     both = seen_by_poses(
         grid,
         [Pose(centre.x_m, centre.y_m, 0.0), Pose(centre.x_m, centre.y_m, math.pi)],
@@ -92,14 +94,15 @@ def test_rotated_origin_turns_the_sensor_with_the_map() -> None:
     centre = grid.cell_to_world(Cell(3, 3))
     # world yaw pi/2 is grid yaw 0 (towards +col)
     seen = seen_from_pose(grid, Pose(centre.x_m, centre.y_m, math.pi / 2), SensorModel(0.2, 3.0))
-    assert seen[3, 4] and seen[3, 6] and seen.sum() == 3
+    assert seen[3, 4] and seen[3, 5] and seen.sum() == 2  # 3 cells = the range: out
 
 
 def test_sector_mask_boundaries() -> None:
     window = visible_disk(np.zeros((5, 5), dtype=bool), (2.5, 2.5), 5.0)
     sector = sector_mask(window, (2.5, 2.5), 0.0, math.pi / 2)
     assert sector[2, 4] and sector[1, 3] and sector[3, 3]  # +-45 deg exactly is inside
-    assert not sector[1, 2] and not sector[2, 2] and not sector[2, 0]
+    assert not sector[1, 2] and not sector[2, 0]
+    assert not sector[2, 2]  # the camera's own cell has no bearing
     assert sector_mask(window, (2.5, 2.5), 0.0, 2 * math.pi).all()
 
 
@@ -168,3 +171,16 @@ def test_exact_diagonals_on_a_checkerboard() -> None:
         np.testing.assert_array_equal(
             _disk(occ, center, 12.0), visibility_oracle(occ, center, 12.0)
         )
+
+
+def test_world_round_off_is_snapped_to_the_cell_centre() -> None:
+    occ = _occ([".#..", "#...", "....", "...."])
+    cells = np.where(occ, OCCUPIED, FREE).astype(np.int8)
+    grid = OccupancyGrid(cells, 0.05, Pose(-12.5, -12.5, 0.0))
+    centre = grid.cell_to_world(Cell(0, 0))
+    # the round trip world -> grid is off by an ulp or so; the corner squeeze must still hold
+    seen = seen_from_pose(grid, Pose(centre.x_m, centre.y_m, -math.pi / 4), SensorModel(1.0, 1.0))
+    assert not seen[1, 1] and not seen[2, 2]
+    window = visible_disk(occ, (0.5, 0.5), 20.0)
+    exact = Window(0, 0, window.mask & sector_mask(window, (0.5, 0.5), -math.pi / 4, 1.0))
+    np.testing.assert_array_equal(seen, full_mask(exact, occ.shape))

@@ -63,6 +63,12 @@ def open_client(endpoint: str, user: str | None, password: str | None) -> ZenohB
     return ZenohBus.open(build_config(settings))
 
 
+def _put(bus: ZenohBus, key: str, payload: bytes) -> bool:
+    """Publish and return True, for use inside ``wait_until`` (resend until it arrives)."""
+    bus.publish(key, payload)
+    return True
+
+
 @pytest.fixture
 def router(tmp_path: Path) -> Iterator[Router]:
     endpoint = unix_endpoint(tmp_path, "acl")
@@ -112,8 +118,8 @@ def test_operator_may_command_and_upload_maps(router: Router, users: dict[str, s
     with open_client(router.endpoint, "operator", users["operator"]) as operator:
         assert operator.get(KEYS.cmd_pause, timeout_s=2.0) == [b'{"ok": true}']
         assert operator.get(KEYS.cmd_replan, timeout_s=2.0) == [b'{"ok": true}']
-        operator.publish(KEYS.map_upload, b"map-from-operator")
-        assert wait_until(lambda: router.maps == [b"map-from-operator"], 2.0)
+        assert wait_until(lambda: _put(operator, KEYS.map_upload, b"map") and router.maps, 2.0)
+        assert set(router.maps) == {b"map"}
     assert router.commands == [KEYS.cmd_pause, KEYS.cmd_replan]
 
 
@@ -125,9 +131,7 @@ def test_authenticated_non_operator_can_watch_but_not_command(
         # reading stays open: the status queryable answers and publications arrive
         assert monitor.get(KEYS.patrol_status, timeout_s=2.0) == [b'{"state": "patrolling"}']
         monitor.subscribe(KEYS.patrol_status, lambda key, payload: statuses.append(payload))
-        assert wait_until(
-            lambda: (router.bus.publish(KEYS.patrol_status, b"tick"), bool(statuses))[1], 3.0
-        )
+        assert wait_until(lambda: _put(router.bus, KEYS.patrol_status, b"tick") and statuses, 3.0)
         # commands are denied: the query never reaches the queryable, no reply comes back
         assert monitor.get(KEYS.cmd_pause, timeout_s=1.0) == []
         assert monitor.get(KEYS.cmd_resume, timeout_s=1.0) == []
@@ -143,8 +147,7 @@ def test_bridge_user_may_publish_poses_but_not_command(
     router: Router, users: dict[str, str]
 ) -> None:
     with open_client(router.endpoint, "bridge", users["bridge"]) as bridge:
-        bridge.publish(KEYS.pose, b"pose")
-        assert wait_until(lambda: router.poses, 2.0)
+        assert wait_until(lambda: _put(bridge, KEYS.pose, b"pose") and router.poses, 2.0)
         assert bridge.get(KEYS.cmd_pause, timeout_s=1.0) == []
     assert router.commands == []
 

@@ -192,3 +192,14 @@ def test_fault_files_load_and_report_errors_in_one_line(tmp_path: Path) -> None:
     with pytest.raises(FaultConfigError, match="cannot read"):
         load_faults(tmp_path / "missing.yaml")
     assert faults_from({}) == SimFaults()
+
+
+def test_start_pose_near_a_wall_is_allowed_but_not_inside_one() -> None:
+    from planner.errors import StartNotNavigable
+    from planner.grid import Pose
+
+    bridge, bus, rec = make(start=Pose(0.15, 0.55, 0.0))  # free cell, inside the inflated zone
+    bus.publish(KEYS.goal, goal("back", 0.6, 0.9))
+    assert bridge.step_until(lambda: "reached" in rec.states("back"), 30.0)
+    with pytest.raises(StartNotNavigable):
+        make(start=Pose(1.25, 1.0, 0.0))  # in the wall

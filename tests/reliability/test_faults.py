@@ -1,0 +1,159 @@
+"""The fault suite: the daemon and the simulator over real Zenoh, with the simulator's faults.
+
+Each test states what the daemon must do and fails without that behaviour (the reason is in
+each docstring). The rig is ``daemon.demo.DemoRig`` at 40x real time on a small walled room
+(tests/integration/daemon_harness.py), so a patrol loop takes about a second of wall time.
+Killing/restarting the bridge and a silent bridge are in tests/integration/test_daemon_faults.py;
+here the resume point (the waypoint nearest the robot) is checked on top.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+
+from daemon.bus import ZenohBus
+from daemon.demo import DemoRig
+from daemon.protocol import Keys, RobotPose
+from sim.faults import SimFaults, Stall
+
+pytestmark = pytest.mark.integration
+
+Rigs = Callable[..., DemoRig]
+FAST_FAILURES = {"failure": {"retries": 1, "goal_timeout_factor": 1.5, "goal_timeout_slack_s": 3.0}}
+
+
+def _reached(rig: DemoRig) -> int:
+    return len(rig.observed.kinds("goal_reached"))
+
+
+def _loops(rig: DemoRig) -> int:
+    return len(rig.observed.kinds("loop_completed"))
+
+
+def test_killed_bridge_resumes_at_the_waypoint_nearest_the_robot(rigs: Rigs) -> None:
+    """Bridge killed mid-patrol: pause with a ``bridge_lost`` alert; restarted: resume at the
+    waypoint nearest the robot (not at index 0, not where it was). Fails if the daemon keeps
+    sending goals into the void, or restarts the loop from the first waypoint."""
+    rig = rigs()
+    service = rig.service
+    assert rig.wait(lambda: _reached(rig) >= 4, 60.0)
+    rig.kill_bridge()
+    assert rig.wait(lambda: service.patrol.state.value == "paused", 10.0)
+    assert any(a.kind == "bridge_lost" and a.active for a in rig.observed.alerts)
+    sent_before = len(rig.observed.kinds("goal_sent"))
+    robot = service.patrol.last_pose
+    assert robot is not None
+    rig.start_bridge()  # comes back where the robot stood
+    assert rig.wait(lambda: len(rig.observed.kinds("goal_sent")) > sent_before, 15.0)
+    first = rig.observed.kinds("goal_sent")[sent_before]
+    plan = service.active.plan  # type: ignore[union-attr]
+    distances = [math.hypot(w.x_m - robot[0], w.y_m - robot[1]) for w in plan.waypoints]
+    assert int(first.data["seq"]) == distances.index(min(distances))
+    assert not any(a.kind == "bridge_lost" for a in service.active_alerts.values())
+
+
+def test_a_goal_never_answered_times_out_is_retried_then_skipped(rigs: Rigs) -> None:
+    """The bridge swallows every goal (no status ever): each goal times out (factor x planned
+    leg + slack), is resent ``retries`` times, then skipped with an alert, and the patrol moves
+    on to the next waypoint. Fails if the daemon waits for an answer forever."""
+    rig = rigs(faults=SimFaults(drop_incoming=1.0), overrides=FAST_FAILURES)
+    assert rig.wait(lambda: len(rig.observed.kinds("goal_skipped")) >= 2, 60.0)
+    timeouts = rig.observed.kinds("goal_timeout")
+    retries = rig.observed.kinds("goal_retry")
+    skipped = rig.observed.kinds("goal_skipped")
+    assert len(timeouts) >= 4 and retries
+    assert skipped[0].data["attempts"] == 2  # first try + 1 retry
+    assert skipped[1].data["seq"] != skipped[0].data["seq"]  # it moved on
+    assert any(a.kind == "goal_skipped" and a.active for a in rig.observed.alerts)
+    assert rig.service.patrol.state.value == "patrolling"
+
+
+def test_a_robot_stalled_mid_leg_times_out_and_the_patrol_goes_on(rigs: Rigs) -> None:
+    """The robot stops mid-leg while its goal stays "active" (a stuck navigation stack): the
+    goal times out and is retried; once the robot moves again the patrol completes loops.
+    Fails if an "active" goal is trusted forever."""
+    stall = Stall(on_goal=3, duration_s=120.0)
+    rig = rigs(faults=SimFaults(stalls=[stall]), overrides=FAST_FAILURES)
+    assert rig.wait(lambda: bool(rig.observed.kinds("goal_timeout")), 60.0)
+    timed_out = rig.observed.kinds("goal_timeout")[0]
+    assert rig.wait(lambda: _loops(rig) >= 1 and _reached(rig) >= 8, 90.0)
+    assert rig.service.patrol.state.value == "patrolling"
+    assert timed_out.stamp_s >= 0.0
+
+
+def test_dropped_and_delayed_messages_still_give_a_correct_patrol(rigs: Rigs) -> None:
+    """10 % of the bridge's messages dropped and every message (both ways) delayed 500 ms:
+    the patrol completes loops, every waypoint is revisited within the deadline, no overdue
+    alert, and the revisit figures agree with the plan. Fails if a lost status or a late pose
+    stalls the patrol (no loops) or corrupts the idleness figures."""
+    faults = SimFaults(seed=5, drop_outgoing=0.10, delay_ms=500.0, delay_fraction=1.0)
+    rig = rigs(faults=faults, overrides=FAST_FAILURES)
+    assert rig.wait(lambda: _loops(rig) >= 3, 120.0)
+    service = rig.service
+    report = service.monitor.report()
+    plan = service.active.plan  # type: ignore[union-attr]
+    assert report.planned_revisit_s == pytest.approx(plan.metrics.revisit_time_s)
+    assert report.overdue_waypoints == []
+    assert max(report.waypoint_idleness_s) <= report.deadline_s
+    assert report.worst_idleness_s <= report.deadline_s
+    assert not [a for a in rig.observed.alerts if a.kind == "waypoint_overdue"]
+    loop_times = [float(e.data["loop_time_s"]) for e in rig.observed.kinds("loop_completed")[1:]]
+    for loop_s in loop_times:
+        assert loop_s <= report.deadline_s, (loop_s, report.planned_revisit_s)
+    assert rig.bridge is not None and rig.bridge.stats()["dropped_outgoing"] > 0
+
+
+def _hostile_pose(stamp_s: float, x_m: str, y_m: str) -> bytes:
+    return (
+        f'{{"version": 1, "stamp_s": {stamp_s}, "x_m": {x_m}, "y_m": {y_m}, "yaw_rad": 0.0}}'
+    ).encode()
+
+
+def test_nan_inf_and_out_of_map_poses_are_ignored_and_counted(
+    rigs: Rigs, client_of: Callable[[DemoRig], ZenohBus]
+) -> None:
+    """An attacker (or a broken bridge) publishes NaN/inf and far-out-of-map poses: they are
+    rejected by the decoder (NaN/inf) or ignored by the revisit monitor (out of map), each
+    counted, a ``bad_input`` alert is raised, and the patrol goes on. Fails if one of them
+    raises in a callback, stops the loop, or marks places as seen."""
+    rig = rigs()
+    service = rig.service
+    assert rig.wait(lambda: _reached(rig) >= 2, 60.0)
+    attacker = client_of(rig)
+    key = Keys(service.config.robot_id).pose
+    now = service.now_s()
+    for bad in ("NaN", "Infinity", "-Infinity", "1e999"):
+        attacker.publish(key, _hostile_pose(now, bad, "1.0"))
+    decoder = service.decoders["pose"]
+    assert rig.wait(lambda: decoder.rejected["invalid"] >= 4, 5.0)
+    for index in range(5):
+        attacker.publish(key, _hostile_pose(now + index * 0.01, "1e6", "-1e6"))
+    assert rig.wait(lambda: service.monitor.ignored["out_of_map"] >= 5, 5.0)
+    assert rig.wait(lambda: "bad_input" in service.active_alerts, 5.0)
+    reached = _reached(rig)
+    assert rig.wait(lambda: _reached(rig) >= reached + 3, 60.0)
+    assert service.patrol.state.value == "patrolling"
+    assert rig.bridge is not None
+    RobotPose.model_validate_json(_hostile_pose(1.0, "2.0", "3.0"))  # the template is valid
+
+
+def test_a_full_log_disk_degrades_logging_with_an_alert_and_the_patrol_goes_on(
+    rigs: Rigs, tmp_path: Path, tmpfs: Callable[[Path, int], Path]
+) -> None:
+    """The MCAP directory is a 256 KiB tmpfs: when it fills, recording degrades with a
+    ``logging_degraded`` alert while goals keep flowing. Fails if a write error (ENOSPC)
+    escapes into the patrol loop or stops it."""
+    logs = tmpfs(tmp_path / "full-disk", 256)
+    rig = rigs(overrides={"logging": {"mcap_dir": str(logs), "flush_interval_s": 0.2}})
+    service = rig.service
+    assert rig.wait(lambda: "logging_degraded" in service.active_alerts, 90.0)
+    alert = service.active_alerts["logging_degraded"]
+    assert alert.kind == "logging_degraded" and alert.active
+    reached = _reached(rig)
+    assert rig.wait(lambda: _reached(rig) >= reached + 3, 60.0)
+    assert service.patrol.state.value == "patrolling"
+    assert service.recorder.degraded
