@@ -73,7 +73,13 @@ def _number(description: str = "") -> dict[str, Any]:
 
 
 def _object(title: str, properties: dict[str, Any], **extra: Any) -> dict[str, Any]:
-    schema: dict[str, Any] = {"title": title, "type": "object", "properties": properties}
+    """An object schema; like Foxglove's own schemas every field is required."""
+    schema: dict[str, Any] = {
+        "title": title,
+        "type": "object",
+        "properties": properties,
+        "required": list(properties),
+    }
     schema.update(extra)
     return schema
 
@@ -85,6 +91,7 @@ TIME_SCHEMA: dict[str, Any] = {
         "sec": {"type": "integer", "minimum": 0},
         "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999},
     },
+    "required": ["sec", "nsec"],
 }
 DURATION_SCHEMA: dict[str, Any] = {
     "type": "object",
@@ -93,6 +100,7 @@ DURATION_SCHEMA: dict[str, Any] = {
         "sec": {"type": "integer"},
         "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999},
     },
+    "required": ["sec", "nsec"],
 }
 VECTOR3_SCHEMA = _object("foxglove.Vector3", {k: _number() for k in ("x", "y", "z")})
 VECTOR2_SCHEMA = _object("foxglove.Vector2", {k: _number() for k in ("x", "y")})

@@ -140,13 +140,12 @@ class World:
         daemon hears about the goal before path planning runs).
         """
         events: list[GoalStatus] = []
-        if self.goal is not None:
-            events.append(
-                self._status(
-                    self.goal.request.goal_id, "canceled", f"preempted by {request.goal_id}"
+        for previous in (self._pending, self.goal.request if self.goal else None):
+            if previous is not None:
+                events.append(
+                    self._status(previous.goal_id, "canceled", f"preempted by {request.goal_id}")
                 )
-            )
-            self.goal = None
+        self.goal = None
         self.goals_received += 1
         self._pending = request
         events.append(self._status(request.goal_id, "accepted"))
@@ -180,6 +179,11 @@ class World:
                 f"path {length_m:.2f} m, predicted {self.goal.predicted_s:.2f} s",
             )
         ]
+
+    @property
+    def has_pending(self) -> bool:
+        """An ``accept``ed goal waits for ``activate``."""
+        return self._pending is not None
 
     def cancel(self, goal_id: str | None, reason: str = "") -> list[GoalStatus]:
         """Cancel the current goal if ``goal_id`` is it (or ``None``); the robot stops."""

@@ -550,3 +550,14 @@ def test_a_restart_in_the_same_second_does_not_clash(tmp_path: Path) -> None:
         "r1-20231114T221320-0.mcap",
         "r1-20231114T221320-1.mcap",
     ]
+
+
+def test_fov_wedge_spans_the_sensor_sector() -> None:
+    arc = foxglove.fov_wedge_points(1.0, 2.0, math.pi / 2, math.radians(90.0), 5.0, 0.1)
+    (x0, y0), (x1, y1) = arc[0], arc[-1]
+    assert math.hypot(x0 - 1.0, y0 - 2.0) == pytest.approx(5.0)
+    assert math.degrees(math.atan2(y0 - 2.0, x0 - 1.0)) == pytest.approx(45.0)
+    assert math.degrees(math.atan2(y1 - 2.0, x1 - 1.0)) == pytest.approx(135.0)
+    scene = foxglove.plan_scene([(1.0, 2.0, math.pi / 2)], np.zeros((1, 2)), math.pi / 2, 5.0, 0)
+    fan = scene["entities"][0]["triangles"][0]["points"]
+    assert len(fan) == 3 * 12 and fan[0] == {"x": 1.0, "y": 2.0, "z": 0.01}  # 7.5 deg steps

@@ -47,7 +47,15 @@ def test_lattice_spacing_is_a_tenth_of_the_range_with_a_floor() -> None:
 def test_lattice_takes_the_most_open_reachable_cell_per_block() -> None:
     free = _free(_box(21, 21))
     cells = lattice_candidates(free, 10)
-    assert {tuple(c) for c in cells} == {(10, 10), (9, 10), (10, 9), (9, 9)} or len(cells) == 4
+    assert len(cells) == 4  # the blocks holding only wall (row / col 20) get none
+    for row, col in cells:
+        br, bc = row // 10 * 10, col // 10 * 10
+        block = np.where(
+            free.reachable[br : br + 10, bc : bc + 10],
+            free.clearance_m[br : br + 10, bc : bc + 10],
+            -1.0,
+        )
+        assert free.clearance_m[row, col] == block.max()
     for row, col in cells:
         assert free.reachable[row, col]
     # every block with a reachable cell gets exactly one candidate

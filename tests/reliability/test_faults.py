@@ -86,25 +86,36 @@ def test_a_robot_stalled_mid_leg_times_out_and_the_patrol_goes_on(rigs: Rigs) ->
 
 
 def test_dropped_and_delayed_messages_still_give_a_correct_patrol(rigs: Rigs) -> None:
-    """10 % of the bridge's messages dropped and every message (both ways) delayed 500 ms:
-    the patrol completes loops, every waypoint is revisited within the deadline, no overdue
-    alert, and the revisit figures agree with the plan. Fails if a lost status or a late pose
-    stalls the patrol (no loops) or corrupts the idleness figures."""
-    faults = SimFaults(seed=5, drop_outgoing=0.10, delay_ms=500.0, delay_fraction=1.0)
-    rig = rigs(faults=faults, overrides=FAST_FAILURES)
-    assert rig.wait(lambda: _loops(rig) >= 3, 120.0)
+    """10 % of the messages dropped in each direction and every message delayed 500 ms: the
+    patrol completes loops (a lost goal or status costs one goal timeout and a retry) and the
+    revisit figures are right: the planned period and deadline are the plan's, every
+    waypoint's idleness is at most the time since the robot last reached it, and exactly the
+    waypoints idle beyond the deadline are reported overdue. Fails if a lost status stalls the
+    patrol (no loops) or a late/missing pose corrupts the idleness figures."""
+    faults = SimFaults(
+        seed=5, drop_outgoing=0.10, drop_incoming=0.10, delay_ms=500.0, delay_fraction=1.0
+    )
+    rig = rigs(faults=faults)
+    assert rig.wait(lambda: _loops(rig) >= 3, 150.0)
     service = rig.service
     report = service.monitor.report()
     plan = service.active.plan  # type: ignore[union-attr]
+    factor = service.config.revisit.deadline_factor
     assert report.planned_revisit_s == pytest.approx(plan.metrics.revisit_time_s)
-    assert report.overdue_waypoints == []
-    assert max(report.waypoint_idleness_s) <= report.deadline_s
-    assert report.worst_idleness_s <= report.deadline_s
-    assert not [a for a in rig.observed.alerts if a.kind == "waypoint_overdue"]
-    loop_times = [float(e.data["loop_time_s"]) for e in rig.observed.kinds("loop_completed")[1:]]
-    for loop_s in loop_times:
-        assert loop_s <= report.deadline_s, (loop_s, report.planned_revisit_s)
-    assert rig.bridge is not None and rig.bridge.stats()["dropped_outgoing"] > 0
+    assert report.deadline_s == pytest.approx(factor * plan.metrics.revisit_time_s)
+    last_reached: dict[int, float] = {}
+    for event in rig.observed.kinds("goal_reached"):
+        last_reached[int(event.data["seq"])] = event.stamp_s
+    assert len(last_reached) == len(plan.waypoints)  # every waypoint was reached
+    slack_s = 1.0  # the 500 ms delay plus the monitor's sampling
+    for index, idle_s in enumerate(report.waypoint_idleness_s):
+        assert 0.0 <= idle_s <= report.stamp_s - last_reached[index] + slack_s, index
+    overdue = [i for i, idle in enumerate(report.waypoint_idleness_s) if idle > report.deadline_s]
+    assert report.overdue_waypoints == overdue
+    assert report.worst_idleness_s >= max(report.waypoint_idleness_s) - 1e-6
+    stats = rig.bridge.stats() if rig.bridge is not None else {}
+    assert stats["dropped_outgoing"] > 0 and stats["dropped_incoming"] > 0
+    assert stats["delayed"] > 100
 
 
 def _hostile_pose(stamp_s: float, x_m: str, y_m: str) -> bytes:

@@ -160,7 +160,7 @@ def test_blocked_stall_silence_and_death() -> None:
     moved = math.hypot(bridge.state.x_m - start.x_m, bridge.state.y_m - start.y_m)
     assert moved < 1e-9
     assert bridge.step_until(lambda: "reached" in rec.states("stalled"), 40.0)
-    bridge.advance(30.0 - bridge.time_s)
+    bridge.advance(30.1 - bridge.time_s)  # dead from 30 s on
     bus.publish(KEYS.goal, goal("during-death", 0.6, 0.9))
     bridge.advance(1.0)
     assert rec.alive == [True, False] and bridge.dead

@@ -143,3 +143,15 @@ def test_timeout_fails_a_goal_that_takes_too_long(world: World) -> None:
     world.submit(GoalRequest("slow", 1.65, 0.25, 0.0))
     finished, _ = run(world)
     assert finished[-1].reason.startswith("timeout")
+
+
+def test_a_goal_preempted_before_it_was_planned_is_canceled_too(world: World) -> None:
+    first = world.accept(GoalRequest("a", 1.65, 0.25, 0.0))
+    second = world.accept(GoalRequest("b", 0.6, 0.9, 0.0))
+    assert [(e.goal_id, e.state) for e in first + second] == [
+        ("a", "accepted"),
+        ("a", "canceled"),
+        ("b", "accepted"),
+    ]
+    assert [(e.goal_id, e.state) for e in world.activate()] == [("b", "active")]
+    assert world.activate() == []

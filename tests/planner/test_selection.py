@@ -1,0 +1,250 @@
+"""Waypoint selection: both strategies on hand-drawn maps, stopping rules, exact coverage."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from planner.errors import PlanningCancelled
+from planner.free_space import compute_free_space
+from planner.grid import FREE, OCCUPIED, OccupancyGrid, Pose
+from planner.map_io import load_map
+from planner.selection import select_viewpoints
+from planner.types import FreeSpace, PlanOptions, Selection, SensorModel
+from planner.visibility import seen_by_poses
+from tests.conftest import shared_map
+
+
+def _box(rows: int, cols: int) -> np.ndarray:
+    occ = np.full((rows, cols), FREE, dtype=np.int8)
+    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = OCCUPIED
+    return occ
+
+
+def open_room() -> FreeSpace:
+    """3 x 3 m room at 0.1 m."""
+    return compute_free_space(OccupancyGrid(_box(32, 32), 0.1), 0.15)
+
+
+def two_rooms() -> FreeSpace:
+    """Two 3 x 3 m rooms side by side, a 0.6 m door at the top of the wall between them."""
+    occ = _box(32, 62)
+    occ[:, 31] = OCCUPIED
+    occ[2:8, 31] = FREE
+    return compute_free_space(OccupancyGrid(occ, 0.1), 0.15)
+
+
+def u_corridor() -> FreeSpace:
+    """A 1 m corridor folded in two: a wall between the halves, open at the right end."""
+    occ = _box(22, 62)
+    occ[11, 0:52] = OCCUPIED
+    return compute_free_space(OccupancyGrid(occ, 0.1), 0.15)
+
+
+def _options(fov_deg: float, range_m: float, **kw: object) -> PlanOptions:
+    return PlanOptions(sensor=SensorModel.from_degrees(fov_deg, range_m), **kw)  # type: ignore[arg-type]
+
+
+def _recount(free: FreeSpace, sel: Selection, sensor: SensorModel) -> float:
+    grid = free.grid
+    poses = []
+    for vp in sel.viewpoints:
+        point = grid.cell_to_world(vp.cell)
+        poses.append(Pose(point.x_m, point.y_m, vp.yaw_rad))
+    seen = seen_by_poses(grid, poses, sensor)
+    return int(np.count_nonzero(seen & free.floor)) / int(np.count_nonzero(free.floor))
+
+
+def _check(free: FreeSpace, sel: Selection, options: PlanOptions) -> None:
+    """Every viewpoint reachable; coverage is the exact recount of the reported poses."""
+    for vp in sel.viewpoints:
+        assert free.reachable[vp.cell]
+        assert vp.gain_cells > 0
+        assert any(math.isclose(vp.yaw_rad, y, abs_tol=1e-12) for y in vp.heading_options)
+    assert sel.coverage == pytest.approx(_recount(free, sel, options.sensor), abs=1e-12)
+    assert not sel.seen.flags.writeable
+
+
+# --- lattice -------------------------------------------------------------------------
+
+
+def test_open_room_needs_one_viewpoint_with_360_deg() -> None:
+    free = open_room()
+    options = _options(360.0, 5.0)
+    sel = select_viewpoints(free, options)
+    assert len(sel.viewpoints) == 1
+    assert sel.coverage == 1.0
+    assert sel.strategy == "lattice"
+    assert sel.stop_reason.startswith("coverage target 95.0% reached")
+    _check(free, sel, options)
+
+
+def test_two_rooms_need_a_viewpoint_each() -> None:
+    free = two_rooms()
+    options = _options(360.0, 5.0)
+    sel = select_viewpoints(free, options)
+    assert len(sel.viewpoints) == 2
+    assert sorted(vp.cell.col < 31 for vp in sel.viewpoints) == [False, True]
+    assert sel.coverage >= 0.95
+    _check(free, sel, options)
+
+
+def test_corridor_halves_behind_a_wall_need_a_viewpoint_each() -> None:
+    free = u_corridor()
+    options = _options(360.0, 5.0)
+    sel = select_viewpoints(free, options)
+    assert len(sel.viewpoints) == 2
+    assert sorted(vp.cell.row < 11 for vp in sel.viewpoints) == [False, True]
+    _check(free, sel, options)
+
+
+@pytest.mark.parametrize("fov_deg", [90.0, 120.0])
+def test_narrow_fov_reaches_the_target_with_exact_coverage(fov_deg: float) -> None:
+    free = two_rooms()
+    options = _options(fov_deg, 2.0, heading_step_deg=30.0)
+    sel = select_viewpoints(free, options)
+    assert sel.coverage >= 0.95
+    _check(free, sel, options)
+
+
+def test_heading_options_each_keep_the_target() -> None:
+    free = two_rooms()
+    options = _options(90.0, 3.0, heading_step_deg=30.0, coverage_target=0.9)
+    sel = select_viewpoints(free, options)
+    grid = free.grid
+    swapped = 0
+    for i, vp in enumerate(sel.viewpoints):
+        for yaw in vp.heading_options:
+            poses = []
+            for j, other in enumerate(sel.viewpoints):
+                point = grid.cell_to_world(other.cell)
+                poses.append(Pose(point.x_m, point.y_m, yaw if j == i else other.yaw_rad))
+            seen = seen_by_poses(grid, poses, options.sensor)
+            assert np.count_nonzero(seen & free.floor) >= 0.9 * np.count_nonzero(free.floor)
+            swapped += 1
+    assert swapped >= len(sel.viewpoints)
+
+
+def test_unreachable_target_stops_on_negligible_gain() -> None:
+    # a 1-cell slot runs 3 m away from the room: floor, but too narrow to enter and
+    # beyond a 1 m range from anywhere the robot can stand
+    occ = _box(32, 70)
+    occ[:, 31:] = OCCUPIED
+    occ[15, 31:69] = FREE
+    free = compute_free_space(OccupancyGrid(occ, 0.1), 0.15)
+    options = _options(360.0, 1.0, coverage_target=0.99)
+    sel = select_viewpoints(free, options)
+    assert 0.95 < sel.coverage < 0.99
+    assert "unreachable" in sel.stop_reason
+    _check(free, sel, options)
+
+
+def test_same_inputs_same_selection() -> None:
+    free = two_rooms()
+    options = _options(90.0, 2.0)
+    first = select_viewpoints(free, options)
+    again = select_viewpoints(free, options)
+    assert [(v.cell, v.yaw_rad, v.heading_options) for v in first.viewpoints] == [
+        (v.cell, v.yaw_rad, v.heading_options) for v in again.viewpoints
+    ]
+    np.testing.assert_array_equal(first.seen, again.seen)
+
+
+def test_cancel_before_any_viewpoint_raises() -> None:
+    for strategy in ("lattice", "frontier"):
+        with pytest.raises(PlanningCancelled):
+            select_viewpoints(
+                two_rooms(), _options(90.0, 2.0, strategy=strategy), should_stop=lambda: True
+            )
+
+
+def test_progress_is_reported_in_order_up_to_one() -> None:
+    seen: list[float] = []
+    select_viewpoints(two_rooms(), _options(90.0, 2.0), progress=seen.append)
+    assert seen and seen[-1] == 1.0
+    assert all(0.0 <= f <= 1.0 for f in seen)
+
+
+def test_yaw_is_in_the_map_frame() -> None:
+    occ = _box(32, 32)
+    rotated = compute_free_space(OccupancyGrid(occ, 0.1, origin=Pose(1.0, 2.0, math.pi / 2)), 0.15)
+    options = _options(90.0, 2.0, heading_step_deg=90.0)
+    sel = select_viewpoints(rotated, options)
+    _check(rotated, sel, options)
+
+
+# --- frontier (the paper) ------------------------------------------------------------
+
+
+def test_frontier_starts_at_the_start_and_stops_above_a_min() -> None:
+    free = two_rooms()
+    options = _options(90.0, 2.0, strategy="frontier", frontier_area_min_fraction=0.5)
+    sel = select_viewpoints(free, options)
+    assert sel.strategy == "frontier"
+    assert sel.viewpoints[0].cell == free.start
+    assert sel.stop_reason.startswith("A_total > A_min")
+    assert sel.coverage > 0.5
+    _check(free, sel, options)
+
+
+def test_frontier_start_yaw_is_the_given_one() -> None:
+    free = two_rooms()
+    point = free.grid.cell_to_world(free.start)
+    start = Pose(point.x_m, point.y_m, math.pi / 2)
+    options = _options(90.0, 2.0, strategy="frontier", start=start, heading_step_deg=90.0)
+    sel = select_viewpoints(free, options)
+    assert sel.viewpoints[0].yaw_rad == pytest.approx(math.pi / 2)
+
+
+def test_frontier_stops_on_small_relative_gain() -> None:
+    free = two_rooms()
+    options = _options(90.0, 2.0, strategy="frontier", frontier_gain_eps=0.9)
+    sel = select_viewpoints(free, options)
+    assert len(sel.viewpoints) == 1
+    assert sel.stop_reason.startswith("dA/A < eps")
+
+
+def test_frontier_stops_when_no_candidate_is_left() -> None:
+    free = open_room()
+    # A_min can never be exceeded and every gain counts: only running out of frontier ends it
+    options = _options(
+        360.0,
+        5.0,
+        strategy="frontier",
+        frontier_area_min_fraction=1.0,
+        frontier_gain_eps=0.0,
+    )
+    sel = select_viewpoints(free, options)
+    assert len(sel.viewpoints) == 1
+    assert sel.coverage == 1.0
+    assert sel.stop_reason.startswith("no candidate left")
+
+
+def test_frontier_is_deterministic_and_exact() -> None:
+    free = u_corridor()
+    options = _options(90.0, 3.0, strategy="frontier")
+    first = select_viewpoints(free, options)
+    again = select_viewpoints(free, options)
+    assert [(v.cell, v.yaw_rad) for v in first.viewpoints] == [
+        (v.cell, v.yaw_rad) for v in again.viewpoints
+    ]
+    _check(free, first, options)
+
+
+# --- real maps -------------------------------------------------------------------------
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("strategy", ["lattice", "frontier"])
+def test_house(strategy: str) -> None:
+    free = compute_free_space(load_map(shared_map("house")), 0.15)
+    options = _options(90.0, 5.0, strategy=strategy)
+    sel = select_viewpoints(free, options)
+    _check(free, sel, options)
+    if strategy == "lattice":
+        assert sel.coverage >= 0.95
+    else:
+        assert sel.coverage >= 0.9
+    assert len(sel.viewpoints) <= 40
