@@ -13,7 +13,7 @@ therefore subscribes with ``queue_size=N``: a ``RingChannel(N)`` (keeps the newe
 the oldest) drained by a reader thread of ours, which never blocks Zenoh. Liveliness tokens
 and publishers are kept referenced by the bus (a token dies when garbage-collected) until
 ``undeclare()`` or ``close()``; publishers are declared once per key and cached. Congestion
-control: ``LOSSY_KEYS`` (pose, clock) use DROP, every other key BLOCK (see ``LOSSY_KEYS``).
+control is Zenoh's default DROP for every key unless listed in ``block_keys`` (see there).
 """
 
 from __future__ import annotations
@@ -238,10 +238,14 @@ class _ZenohHandle:
         self._bus._forget(self)
 
 
-LOSSY_KEYS: tuple[str, ...] = ("fare/*/bridge/pose", "fare/*/bridge/clock")
-"""Streams where the newest sample supersedes the old: published with congestion control DROP
-(never blocks the publisher). Everything else (goals, cancels, statuses, alerts, plans) uses
-BLOCK, so a burst on the link (e.g. a 100 kB junk payload) cannot make Zenoh drop them."""
+BLOCK_KEYS: tuple[str, ...] = ()
+"""Key patterns published with congestion control BLOCK instead of DROP (default: none).
+
+DROP never stalls the publisher, but when the link's queue is full (e.g. right after a
+100 kB payload) Zenoh discards the message: the daemon's goal timeout and retry cover a
+lost goal or status. BLOCK makes such a put wait for queue space, which can also stall the
+publisher while a dying peer's link is torn down (seen in the daemon's bridge-kill test), so
+it is opt-in per key."""
 
 ConfigSource = zenoh.Config | ZenohSettings | str | Path | Mapping[str, Any] | None
 
@@ -257,9 +261,9 @@ class ZenohBus:
     the latest one, one line); ``ring_dropped`` is not observable in Zenoh and not counted.
     """
 
-    def __init__(self, session: zenoh.Session, lossy_keys: tuple[str, ...] = LOSSY_KEYS) -> None:
+    def __init__(self, session: zenoh.Session, block_keys: tuple[str, ...] = BLOCK_KEYS) -> None:
         self.session = session
-        self.lossy_keys = lossy_keys
+        self.block_keys = block_keys
         self.callback_errors = 0
         self.last_callback_error = ""
         self.closed = False
@@ -269,13 +273,13 @@ class ZenohBus:
 
     @classmethod
     def open(
-        cls, config: ConfigSource = None, lossy_keys: tuple[str, ...] = LOSSY_KEYS
+        cls, config: ConfigSource = None, block_keys: tuple[str, ...] = BLOCK_KEYS
     ) -> ZenohBus:
         """Open a session; ``ZenohConfigError`` for bad settings, ``zenoh.ZError`` otherwise."""
         zconfig = (
             config if isinstance(config, zenoh.Config) else build_config(settings_from(config))
         )
-        return cls(zenoh.open(zconfig), lossy_keys)
+        return cls(zenoh.open(zconfig), block_keys)
 
     @property
     def zid(self) -> str:
@@ -321,9 +325,9 @@ class ZenohBus:
             self._check_open()
             publisher = self._publishers.get(key_expr)
             if publisher is None:
-                lossy = any(key_matches(pattern, key_expr) for pattern in self.lossy_keys)
+                block = any(key_matches(pattern, key_expr) for pattern in self.block_keys)
                 congestion = (
-                    zenoh.CongestionControl.DROP if lossy else zenoh.CongestionControl.BLOCK
+                    zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
                 )
                 publisher = self.session.declare_publisher(key_expr, congestion_control=congestion)
                 self._publishers[key_expr] = publisher

@@ -56,9 +56,16 @@ def socket_endpoint(directory: Path, name: str = "daemon") -> str:
 
 
 def sim_limits(config: DaemonConfig) -> Limits:
-    """Simulator limits that drive at the speeds the plan's revisit time assumes."""
+    """Simulator limits that drive at the speeds the plan's revisit time assumes.
+
+    The planner's revisit model has no acceleration phases, so the simulated robot gets brisk
+    accelerations (about 0.2 s to full speed or turn rate) to match it.
+    """
     return Limits(
-        max_speed_mps=config.robot.v_lin_mps, max_turn_rate_radps=config.robot.v_ang_radps
+        max_speed_mps=config.robot.v_lin_mps,
+        max_turn_rate_radps=config.robot.v_ang_radps,
+        max_accel_mps2=max(1.5, 5.0 * config.robot.v_lin_mps),
+        max_ang_accel_radps2=max(3.0, 5.0 * config.robot.v_ang_radps),
     )
 
 

@@ -527,10 +527,17 @@ class RevisitMonitor:
         """
         grid = self.grid
         block_rows, block_cols = -(-grid.rows // block), -(-grid.cols // block)
-        padded = np.full((block_rows * block, block_cols * block), np.inf)
-        values = np.where(self._cell_ever, self._cell_last, np.inf)
-        padded[: grid.rows, : grid.cols] = values.reshape(grid.shape)
-        blocks = padded.reshape(block_rows, block, block_cols, block).min(axis=(1, 3))
+        pad_cols = block_cols * block - grid.cols
+        values = self._cell_last.reshape(grid.shape)
+        ever = self._cell_ever.reshape(grid.shape)
+        blocks = np.empty((block_rows, block_cols), dtype=np.float64)
+        # one band of block rows at a time: small temporaries, no map-sized allocation
+        for band_index in range(block_rows):
+            top = band_index * block
+            band = np.where(ever[top : top + block], values[top : top + block], np.inf)
+            if pad_cols:
+                band = np.pad(band, ((0, 0), (0, pad_cols)), constant_values=np.inf)
+            blocks[band_index] = band.reshape(band.shape[0], block_cols, block).min(axis=(0, 2))
         blocks[~np.isfinite(blocks)] = self._start_s
         flat: FloatArray = blocks.reshape(-1)
         return flat

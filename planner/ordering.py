@@ -8,20 +8,33 @@ where ``D`` is the geodesic distance matrix (:func:`planner.paths.geodesic_matri
 turn at a waypoint ``w`` between predecessor ``p`` and successor ``s`` is
 ``min over yaw in options(w) of |arrive[p, w] -> yaw| + |yaw -> depart[w, s]|``: for a fixed
 order the best camera heading of each waypoint is a 1-D choice given its arrival and
-departure headings, so choosing the order *is* choosing the headings, and the local search
-optimises both together.
+departure headings, so choosing the order *is* choosing the headings, and every move below
+re-chooses the headings of the waypoints it touches.
 
 Because headings depend on the travel direction, the cost is not symmetric under reversing
-a stretch of the tour: the 2-opt delta re-prices every turn inside the reversed segment
-(prefix sums of the forward and backward turn costs make that O(1) per move) and Or-opt
-re-prices the moved segment in both orientations. Deltas are evaluated for all moves of a
-kind at once with numpy; the best improving move is applied until none is left.
+a stretch of the loop: the 2-opt delta re-prices every turn inside the reversed segment
+(prefix sums of the forward and backward turn costs make that O(1) per move), Or-opt
+re-prices the moved segment (1-3 waypoints) in both orientations, and reversing the whole
+loop is a move of its own. All deltas are exact (tested against full recomputation).
 
-GRASP: ``iterations`` randomised greedy constructions (restricted candidate list: the
-candidates within ``alpha`` of the cheapest next step, after Feo & Resende), each followed by
-the local search; the best tour wins. Deterministic for a given ``rng`` seed as long as
-neither ``time_budget_s`` nor ``should_stop`` cut the search short (both end it early and
-return the best tour so far).
+Scaling to hundreds of waypoints (the local search of Bentley's "fast algorithms for
+geometric TSP", adapted to the turn costs):
+
+* **neighbour lists** -- a move is only tried when it creates an edge from a waypoint to one
+  of its ``k`` geodesically nearest waypoints (every move when ``N <= k + 1``);
+* **don't-look bits** -- a round evaluates only the moves around *active* waypoints (at
+  first all; then those whose loop neighbours changed), vectorised with numpy;
+* **batched application** -- the improving moves of a round are applied best first, each one
+  re-evaluated exactly on the current loop just before it is applied;
+* the **construction** is a greedy nearest neighbour on the revisit-time cost (travel plus
+  the turn at the current waypoint), then GRASP restarts (randomised greedy with a
+  restricted candidate list, ``alpha``, after Feo & Resende) while ``N`` is small, and
+  **iterated local search** (a segment-exchange "double bridge" kick near a random
+  waypoint, local search around the kick, keep it when the loop got shorter) for the rest
+  of the budget.
+
+Deterministic for a given ``rng`` seed as long as neither ``time_budget_s`` nor
+``should_stop`` cut the search short (both end it early and return the best loop so far).
 """
 
 from __future__ import annotations
@@ -31,14 +44,16 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
 
 __all__ = ["Tour", "TourCost", "order_tour", "tour_cost", "tour_time_s", "turn_angle"]
 
-_TENSOR_MAX_N = 160  # precompute the N^3 turn tensor up to this many waypoints
+_TENSOR_MAX_N = 128  # precompute the N^3 turn tensor up to this many waypoints (16 MB)
+_NEIGHBOURS = 12  # k of the neighbour lists
+_GRASP_MAX_N = 60  # GRASP restarts only below this size; iterated local search above
+_KICK_WINDOW = 30  # a kick exchanges two segments within this many loop positions
 _EPS = 1e-9
 
 
@@ -101,37 +116,62 @@ def tour_cost(
 
 
 class _Turns:
-    """Vectorised turn cost ``turn(p, w, s)`` [s] and the yaw achieving it."""
+    """Vectorised turn cost ``turn(p, w, s)`` [s] and the yaw achieving it.
+
+    The options of all waypoints are flattened into ``T`` yaws; ``into[p, t]`` is the turn
+    from the arrival heading ``p -> owner(t)`` into yaw ``t`` and ``out[t, s]`` the turn
+    from yaw ``t`` to the departure heading ``owner(t) -> s`` (both [s], 0 where there is
+    no heading), so ``turn(p, w, s) = min over t of w of into[p, t] + out[t, s]``: two
+    gathers per option instead of trigonometry. Small instances keep the whole N^3 tensor.
+    """
 
     def __init__(self, cost: TourCost) -> None:
         n = cost.size
-        k_max = max((o.size for o in cost.options_rad), default=1)
-        opts = np.full((n, k_max), np.nan)
-        for i, o in enumerate(cost.options_rad):
-            opts[i, : o.size] = o
-        self.opts = opts
-        self.arrive = cost.arrive_rad
-        self.depart = cost.depart_rad
-        self.v_ang = cost.v_ang_radps
+        counts = np.array([o.size for o in cost.options_rad], dtype=np.intp)
+        self.counts = counts
+        self.offsets = np.concatenate(([0], np.cumsum(counts))).astype(np.intp)
+        flat = np.concatenate(cost.options_rad) if n else np.zeros(0)
+        self.flat = flat
+        owner = np.repeat(np.arange(n), counts)
+        total = int(flat.shape[0])
+        arr = cost.arrive_rad[:, owner]  # (n, T): arrive[p, owner(t)]
+        dep = cost.depart_rad[owner, :]  # (T, n): depart[owner(t), s]
+        with np.errstate(invalid="ignore"):
+            into = np.where(np.isnan(arr), 0.0, turn_angle(arr, flat[None, :]))
+            out = np.where(np.isnan(dep), 0.0, turn_angle(flat[:, None], dep))
+        # column / row ``total`` is the padding sentinel: +inf in, 0 out
+        self.into = np.concatenate((into, np.full((n, 1), np.inf)), axis=1) / cost.v_ang_radps
+        self.out = np.concatenate((out, np.zeros((1, n))), axis=0) / cost.v_ang_radps
+        k_max = int(counts.max()) if n else 1
+        self.padded: NDArray[np.intp] | None = None
+        if n and k_max <= max(4, 2 * float(counts.mean())):
+            pad = np.full((n, k_max), total, dtype=np.intp)
+            for w in range(n):
+                pad[w, : counts[w]] = np.arange(self.offsets[w], self.offsets[w + 1])
+            self.padded = pad
         self.tensor: NDArray[np.float64] | None = None
         if 0 < n <= _TENSOR_MAX_N:
             ws = np.arange(n)
             p_idx, w_idx, s_idx = np.meshgrid(ws, ws, ws, indexing="ij")
-            self.tensor = self._compute(p_idx.ravel(), w_idx.ravel(), s_idx.ravel())[0].reshape(
+            self.tensor = self._compute(p_idx.ravel(), w_idx.ravel(), s_idx.ravel()).reshape(
                 n, n, n
             )
 
     def _compute(
         self, p: NDArray[np.intp], w: NDArray[np.intp], s: NDArray[np.intp]
-    ) -> tuple[NDArray[np.float64], NDArray[np.intp]]:
-        arr = self.arrive[p, w][:, None]
-        dep = self.depart[w, s][:, None]
-        opts = self.opts[w]
-        into = np.where(np.isnan(arr), 0.0, turn_angle(arr, opts))
-        out = np.where(np.isnan(dep), 0.0, turn_angle(opts, dep))
-        total = np.where(np.isnan(opts), np.inf, into + out)
-        best = np.argmin(total, axis=1)
-        return total[np.arange(total.shape[0]), best] / self.v_ang, best
+    ) -> NDArray[np.float64]:
+        if p.shape[0] == 0:
+            return np.zeros(0)
+        if self.padded is not None:
+            idx = self.padded[w]
+            vals = self.into[p[:, None], idx] + self.out[idx, s[:, None]]
+            return np.asarray(vals.min(axis=1))
+        counts = self.counts[w]
+        ends = np.cumsum(counts)
+        starts = ends - counts
+        t = np.arange(int(ends[-1])) + np.repeat(self.offsets[w] - starts, counts)
+        vals = self.into[np.repeat(p, counts), t] + self.out[t, np.repeat(s, counts)]
+        return np.asarray(np.minimum.reduceat(vals, starts))
 
     def __call__(
         self, p: NDArray[np.intp], w: NDArray[np.intp], s: NDArray[np.intp]
@@ -140,11 +180,13 @@ class _Turns:
             return np.asarray(self.tensor[p, w, s])
         shape = np.broadcast(p, w, s).shape
         p, w, s = (np.broadcast_to(a, shape).ravel() for a in (p, w, s))
-        return self._compute(p, w, s)[0].reshape(shape)
+        return self._compute(p, w, s).reshape(shape)
 
     def best_yaw(self, p: int, w: int, s: int) -> float:
-        index = self._compute(np.array([p]), np.array([w]), np.array([s]))[1][0]
-        return float(self.opts[w, index])
+        """The option of ``w`` achieving ``turn(p, w, s)`` (the first one on ties)."""
+        t = np.arange(self.offsets[w], self.offsets[w + 1])
+        index = int(np.argmin(self.into[p, t] + self.out[t, s]))
+        return float(self.flat[t[index]])
 
 
 def tour_time_s(cost: TourCost, order: Sequence[int]) -> float:
@@ -172,101 +214,126 @@ class Tour:
     stop_reason: str
 
 
-# --- local search -------------------------------------------------------------------------
-@dataclass(frozen=True, slots=True, eq=False)
-class _MoveIndex:
-    """Tour positions touched by every 2-opt and Or-opt move of an N-waypoint loop (mod N)."""
+def neighbour_lists(leg_s: NDArray[np.float64], k: int) -> NDArray[np.intp]:
+    """Per waypoint its ``k`` nearest other waypoints by travel time (nearest first)."""
+    n = leg_s.shape[0]
+    k = max(0, min(k, n - 1))
+    if k == 0:
+        return np.zeros((n, 0), dtype=np.intp)
+    dist = leg_s.copy()
+    np.fill_diagonal(dist, np.inf)
+    part = np.argpartition(dist, k - 1, axis=1)[:, :k]
+    order = np.argsort(np.take_along_axis(dist, part, axis=1), axis=1, kind="stable")
+    return np.asarray(np.take_along_axis(part, order, axis=1), dtype=np.intp)
 
-    two_opt: dict[str, NDArray[np.intp]]
-    or_opt: tuple[dict[str, NDArray[np.intp]], ...]
 
+# --- the local search state ---------------------------------------------------------------
+class _Search:
+    """A loop under local search: order, positions, per-position turn costs and prefix sums.
 
-@lru_cache(maxsize=8)
-def _move_index(n: int) -> _MoveIndex:
-    two: dict[str, NDArray[np.intp]] = {}
-    if n >= 4:
-        i_grid, len_grid = np.meshgrid(np.arange(n), np.arange(2, n - 1), indexing="ij")
-        i, length = i_grid.ravel(), len_grid.ravel()
+    ``r_fwd[k]`` is the turn at position k in the loop's direction, ``r_bwd[k]`` the turn
+    there if the loop ran the other way; ``c_fwd`` / ``c_bwd`` their cumulative sums over
+    the loop doubled (so a cyclic stretch is one subtraction).
+    """
+
+    def __init__(
+        self, leg_s: NDArray[np.float64], turns: _Turns, neighbours: NDArray[np.intp]
+    ) -> None:
+        self.leg = leg_s
+        self.turns = turns
+        self.nbr = neighbours
+        self.n = int(leg_s.shape[0])
+        self.tour = np.arange(self.n, dtype=np.intp)
+        self.pos = np.arange(self.n, dtype=np.intp)
+        self.cost = 0.0
+
+    def set_tour(self, tour: NDArray[np.intp]) -> None:
+        self.tour = np.asarray(tour, dtype=np.intp).copy()
+        self.pos = np.empty(self.n, dtype=np.intp)
+        self.pos[self.tour] = np.arange(self.n)
+        self.refresh()
+
+    def refresh(self) -> None:
+        tour = self.tour
+        prv, nxt = np.roll(tour, 1), np.roll(tour, -1)
+        self.r_fwd = self.turns(prv, tour, nxt)
+        self.r_bwd = self.turns(nxt, tour, prv)
+        self.c_fwd = np.concatenate(([0.0], np.cumsum(np.concatenate((self.r_fwd, self.r_fwd)))))
+        self.c_bwd = np.concatenate(([0.0], np.cumsum(np.concatenate((self.r_bwd, self.r_bwd)))))
+        self.cost = float(self.leg[tour, nxt].sum() + self.r_fwd.sum())
+
+    # -- 2-opt: reverse the cyclic stretch of ``length`` positions starting at position i --
+    def two_opt_delta(self, i: NDArray[np.intp], length: NDArray[np.intp]) -> NDArray[np.float64]:
+        """Exact change of the loop time; valid for 2 <= length <= N - 2."""
+        n, tour, leg, turns, r_fwd = self.n, self.tour, self.leg, self.turns, self.r_fwd
         j = i + length - 1
-        two = {
-            "i": i,
-            "length": length,
-            "a2": (i - 2) % n,
-            "a": (i - 1) % n,
-            "b": i % n,
-            "b1": (i + 1) % n,
-            "c1": (j - 1) % n,
-            "c": j % n,
-            "d": (j + 1) % n,
-            "d2": (j + 2) % n,
-            # interior i+1 .. j-1 in the doubled cumulative-sum array
-            "lo": i + 1,
-            "hi": j,
-        }
-    ors: list[dict[str, NDArray[np.intp]]] = []
-    for seg_len in (1, 2, 3):
-        count = n - seg_len - 3
-        if count < 1:
-            ors.append({})
-            continue
-        s_grid, m_grid = np.meshgrid(np.arange(n), np.arange(count), indexing="ij")
-        s, m = s_grid.ravel(), m_grid.ravel()
-        q = s + seg_len + 1 + m  # insertion after position q (q + 1 <= s - 2 + n)
-        entry = {
-            "s": s,
-            "q": q % n,
-            "pp": (s - 2) % n,
-            "p": (s - 1) % n,
-            "nx": (s + seg_len) % n,
-            "nn": (s + seg_len + 1) % n,
-            "uu": (q - 1) % n,
-            "u": q % n,
-            "v": (q + 1) % n,
-            "vv": (q + 2) % n,
-        }
+        a2, a, b, b1 = tour[(i - 2) % n], tour[(i - 1) % n], tour[i % n], tour[(i + 1) % n]
+        c1, c, d, d2 = tour[(j - 1) % n], tour[j % n], tour[(j + 1) % n], tour[(j + 2) % n]
+        lo, hi = i + 1, j  # interior i+1 .. j-1 in the doubled cumulative sums
+        old = (
+            leg[a, b]
+            + leg[c, d]
+            + r_fwd[(i - 1) % n]
+            + r_fwd[i % n]
+            + r_fwd[j % n]
+            + r_fwd[(j + 1) % n]
+            + (self.c_fwd[hi] - self.c_fwd[lo])
+        )
+        new = (
+            leg[a, c]
+            + leg[b, d]
+            + turns(a2, a, c)
+            + turns(b1, b, d)
+            + turns(a, c, c1)
+            + turns(b, d, d2)
+            + (self.c_bwd[hi] - self.c_bwd[lo])
+        )
+        return np.asarray(new - old)
+
+    def apply_two_opt(self, i: int, length: int) -> None:
+        idx = (i + np.arange(length)) % self.n
+        self.tour[idx] = self.tour[idx[::-1]]
+        self.pos[self.tour[idx]] = idx
+        self.refresh()
+
+    # -- Or-opt: move the segment of seg_len at position s to between positions q and q+1 --
+    def or_opt_delta(
+        self, s: NDArray[np.intp], seg_len: int, q: NDArray[np.intp], reverse: bool
+    ) -> NDArray[np.float64]:
+        """Exact change; valid when ``(q - s) mod N`` is in ``[seg_len + 1, N - 3]``."""
+        n, tour, leg, turns, r_fwd = self.n, self.tour, self.leg, self.turns, self.r_fwd
+        pp, p = tour[(s - 2) % n], tour[(s - 1) % n]
+        nx, nn_ = tour[(s + seg_len) % n], tour[(s + seg_len + 1) % n]
+        uu, u, v, vv = tour[(q - 1) % n], tour[q % n], tour[(q + 1) % n], tour[(q + 2) % n]
+        seg = [tour[(s + k) % n] for k in range(seg_len)]
+        old_seg = sum(r_fwd[(s + k) % n] for k in range(seg_len))
+        delta = (
+            leg[p, nx]
+            - leg[p, seg[0]]
+            - leg[seg[-1], nx]
+            - leg[u, v]
+            + turns(pp, p, nx)
+            - r_fwd[(s - 1) % n]
+            + turns(p, nx, nn_)
+            - r_fwd[(s + seg_len) % n]
+            - r_fwd[q % n]
+            - r_fwd[(q + 1) % n]
+            - old_seg
+        )
+        ys = seg[::-1] if reverse else seg
+        delta = delta + leg[u, ys[0]] + leg[ys[-1], v]
+        delta = delta + turns(uu, u, ys[0]) + turns(ys[-1], v, vv)
         for k in range(seg_len):
-            entry[f"x{k}"] = (s + k) % n
-        ors.append(entry)
-    return _MoveIndex(two, tuple(ors))
+            before = u if k == 0 else ys[k - 1]
+            after = v if k == seg_len - 1 else ys[k + 1]
+            delta = delta + turns(before, ys[k], after)
+        return np.asarray(delta)
 
+    def apply_or_opt(self, s: int, seg_len: int, q: int, reverse: bool) -> None:
+        self.set_tour(_apply_or_opt(self.tour, s, seg_len, q, reverse))
 
-def _best_two_opt(
-    leg_s: NDArray[np.float64],
-    turns: _Turns,
-    tour: NDArray[np.intp],
-    r_fwd: NDArray[np.float64],
-    r_bwd: NDArray[np.float64],
-) -> tuple[float, int, int]:
-    """Best 2-opt move: reverse the cyclic segment of ``length`` starting at position i."""
-    n = tour.shape[0]
-    if n < 4:
-        return 0.0, -1, -1
-    ix = _move_index(n).two_opt
-    c_fwd = np.concatenate(([0.0], np.cumsum(np.concatenate((r_fwd, r_fwd)))))
-    c_bwd = np.concatenate(([0.0], np.cumsum(np.concatenate((r_bwd, r_bwd)))))
-    a2, a, b, b1 = tour[ix["a2"]], tour[ix["a"]], tour[ix["b"]], tour[ix["b1"]]
-    c1, c, d, d2 = tour[ix["c1"]], tour[ix["c"]], tour[ix["d"]], tour[ix["d2"]]
-    old = (
-        leg_s[a, b]
-        + leg_s[c, d]
-        + r_fwd[ix["a"]]
-        + r_fwd[ix["b"]]
-        + r_fwd[ix["c"]]
-        + r_fwd[ix["d"]]
-        + (c_fwd[ix["hi"]] - c_fwd[ix["lo"]])
-    )
-    new = (
-        leg_s[a, c]
-        + leg_s[b, d]
-        + turns(a2, a, c)
-        + turns(b1, b, d)
-        + turns(a, c, c1)
-        + turns(b, d, d2)
-        + (c_bwd[ix["hi"]] - c_bwd[ix["lo"]])
-    )
-    delta = new - old
-    k = int(np.argmin(delta))
-    return float(delta[k]), int(ix["i"][k]), int(ix["length"][k])
+    def reverse(self) -> None:
+        self.set_tour(self.tour[::-1])
 
 
 def _apply_two_opt(tour: NDArray[np.intp], i: int, length: int) -> NDArray[np.intp]:
@@ -277,103 +344,184 @@ def _apply_two_opt(tour: NDArray[np.intp], i: int, length: int) -> NDArray[np.in
     return out
 
 
-def _best_or_opt(
-    leg_s: NDArray[np.float64],
-    turns: _Turns,
-    tour: NDArray[np.intp],
-    r_fwd: NDArray[np.float64],
-) -> tuple[float, int, int, int, bool]:
-    """Best Or-opt move: segment (start s, length 1-3) moved between q and q + 1, maybe reversed."""
-    n = tour.shape[0]
-    best: tuple[float, int, int, int, bool] = (0.0, -1, -1, -1, False)
-    for seg_len, ix in zip((1, 2, 3), _move_index(n).or_opt, strict=True):
-        if not ix:
-            continue
-        pp, p, nx, nn_ = tour[ix["pp"]], tour[ix["p"]], tour[ix["nx"]], tour[ix["nn"]]
-        uu, u, v, vv = tour[ix["uu"]], tour[ix["u"]], tour[ix["v"]], tour[ix["vv"]]
-        seg = [tour[ix[f"x{k}"]] for k in range(seg_len)]
-        old_seg_r = sum(r_fwd[ix[f"x{k}"]] for k in range(seg_len))
-        common = (
-            leg_s[p, nx]
-            - leg_s[p, seg[0]]
-            - leg_s[seg[-1], nx]
-            - leg_s[u, v]
-            + turns(pp, p, nx)
-            - r_fwd[ix["p"]]
-            + turns(p, nx, nn_)
-            - r_fwd[ix["nx"]]
-            - r_fwd[ix["u"]]
-            - r_fwd[ix["v"]]
-            - old_seg_r
-        )
-        for reverse in (False, True) if seg_len > 1 else (False,):
-            ys = seg[::-1] if reverse else seg
-            delta = common + leg_s[u, ys[0]] + leg_s[ys[-1], v]
-            delta = delta + turns(uu, u, ys[0]) + turns(ys[-1], v, vv)
-            for k in range(seg_len):
-                before = u if k == 0 else ys[k - 1]
-                after = v if k == seg_len - 1 else ys[k + 1]
-                delta = delta + turns(before, ys[k], after)
-            k_best = int(np.argmin(delta))
-            if delta[k_best] < best[0]:
-                best = (
-                    float(delta[k_best]),
-                    int(ix["s"][k_best]),
-                    seg_len,
-                    int(ix["q"][k_best]),
-                    reverse,
-                )
-    return best
-
-
 def _apply_or_opt(
     tour: NDArray[np.intp], s: int, seg_len: int, q: int, reverse: bool
 ) -> NDArray[np.intp]:
     n = tour.shape[0]
-    seg_pos = [(s + k) % n for k in range(seg_len)]
-    seg = [int(tour[k]) for k in seg_pos]
+    seg_pos = (s + np.arange(seg_len)) % n
+    seg = tour[seg_pos]
     if reverse:
-        seg.reverse()
-    after_node = int(tour[q])
-    rest = [int(tour[k]) for k in range(n) if k not in seg_pos]
-    at = rest.index(after_node)
-    return np.asarray(rest[: at + 1] + seg + rest[at + 1 :], dtype=np.intp)
+        seg = seg[::-1]
+    after_node = tour[q]
+    rest = np.delete(tour, seg_pos)
+    at = int(np.nonzero(rest == after_node)[0][0])
+    return np.concatenate((rest[: at + 1], seg, rest[at + 1 :]))
+
+
+# --- one round of the neighbour-list local search -----------------------------------------
+@dataclass(frozen=True, slots=True)
+class _Moves:
+    """Candidate moves of one kind, in node terms (positions change as moves are applied)."""
+
+    delta: NDArray[np.float64]
+    first: NDArray[np.intp]  # 2-opt: node at the stretch start; Or-opt: first segment node
+    last: NDArray[np.intp]  # 2-opt: node at the stretch end; Or-opt: last segment node
+    after: NDArray[np.intp]  # Or-opt: insert after this node (2-opt: unused, -1)
+    seg_len: int  # 0 for 2-opt
+    reverse: bool
+
+
+def _two_opt_moves(search: _Search, active: NDArray[np.intp]) -> _Moves:
+    n, pos, nbr, tour = search.n, search.pos, search.nbr, search.tour
+    k = nbr.shape[1]
+    src = np.repeat(active, k)
+    cand = nbr[active].ravel()
+    # new edge src -> cand (stretch after src up to cand) and cand-side twin (b -> d)
+    i = np.concatenate(((pos[src] + 1) % n, pos[src]))
+    j = np.concatenate((pos[cand], (pos[cand] - 1) % n))
+    length = (j - i) % n + 1
+    # the complement stretch: the same pair of new edges, loop direction the other way
+    i = np.concatenate((i, (j + 1) % n))
+    length = np.concatenate((length, n - length))
+    ok = (length >= 2) & (length <= n - 2)
+    i, length = i[ok], length[ok]
+    delta = search.two_opt_delta(i, length)
+    empty = np.full(i.shape, -1, dtype=np.intp)
+    return _Moves(delta, tour[i], tour[(i + length - 1) % n], empty, 0, False)
+
+
+def _or_opt_moves(search: _Search, active: NDArray[np.intp], seg_len: int) -> list[_Moves]:
+    n, pos, nbr, tour = search.n, search.pos, search.nbr, search.tour
+    if n < seg_len + 5:
+        return []
+    starts = np.unique(np.concatenate([(pos[active] - off) % n for off in range(seg_len)]))
+    x0, xl = tour[starts], tour[(starts + seg_len - 1) % n]
+    k = nbr.shape[1]
+    s_rep = np.repeat(starts, k)
+    near0, near_l = nbr[x0].ravel(), nbr[xl].ravel()
+    prev = tour[(pos - 1) % n]  # predecessor of every node
+    combos = [(near0, False), (prev[near0], True)]  # u -> x0 ... / ... x0 -> v
+    if seg_len > 1:
+        combos += [(near_l, True), (prev[near_l], False)]
+    out = []
+    for after, reverse in combos:
+        if seg_len == 1 and reverse:
+            reverse = False  # one waypoint: both orientations are the same move
+        q = pos[after]
+        offset = (q - s_rep) % n
+        ok = (offset >= seg_len + 1) & (offset <= n - 3)
+        s_ok, q_ok = s_rep[ok], q[ok]
+        delta = search.or_opt_delta(s_ok, seg_len, q_ok, reverse)
+        out.append(
+            _Moves(delta, tour[s_ok], tour[(s_ok + seg_len - 1) % n], tour[q_ok], seg_len, reverse)
+        )
+    return out
+
+
+def _improve_round(search: _Search, active: NDArray[np.intp]) -> NDArray[np.intp]:
+    """Evaluate the moves around ``active``, apply the improving ones; return touched nodes."""
+    n = search.n
+    kinds = [_two_opt_moves(search, active)]
+    for seg_len in (1, 2, 3):
+        kinds += _or_opt_moves(search, active, seg_len)
+    flat_delta = np.concatenate([m.delta for m in kinds])
+    kind_of = np.concatenate([np.full(m.delta.shape, k) for k, m in enumerate(kinds)])
+    index_of = np.concatenate([np.arange(m.delta.shape[0]) for m in kinds])
+    improving = np.nonzero(flat_delta < -_EPS)[0]
+    if improving.shape[0] == 0:
+        return np.zeros(0, dtype=np.intp)
+    improving = improving[np.argsort(flat_delta[improving], kind="stable")]
+    touched = np.zeros(n, dtype=bool)
+    for flat in improving:
+        moves = kinds[int(kind_of[flat])]
+        m = int(index_of[flat])
+        first, last = int(moves.first[m]), int(moves.last[m])
+        pos, tour = search.pos, search.tour
+        if moves.seg_len == 0:
+            i = int(pos[first])
+            length = (int(pos[last]) - i) % n + 1
+            a, d = int(tour[(i - 1) % n]), int(tour[(i + length) % n])
+            keys = (a, first, last, d)
+            if touched[list(keys)].any() or not 2 <= length <= n - 2:
+                continue
+            delta = float(search.two_opt_delta(np.array([i]), np.array([length]))[0])
+            if delta >= -_EPS:
+                continue
+            search.apply_two_opt(i, length)
+        else:
+            seg_len, after = moves.seg_len, int(moves.after[m])
+            s = int(pos[first])
+            if int(tour[(s + seg_len - 1) % n]) != last:
+                continue  # the segment was broken up by an earlier move
+            q = int(pos[after])
+            offset = (q - s) % n
+            if not seg_len + 1 <= offset <= n - 3:
+                continue
+            keys = (
+                int(tour[(s - 1) % n]),
+                first,
+                last,
+                int(tour[(s + seg_len) % n]),
+                after,
+                int(tour[(q + 1) % n]),
+            )
+            if touched[list(keys)].any():
+                continue
+            delta = float(
+                search.or_opt_delta(np.array([s]), seg_len, np.array([q]), moves.reverse)[0]
+            )
+            if delta >= -_EPS:
+                continue
+            search.apply_or_opt(s, seg_len, q, moves.reverse)
+        touched[list(keys)] = True
+    hit = np.nonzero(touched)[0]
+    # their loop neighbours' turns changed too
+    around = np.concatenate(
+        [search.tour[(search.pos[hit] + off) % n] for off in (-2, -1, 0, 1, 2)]
+    )
+    return np.unique(around)
 
 
 def _local_search(
-    leg_s: NDArray[np.float64],
-    turns: _Turns,
-    tour: NDArray[np.intp],
+    search: _Search,
+    active: NDArray[np.intp] | None,
     deadline: float,
     should_stop: Callable[[], bool] | None,
-) -> tuple[NDArray[np.intp], bool]:
-    """2-opt + Or-opt (best improvement) and whole-loop reversal until a local optimum.
+    *,
+    verify: bool = True,
+) -> bool:
+    """Neighbour-list 2-opt + Or-opt + whole-loop reversal to a local optimum.
 
-    Returns the tour and whether the search was cut short by the deadline or should_stop.
+    ``active`` is the set of waypoints whose moves to look at first (``None``: all). Turns
+    make a move's delta depend on more than its end points, so the don't-look bits can miss
+    a move; with ``verify`` a final round over all waypoints makes the result a true local
+    optimum of the neighbour-list moves. Returns whether the search was cut short by the
+    deadline or ``should_stop``.
     """
-    n = tour.shape[0]
-    max_moves = 50 * n + 100  # bound: every move strictly improves, this is a safety net
-    for _ in range(max_moves):
+    n = search.n
+    if n < 5:
+        return False
+    current = np.arange(n, dtype=np.intp) if active is None else np.unique(active)
+    max_rounds = 50 * n + 100  # every applied move strictly improves; a safety net
+    clean = False  # the last round looked at every waypoint and found nothing
+    for _ in range(max_rounds):
         if time.perf_counter() > deadline or (should_stop is not None and should_stop()):
-            return tour, True
-        prv, nxt = np.roll(tour, 1), np.roll(tour, -1)
-        r_fwd = turns(prv, tour, nxt)
-        r_bwd = turns(nxt, tour, prv)
-        d2, i, length = _best_two_opt(leg_s, turns, tour, r_fwd, r_bwd)
-        d3, s, seg_len, q, reverse = _best_or_opt(leg_s, turns, tour, r_fwd)
-        if min(d2, d3) >= -_EPS:
-            reversed_tour = tour[::-1].copy()
-            if _tour_time(leg_s, turns, reversed_tour) < _tour_time(leg_s, turns, tour) - _EPS:
-                tour = reversed_tour
+            return True
+        if current.shape[0] == 0:
+            if float(search.r_bwd.sum()) < float(search.r_fwd.sum()) - _EPS:
+                search.reverse()
+                current = np.arange(n, dtype=np.intp)
                 continue
-            return tour, False
-        if d2 <= d3:
-            tour = _apply_two_opt(tour, i, length)
-        else:
-            tour = _apply_or_opt(tour, s, seg_len, q, reverse)
-    return tour, False
+            if clean or not verify:
+                return False
+            current = np.arange(n, dtype=np.intp)
+        full = current.shape[0] == n
+        current = _improve_round(search, current)
+        clean = full and current.shape[0] == 0
+    return False
 
 
+# --- constructions and kicks ----------------------------------------------------------------
 def _grasp_construct(
     leg_s: NDArray[np.float64],
     turns: _Turns,
@@ -381,27 +529,50 @@ def _grasp_construct(
     rng: np.random.Generator,
     alpha: float,
 ) -> NDArray[np.intp]:
-    """Randomised greedy: from the last node pick among the cheapest next steps (RCL)."""
+    """Randomised greedy: from the last node pick among the cheapest next steps (RCL).
+
+    The cost of a step is its travel time plus the turn it causes at the current waypoint;
+    ``alpha = 0`` is the plain greedy nearest neighbour (no random draw).
+    """
     n = leg_s.shape[0]
     tour = [first]
     left = np.ones(n, dtype=bool)
     left[first] = False
     prev = first
-    while left.any():
+    for _ in range(n - 1):
         cur = tour[-1]
         cand = np.nonzero(left)[0]
         score = leg_s[cur, cand]
         if len(tour) >= 2:
             score = score + turns(np.full(cand.shape, prev), np.full(cand.shape, cur), cand)
-        lo, hi = float(score.min()), float(score.max())
-        rcl = cand[score <= lo + alpha * (hi - lo) + _EPS]
-        pick = int(rcl[int(rng.integers(rcl.shape[0]))]) if alpha > 0 else int(cand[0])
         if alpha <= 0:
             pick = int(cand[int(np.argmin(score))])
+        else:
+            lo, hi = float(score.min()), float(score.max())
+            rcl = cand[score <= lo + alpha * (hi - lo) + _EPS]
+            pick = int(rcl[int(rng.integers(rcl.shape[0]))])
         prev = cur
         tour.append(pick)
         left[pick] = False
     return np.asarray(tour, dtype=np.intp)
+
+
+def _double_bridge(
+    tour: NDArray[np.intp], rng: np.random.Generator, window: int
+) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """Exchange two adjacent stretches near a random position (A B C D -> A C B D).
+
+    Keeps every stretch's direction (cheap under direction-dependent turns). Returns the
+    kicked loop and the waypoints next to the three cuts (to look at first).
+    """
+    n = tour.shape[0]
+    start = int(rng.integers(n))
+    rolled = np.roll(tour, -start)
+    span = max(3, min(n - 1, window))
+    o1, o2, o3 = sorted(int(v) for v in rng.choice(np.arange(1, span + 1), 3, replace=False))
+    kicked = np.concatenate((rolled[:o1], rolled[o2:o3], rolled[o1:o2], rolled[o3:]))
+    cuts = np.array([o1 - 1, o1, o2 - 1, o2, o3 - 1, o3 % n, n - 1, 0])
+    return kicked, np.unique(rolled[cuts])
 
 
 def _brute_force(leg_s: NDArray[np.float64], turns: _Turns, first: int) -> NDArray[np.intp]:
@@ -416,6 +587,11 @@ def _brute_force(leg_s: NDArray[np.float64], turns: _Turns, first: int) -> NDArr
     return best
 
 
+def default_kicks(n: int) -> int:
+    """How many iterated-local-search kicks ``order_tour`` tries by default for N waypoints."""
+    return 0 if n < 8 else 20 * n
+
+
 def order_tour(
     cost: TourCost,
     *,
@@ -425,12 +601,16 @@ def order_tour(
     alpha: float = 0.3,
     iterations: int = 32,
     first: int = 0,
+    kicks: int | None = None,
 ) -> Tour:
-    """The loop of least revisit time found by GRASP + 2-opt + Or-opt, with its camera yaws.
+    """The loop of least revisit time found by GRASP / iterated local search, with its yaws.
 
     ``order[0] == first`` (the loop is rotated so). Up to 7 waypoints are solved exactly by
-    enumeration. ``time_budget_s`` and ``should_stop`` end the search early with the best
-    tour so far (``stop_reason`` says which); at least one construction is always finished.
+    enumeration. Up to ``_GRASP_MAX_N`` waypoints, ``iterations`` GRASP constructions each
+    get a local search; then ``kicks`` (default :func:`default_kicks`) iterated-local-search
+    kicks refine the best loop. ``time_budget_s`` and ``should_stop`` end the search early
+    with the best loop so far (``stop_reason`` says which); the first construction and its
+    local search always finish for up to 12 waypoints, and the first construction always.
     """
     n = cost.size
     if n == 0:
@@ -443,30 +623,53 @@ def order_tour(
     leg_s = cost.leg_s
     stop_reason = "iterations"
     done = 0
+    search = _Search(leg_s, turns, neighbour_lists(leg_s, _NEIGHBOURS))
+
+    def stopped() -> str | None:
+        if time.perf_counter() > deadline:
+            return "time_budget"
+        if should_stop is not None and should_stop():
+            return "should_stop"
+        return None
+
     if n <= 7:
         best = _brute_force(leg_s, turns, first)
         done, stop_reason = 1, "exact"
     else:
-        best = _grasp_construct(leg_s, turns, first, rng, 0.0)
-        best, cut = _local_search(leg_s, turns, best, math.inf if n <= 12 else deadline, None)
-        best_t = _tour_time(leg_s, turns, best)
+        search.set_tour(_grasp_construct(leg_s, turns, first, rng, 0.0))
+        cut = _local_search(search, None, math.inf if n <= 12 else deadline, None)
+        best, best_t = search.tour.copy(), search.cost
         done = 1
-        for _ in range(max(0, iterations - 1)):
-            if time.perf_counter() > deadline:
-                stop_reason = "time_budget"
+        reason = "time_budget" if cut else None
+        grasp_runs = iterations - 1 if n <= _GRASP_MAX_N else 0
+        for _ in range(max(0, grasp_runs)):
+            reason = reason or stopped()
+            if reason:
                 break
-            if should_stop is not None and should_stop():
-                stop_reason = "should_stop"
-                break
-            tour = _grasp_construct(leg_s, turns, first, rng, alpha)
-            tour, cut = _local_search(leg_s, turns, tour, deadline, should_stop)
-            value = _tour_time(leg_s, turns, tour)
+            search.set_tour(_grasp_construct(leg_s, turns, first, rng, alpha))
+            cut = _local_search(search, None, deadline, should_stop)
             done += 1
-            if value < best_t - _EPS:
-                best, best_t = tour, value
+            if search.cost < best_t - _EPS:
+                best, best_t = search.tour.copy(), search.cost
             if cut:
-                stop_reason = "time_budget" if time.perf_counter() > deadline else "should_stop"
+                reason = stopped() or "time_budget"
+        n_kicks = default_kicks(n) if kicks is None else kicks
+        search.set_tour(best)
+        for _ in range(n_kicks):
+            reason = reason or stopped()
+            if reason:
                 break
+            kicked, around = _double_bridge(search.tour, rng, _KICK_WINDOW)
+            search.set_tour(kicked)
+            cut = _local_search(search, around, deadline, should_stop, verify=False)
+            if search.cost < best_t - _EPS:
+                best, best_t = search.tour.copy(), search.cost
+            else:
+                search.set_tour(best)
+            if cut:
+                reason = stopped() or "time_budget"
+        if reason:
+            stop_reason = reason
     # rotate so that `first` leads (the loop is cyclic; direction is kept)
     shift = int(np.nonzero(best == first)[0][0])
     best = np.roll(best, -shift)

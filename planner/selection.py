@@ -5,12 +5,14 @@ strategies (``options.strategy``); see ``docs/selection.md`` for the full descri
 
 * ``lattice`` (default): candidate poses are the cells of ``candidates.lattice_candidates``
   times the headings at ``options.heading_step_deg``. Their footprints are scored once with
-  the fast polar kernel of ``planner.candidates``; lazy greedy max coverage (Nemhauser et
-  al.'s accelerated greedy: gains only shrink, so a stale upper bound that still beats the
-  next one is the true maximum) picks poses until the floor seen by the *exact* rule reaches
+  the fast polar kernel of ``planner.candidates``. A lazy cost-benefit greedy picks the pose
+  that adds the most unseen floor per second of patrol time it adds (cheapest insertion into
+  the loop through the poses so far, geodesic on a graph of the lattice, plus its turns);
+  as in the accelerated greedy of Minoux, gains only shrink, so stale bounds are re-scored
+  only while they are on top. It stops when the floor seen by the *exact* rule reaches
   ``options.coverage_target`` plus a small margin. A pruning pass drops every viewpoint the
-  others make redundant, and each viewpoint gets the alternative headings that keep the
-  target, for the ordering stage to pick from.
+  others make redundant, and each viewpoint gets the alternative headings whose single
+  swap keeps the target, for the ordering stage to pick from.
 * ``frontier``: the paper's loop. Start at the start pose; the candidates are reachable
   cells on the boundary between seen and unseen floor; the pose of largest coverage gain
   (over all headings) becomes the next waypoint; repeat until the seen area exceeds
@@ -55,13 +57,17 @@ from planner.visibility import seen_by_poses, visible_disk
 __all__ = [
     "COVERAGE_MARGIN",
     "NEGLIGIBLE_GAIN_FRACTION",
+    "NEGLIGIBLE_SECTOR_FRACTION",
     "select_viewpoints",
 ]
 
 #: The lattice strategy aims this much above ``coverage_target`` (a fraction of the floor).
 COVERAGE_MARGIN = 0.003
-#: The lattice strategy gives up on an unreachable target when the best gain is below this.
+#: The lattice strategy gives up on an unreachable target when the best gain is below this
+#: fraction of the floor ...
 NEGLIGIBLE_GAIN_FRACTION = 5e-4
+#: ... or below this fraction of one unobstructed sensor sector, whichever is smaller.
+NEGLIGIBLE_SECTOR_FRACTION = 0.01
 #: Decisions use the range shrunk by this much [m] and the FoV by this much [rad].
 _RANGE_GUARD_M = 1e-3
 _FOV_GUARD_RAD = 2e-3
@@ -309,7 +315,7 @@ def _lattice(context: _Context) -> tuple[list[_Pick], str]:
         raise PlanningCancelled("waypoint selection cancelled while scoring candidates")
     target = min(1.0, context.options.coverage_target + COVERAGE_MARGIN)
     target_cells = math.ceil(target * context.floor_total - 1e-9)
-    negligible = max(1, math.ceil(NEGLIGIBLE_GAIN_FRACTION * context.floor_total))
+    negligible = _negligible_cells(context)
     graph = _lattice_graph(context, footprints.cells, spacing)
     picks, reason = _travel_greedy(context, footprints, graph, target_cells, negligible)
     context.report(0.9)
@@ -377,6 +383,11 @@ def _travel_greedy(
     # equal ratios go to the more open position (far below any real ratio difference)
     clearance = np.asarray(context.free.clearance_m)[footprints.cells[:, 0], footprints.cells[:, 1]]
     tie_break = 1e-9 * clearance.astype(np.float64) / max(1e-9, float(clearance.max(initial=0.0)))
+    # added time, ratio and its per-position bound are kept up to date row by row: only
+    # positions whose insertion changed, or that were re-scored, are recomputed
+    added_s = np.full(table.shape, overhead_s)
+    ratio = np.where(dead, -1.0, table / added_s)
+    bound = ratio.max(axis=1) + tie_break
     for _ in range(2 * n * context.headings.size + 1):
         if context.seen_count >= target_cells:
             return picks, _reached(context, target_cells)
@@ -384,13 +395,6 @@ def _travel_greedy(
             if not picks:
                 raise PlanningCancelled("waypoint selection cancelled before any viewpoint")
             return picks, "stopped by the caller before the target"
-        added_s = (
-            loop.cost_m[:, None] / robot.v_lin_mps
-            + _TURN_WEIGHT * _turns_rad(loop, cells, context.headings) / robot.v_ang_radps
-            + overhead_s
-        )
-        ratio = np.where(dead, -1.0, table / added_s)
-        bound = ratio.max(axis=1) + tie_break
         fresh = np.zeros(n, dtype=bool)
         choice = -1
         for _ in range(n + 1):
@@ -414,34 +418,48 @@ def _travel_greedy(
         if context.new_cells(cell, heading) < negligible:
             # the scorer saw floor the exact rule does not: never offer this pose again
             dead[choice, heading] = True
+            ratio[choice, heading] = -1.0
+            bound[choice] = ratio[choice].max() + tie_break[choice]
             continue
         picks.append(context.commit(cell, heading))
         dead[choice] = True  # one viewpoint per position
         row = dijkstra(graph, directed=False, indices=choice)
         # positions the lattice graph does not connect: a generous straight-line guess
         fallback = _DISCONNECTED_FACTOR * np.hypot(*(cells - cells[choice]).T) * res
-        loop.insert(choice, np.where(np.isfinite(row), row, fallback))
+        changed = loop.insert(choice, np.where(np.isfinite(row), row, fallback))
+        added_s[changed] = (
+            loop.cost_m[changed, None] / robot.v_lin_mps
+            + _TURN_WEIGHT * _turns_rad(loop, cells, context.headings, changed) / robot.v_ang_radps
+            + overhead_s
+        )
+        ratio[changed] = np.where(dead[changed], -1.0, table[changed] / added_s[changed])
+        bound[changed] = ratio[changed].max(axis=1) + tie_break[changed]
+        bound[choice] = -1.0
         context.report(0.5 + 0.4 * min(1.0, context.seen_count / max(1, target_cells)))
     return picks, _exhausted(context, target_cells)
 
 
 def _turns_rad(
-    loop: _Loop, cells: NDArray[np.float64], headings: NDArray[np.float64]
+    loop: _Loop,
+    cells: NDArray[np.float64],
+    headings: NDArray[np.float64],
+    which: NDArray[np.int64],
 ) -> NDArray[np.float64]:
-    """``(N, H)`` turning [rad] at each position and heading if inserted at its best edge.
+    """``(len(which), H)`` turning [rad] at positions ``which`` if inserted at their best edge.
 
     Arrival and departure directions are the straight lines from and to the edge's ends
     (grid frame); an empty loop turns nowhere.
     """
-    n = cells.shape[0]
     if not loop.nodes:
-        return np.zeros((n, headings.size))
+        return np.zeros((which.size, headings.size))
     nodes = np.asarray(loop.nodes, dtype=np.int64)
     succ = np.asarray(loop.succ, dtype=np.int64)
-    before = cells[nodes[loop.edge]]
-    after = cells[nodes[succ[loop.edge]]]
-    arrive = np.arctan2(-(cells[:, 0] - before[:, 0]), cells[:, 1] - before[:, 1])
-    depart = np.arctan2(-(after[:, 0] - cells[:, 0]), after[:, 1] - cells[:, 1])
+    edge = loop.edge[which]
+    here = cells[which]
+    before = cells[nodes[edge]]
+    after = cells[nodes[succ[edge]]]
+    arrive = np.arctan2(-(here[:, 0] - before[:, 0]), here[:, 1] - before[:, 1])
+    depart = np.arctan2(-(after[:, 0] - here[:, 0]), after[:, 1] - here[:, 1])
     turn_in = np.abs((headings[None, :] - arrive[:, None] + math.pi) % _TWO_PI - math.pi)
     turn_out = np.abs((depart[:, None] - headings[None, :] + math.pi) % _TWO_PI - math.pi)
     result: NDArray[np.float64] = turn_in + turn_out
@@ -471,11 +489,12 @@ class _Loop:
         here = np.asarray(self.nodes, dtype=np.int64)
         span = self.rows[slots, here[nxt]]
         result: NDArray[np.float64] = (
-            self.rows[slots][:, targets] + self.rows[nxt][:, targets] - span[:, None]
+            self.rows[np.ix_(slots, targets)] + self.rows[np.ix_(nxt, targets)] - span[:, None]
         )
         return result
 
-    def insert(self, node: int, row: NDArray[np.float64]) -> None:
+    def insert(self, node: int, row: NDArray[np.float64]) -> NDArray[np.int64]:
+        """Add ``node``; returns the positions whose insertion cost or edge changed."""
         slot = len(self.nodes)
         if slot == len(self.rows):
             grown = np.zeros((max(8, 2 * slot), self.n))
@@ -487,7 +506,7 @@ class _Loop:
             self.succ.append(0)
             self.cost_m = 2.0 * row
             self.edge[:] = 0
-            return
+            return np.arange(self.n, dtype=np.int64)
         before = int(self.edge[node])
         after = self.succ[before]
         self.succ[before] = slot
@@ -508,6 +527,7 @@ class _Loop:
             best = np.argmin(costs, axis=0)
             self.cost_m[targets] = costs[best, np.arange(targets.size)]
             self.edge[targets] = slots[best]
+        return np.flatnonzero(better | split).astype(np.int64)
 
 
 def _reached(context: _Context, target_cells: int) -> str:
@@ -517,10 +537,24 @@ def _reached(context: _Context, target_cells: int) -> str:
     )
 
 
+def _negligible_cells(context: _Context) -> int:
+    """The gain [cells] below which a pose is not worth a stop (see the constants)."""
+    sensor = context.options.sensor
+    sector_m2 = 0.5 * min(sensor.fov_rad, _TWO_PI) * sensor.range_m**2
+    sector_cells = sector_m2 / context.free.grid.resolution_m**2
+    return max(
+        1,
+        min(
+            math.ceil(NEGLIGIBLE_GAIN_FRACTION * context.floor_total),
+            math.ceil(NEGLIGIBLE_SECTOR_FRACTION * sector_cells),
+        ),
+    )
+
+
 def _exhausted(context: _Context, target_cells: int) -> str:
     return (
         f"coverage target {context.options.coverage_target:.1%} unreachable: no candidate "
-        f"adds {NEGLIGIBLE_GAIN_FRACTION:.2%} of the floor any more"
+        f"adds more than {_negligible_cells(context)} floor cells any more"
     )
 
 

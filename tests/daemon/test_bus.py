@@ -125,3 +125,20 @@ def test_slow_ring_consumer_does_not_block_fast_subscriber(
     assert len(slow) < 400  # the ring dropped the old ones
     a.close()  # joins the reader thread
     assert not any(t.name.startswith("bus-ring") and t.is_alive() for t in threading.enumerate())
+
+
+def test_congestion_control_is_drop_unless_the_key_is_a_block_key(tmp_path: Path) -> None:
+    import zenoh
+
+    bus = ZenohBus.open(None, block_keys=("fare/*/bridge/goal",))
+    try:
+        bus.publish("fare/r1/bridge/goal", b"g")
+        bus.publish("fare/r1/bridge/pose", b"p")
+        assert bus._publishers["fare/r1/bridge/goal"].congestion_control == (
+            zenoh.CongestionControl.BLOCK
+        )
+        assert bus._publishers["fare/r1/bridge/pose"].congestion_control == (
+            zenoh.CongestionControl.DROP
+        )
+    finally:
+        bus.close()

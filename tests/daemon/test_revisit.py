@@ -313,8 +313,9 @@ def test_cells_stay_seen_while_standing_still() -> None:
     assert np.allclose(idle, 1.0)
 
 
+@pytest.mark.parametrize("block", [3, 4])
 def test_cell_history_is_persisted_per_block_conservatively(
-    monkeypatch: pytest.MonkeyPatch,
+    monkeypatch: pytest.MonkeyPatch, block: int
 ) -> None:
     clock = ManualClock()
     mon = monitor(clock)
@@ -323,7 +324,7 @@ def test_cell_history_is_persisted_per_block_conservatively(
     clock.advance(10.0)
     mon.on_pose(at(WP1))
     clock.advance(1.0)
-    monkeypatch.setattr(RevisitMonitor, "_snapshot_block", lambda self: 3)
+    monkeypatch.setattr(RevisitMonitor, "_snapshot_block", lambda self: block)
     state = json.loads(json.dumps(mon.snapshot()))
     resumed = monitor(ManualClock(21.0))
     assert resumed.restore(state)

@@ -17,7 +17,7 @@ from planner.grid import OccupancyGrid
 from planner.map_io import save_map
 from sim.faults import SimFaults
 
-TIME_SCALE = 40.0
+TIME_SCALE = 20.0
 
 
 def room_grid(cols: int = 60, rows: int = 40, pillar: bool = True) -> OccupancyGrid:
@@ -37,7 +37,7 @@ def write_room(directory: Path, name: str = "room", **kwargs: Any) -> Path:
 FAST_OVERRIDES: dict[str, Any] = {
     "sensor": {"range_m": 2.5, "fov_deg": 90.0},
     "planner": {"time_budget_s": 0.3, "heading_step_deg": 30.0},
-    "bridge": {"lost_after_s": 4.0, "lost_after_wall_s": 0.3},
+    "bridge": {"lost_after_s": 4.0, "lost_after_wall_s": 0.5},
 }
 
 

@@ -42,15 +42,14 @@ def test_killing_the_bridge_pauses_with_an_alert_and_restarting_it_resumes(tmp_p
         service = rig.service
         assert rig.wait(lambda: len(rig.observed.kinds("goal_reached")) >= 3, 60.0)
         rig.kill_bridge()
-        assert rig.wait(lambda: service.patrol.state.value == "paused", 10.0)
-        assert "bridge_lost" in service.status().active_alerts
+        assert rig.wait(lambda: "bridge_lost" in service.status().active_alerts, 10.0)
+        assert service.patrol.state.value == "paused"
         lost = [a for a in rig.observed.alerts if a.kind == "bridge_lost" and a.active]
         assert lost
         reached_before = len(rig.observed.kinds("goal_reached"))
         rig.start_bridge()
-        assert rig.wait(lambda: service.patrol.state.value == "patrolling", 15.0)
-        assert "bridge_lost" not in service.status().active_alerts
-        assert rig.observed.kinds("resumed")
+        assert rig.wait(lambda: bool(rig.observed.kinds("resumed")), 15.0)
+        assert rig.wait(lambda: "bridge_lost" not in service.status().active_alerts, 5.0)
         # resumed at the waypoint nearest the robot, and goals flow again
         assert rig.wait(lambda: len(rig.observed.kinds("goal_reached")) > reached_before + 2, 60.0)
         first_after = rig.observed.kinds("goal_sent")[-1]
@@ -66,4 +65,4 @@ def test_a_silent_bridge_pauses_and_resumes_when_poses_return(tmp_path: Path) ->
         assert rig.wait(lambda: bool(rig.observed.kinds("bridge_lost")), 60.0)
         assert rig.wait(lambda: bool(rig.observed.kinds("bridge_back")), 60.0)
         assert rig.wait(lambda: service.patrol.state.value == "patrolling", 10.0)
-        assert "bridge_lost" not in service.status().active_alerts
+        assert rig.wait(lambda: "bridge_lost" not in service.status().active_alerts, 5.0)

@@ -174,6 +174,8 @@ def test_goals_failures_and_junk_on_a_small_map(buses: tuple[ZenohBus, ZenohBus]
         assert wait_until(lambda: daemon_bus.has_subscribers(KEYS.goal), 5.0)
         for payload in [b"\x00\x01\x02", b"{]", b'{"version": 1}', b"{" * 100_000]:
             daemon_bus.publish(KEYS.goal, payload)
+        # a put right after a 100 kB burst may be dropped by Zenoh (congestion control DROP)
+        assert wait_until(lambda: bridge.stats()["rejected_total"] == 4, 5.0)
         daemon.send_goal("unreachable", 2.25, 0.65, 0.0)
         assert daemon.wait_terminal("unreachable", 5.0).reason.startswith("unreachable")
         daemon.send_goal("wall", 1.25, 1.0, 0.0)

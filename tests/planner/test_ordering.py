@@ -1,4 +1,4 @@
-"""GRASP + 2-opt + Or-opt: exact deltas, optimality on small cases, determinism."""
+"""Ordering: exact move deltas, optimality on small cases, scaling machinery, determinism."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from planner import ordering
-from planner.ordering import order_tour, tour_cost, tour_time_s
+from planner.ordering import neighbour_lists, order_tour, tour_cost, tour_time_s
 
 
 def random_instance(n: int, seed: int, k_max: int = 3) -> ordering.TourCost:
@@ -25,33 +25,76 @@ def random_instance(n: int, seed: int, k_max: int = 3) -> ordering.TourCost:
     return tour_cost(dist, arrive, depart, options, v_lin_mps=0.3, v_ang_radps=0.52)
 
 
-@pytest.mark.parametrize("n", [8, 9, 13])
-def test_move_deltas_are_exact(n: int) -> None:
-    cost = random_instance(n, seed=n)
+def search_on(cost: ordering.TourCost, tour: np.ndarray, k: int) -> ordering._Search:
+    turns = ordering._Turns(cost)
+    search = ordering._Search(cost.leg_s, turns, neighbour_lists(cost.leg_s, k))
+    search.set_tour(tour)
+    return search
+
+
+@pytest.mark.parametrize(("n", "k", "k_max"), [(8, 12, 3), (13, 12, 3), (150, 6, 9)])
+def test_every_candidate_move_delta_is_exact(n: int, k: int, k_max: int) -> None:
+    # n = 150 exercises the on-the-fly turn costs (no N^3 tensor) with ragged options
+    cost = random_instance(n, seed=n, k_max=k_max)
     turns = ordering._Turns(cost)
     rng = np.random.default_rng(0)
-    for _ in range(20):
+    checked = 0
+    for _ in range(4 if n > 20 else 10):
         tour = rng.permutation(n)
+        search = search_on(cost, tour, k)
         base = ordering._tour_time(cost.leg_s, turns, tour)
-        prv, nxt = np.roll(tour, 1), np.roll(tour, -1)
-        r_fwd, r_bwd = turns(prv, tour, nxt), turns(nxt, tour, prv)
-        d2, i, length = ordering._best_two_opt(cost.leg_s, turns, tour, r_fwd, r_bwd)
-        moved = ordering._apply_two_opt(tour, i, length)
-        assert ordering._tour_time(cost.leg_s, turns, moved) - base == pytest.approx(d2)
-        d3, s, seg_len, q, rev = ordering._best_or_opt(cost.leg_s, turns, tour, r_fwd)
-        if s >= 0:
-            moved = ordering._apply_or_opt(tour, s, seg_len, q, rev)
-            assert sorted(moved.tolist()) == list(range(n))
-            assert ordering._tour_time(cost.leg_s, turns, moved) - base == pytest.approx(d3)
+        assert search.cost == pytest.approx(base)
+        active = np.arange(n)
+        kinds = [ordering._two_opt_moves(search, active)]
+        for seg_len in (1, 2, 3):
+            kinds += ordering._or_opt_moves(search, active, seg_len)
+        for moves in kinds:
+            picks = rng.choice(moves.delta.shape[0], min(25, moves.delta.shape[0]), replace=False)
+            for m in picks:
+                s = int(search.pos[moves.first[m]])
+                if moves.seg_len == 0:
+                    length = (int(search.pos[moves.last[m]]) - s) % n + 1
+                    moved = ordering._apply_two_opt(tour, s, length)
+                else:
+                    q = int(search.pos[moves.after[m]])
+                    moved = ordering._apply_or_opt(tour, s, moves.seg_len, q, moves.reverse)
+                assert sorted(moved.tolist()) == list(range(n))
+                after = ordering._tour_time(cost.leg_s, turns, moved)
+                assert after - base == pytest.approx(float(moves.delta[m]), abs=1e-9)
+                checked += 1
+    assert checked > 50
 
 
-def test_turn_tensor_and_on_the_fly_agree() -> None:
-    cost = random_instance(9, seed=3)
+def test_turn_tables_agree_with_direct_trigonometry() -> None:
+    for n, k_max in ((9, 3), (140, 2), (140, 12)):
+        cost = random_instance(n, seed=3, k_max=k_max)
+        turns = ordering._Turns(cost)
+        rng = np.random.default_rng(1)
+        p, w, s = (rng.integers(0, n, 500) for _ in range(3))
+        got = turns(p, w, s)
+        for m in range(500):
+            opts = cost.options_rad[w[m]]
+            arr, dep = cost.arrive_rad[p[m], w[m]], cost.depart_rad[w[m], s[m]]
+            into = 0.0 if math.isnan(arr) else ordering.turn_angle(arr, opts)
+            out = 0.0 if math.isnan(dep) else ordering.turn_angle(opts, dep)
+            assert got[m] == pytest.approx(float(np.min(into + out)) / 0.52)
+
+
+def test_local_search_reaches_a_local_optimum_and_keeps_the_cost_exact() -> None:
+    cost = random_instance(200, seed=4, k_max=4)
     turns = ordering._Turns(cost)
-    assert turns.tensor is not None
-    p, w, s = np.meshgrid(np.arange(9), np.arange(9), np.arange(9), indexing="ij")
-    direct = turns._compute(p.ravel(), w.ravel(), s.ravel())[0]
-    assert np.allclose(turns.tensor.ravel(), direct)
+    search = search_on(cost, np.random.default_rng(2).permutation(200), 10)
+    start = search.cost
+    cut = ordering._local_search(search, None, math.inf, None)
+    assert not cut
+    assert search.cost < 0.5 * start
+    assert search.cost == pytest.approx(ordering._tour_time(cost.leg_s, turns, search.tour))
+    # no improving neighbour-list move is left
+    active = np.arange(200)
+    deltas = [ordering._two_opt_moves(search, active).delta]
+    for seg_len in (1, 2, 3):
+        deltas += [m.delta for m in ordering._or_opt_moves(search, active, seg_len)]
+    assert np.concatenate(deltas).min() >= -1e-9
 
 
 @pytest.mark.parametrize("n", [8, 9])
@@ -76,6 +119,38 @@ def test_yaw_is_chosen_with_the_order() -> None:
     # four right-angle corners: at best pi/2 per waypoint, split between in and out
     assert tour.time_s == pytest.approx(40 / 0.3 + 4 * (math.pi / 2) / 0.52)
     assert tour_time_s(cost, tour.order) == pytest.approx(tour.time_s)
+
+
+def test_final_yaws_are_the_best_for_the_final_order() -> None:
+    cost = random_instance(40, seed=8, k_max=5)
+    tour = order_tour(cost, rng=np.random.default_rng(3), time_budget_s=60, kicks=50)
+    n = len(tour.order)
+    total = 0.0
+    for k, w in enumerate(tour.order):
+        p, s = tour.order[k - 1], tour.order[(k + 1) % n]
+        arr, dep = cost.arrive_rad[p, w], cost.depart_rad[w, s]
+        costs = ordering.turn_angle(arr, cost.options_rad[w]) + ordering.turn_angle(
+            cost.options_rad[w], dep
+        )
+        assert tour.yaw_rad[k] in cost.options_rad[w]
+        chosen = float(ordering.turn_angle(arr, tour.yaw_rad[k]) + ordering.turn_angle(tour.yaw_rad[k], dep))
+        assert chosen == pytest.approx(float(costs.min()))
+        total += cost.leg_s[w, s] + chosen / 0.52
+    assert total == pytest.approx(tour.time_s)
+
+
+def test_kicks_do_not_make_the_loop_worse() -> None:
+    cost = random_instance(120, seed=9)
+    plain = order_tour(cost, rng=np.random.default_rng(5), time_budget_s=60, kicks=0)
+    kicked = order_tour(cost, rng=np.random.default_rng(5), time_budget_s=60, kicks=200)
+    assert kicked.time_s <= plain.time_s + 1e-9
+    assert sorted(kicked.order) == list(range(120))
+
+
+def test_neighbour_lists_are_nearest_first() -> None:
+    leg = np.array([[0, 3, 1, 2], [3, 0, 5, 4], [1, 5, 0, 6], [2, 4, 6, 0]], dtype=float)
+    assert neighbour_lists(leg, 2).tolist() == [[2, 3], [0, 3], [0, 1], [0, 1]]
+    assert neighbour_lists(leg, 10).shape == (4, 3)
 
 
 def test_same_seed_same_tour_and_stop() -> None:

@@ -84,7 +84,7 @@ def router(tmp_path: Path) -> Iterator[Router]:
         state.commands.append(key)
         return b'{"ok": true}'
 
-    for key in (KEYS.cmd_pause, KEYS.cmd_resume, KEYS.cmd_replan):
+    for key in (KEYS.cmd_pause, KEYS.cmd_resume, KEYS.cmd_replan, KEYS.map_upload):
         bus.declare_queryable(key, on_command)
     bus.declare_queryable(KEYS.patrol_status, lambda key, payload: b'{"state": "patrolling"}')
     bus.subscribe(KEYS.map_upload, lambda key, payload: state.maps.append(payload))
@@ -118,9 +118,10 @@ def test_operator_may_command_and_upload_maps(router: Router, users: dict[str, s
     with open_client(router.endpoint, "operator", users["operator"]) as operator:
         assert operator.get(KEYS.cmd_pause, timeout_s=2.0) == [b'{"ok": true}']
         assert operator.get(KEYS.cmd_replan, timeout_s=2.0) == [b'{"ok": true}']
+        assert operator.get(KEYS.map_upload, b"map", timeout_s=2.0) == [b'{"ok": true}']
         assert wait_until(lambda: _put(operator, KEYS.map_upload, b"map") and router.maps, 2.0)
         assert set(router.maps) == {b"map"}
-    assert router.commands == [KEYS.cmd_pause, KEYS.cmd_replan]
+    assert router.commands == [KEYS.cmd_pause, KEYS.cmd_replan, KEYS.map_upload]
 
 
 def test_authenticated_non_operator_can_watch_but_not_command(
@@ -135,6 +136,7 @@ def test_authenticated_non_operator_can_watch_but_not_command(
         # commands are denied: the query never reaches the queryable, no reply comes back
         assert monitor.get(KEYS.cmd_pause, timeout_s=1.0) == []
         assert monitor.get(KEYS.cmd_resume, timeout_s=1.0) == []
+        assert monitor.get(KEYS.map_upload, b"map", timeout_s=1.0) == []
         # a map upload and a forged goal are dropped by the router
         monitor.publish(KEYS.map_upload, b"map-from-monitor")
         monitor.publish(KEYS.goal, b"forged-goal")

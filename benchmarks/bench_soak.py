@@ -1,0 +1,342 @@
+"""Soak: a long sim-time patrol at a high time scale with random faults from the fault suite.
+
+The daemon runs as a subprocess (``python -m daemon.cli daemon``, MCAP on), the simulator and
+a monitor session in this process. Faults are drawn from one seed over the whole run: bridge
+deaths (token gone, 30-120 s), silences (token alive, no pose, 20-60 s), stalls mid-leg
+(30-90 s), plus 2 % dropped bridge messages and 10 % of messages delayed 200 ms throughout.
+
+Checked (``SoakResult.failures`` lists what broke):
+
+* no crash: the daemon is alive at the end and exits 0 on SIGTERM;
+* memory: daemon RSS at the end vs after warm-up (the first 10 % of the run) grows < 10 %;
+* revisit: every ``waypoint_overdue`` alert raised outside an *outage window* counts as a
+  missed deadline (an outage window is an injected fault from its start to its end plus the
+  bridge-loss delay, one revisit deadline and one planned loop: the time the daemon needs to
+  notice, recover and come round again); there must be none;
+* MCAP: after the clean stop every file reads back complete (indexed, nothing salvaged).
+
+Run: ``.venv/bin/python benchmarks/bench_soak.py [--sim-hours 24] [--time-scale 150]``;
+writes benchmarks/results/soak.md. tests/reliability/test_soak.py runs a short version.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import random
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import psutil
+import yaml
+
+ROOT = Path(__file__).resolve().parent.parent
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from daemon.bus import ZenohBus  # noqa: E402
+from daemon.logread import read_all  # noqa: E402
+from daemon.protocol import Alert, Keys, PatrolEvent, PatrolStatus  # noqa: E402
+from planner.map_io import load_map  # noqa: E402
+from sim.bridge import SimBridge, SimConfig  # noqa: E402
+from sim.faults import Death, Silence, SimFaults, Stall  # noqa: E402
+from sim.kinematics import Limits  # noqa: E402
+from tests.integration.daemon_harness import write_room  # noqa: E402
+from tests.zenoh_util import listener  # noqa: E402
+
+RESULTS = ROOT / "benchmarks" / "results" / "soak.md"
+ROBOT = "soak"
+LOST_AFTER_S = 5.0
+V_LIN_MPS, V_ANG_RADPS = 0.3, 0.52
+
+
+@dataclass
+class SoakResult:
+    sim_hours: float
+    time_scale: float
+    seed: int
+    wall_s: float
+    faults: SimFaults
+    outages: list[tuple[float, float]]
+    loops: int = 0
+    goals_reached: int = 0
+    goals_skipped: int = 0
+    overdue_in_outage: int = 0
+    overdue_outside: list[Alert] = field(default_factory=list)
+    bridge_lost_alerts: int = 0
+    rss_mb_warm: float = 0.0
+    rss_mb_end: float = 0.0
+    rss_mb_max: float = 0.0
+    exit_code: int | None = None
+    alive_at_end: bool = False
+    mcap_files: int = 0
+    mcap_records: int = 0
+    mcap_complete: bool = False
+    mcap_mb: float = 0.0
+    planned_revisit_s: float = 0.0
+    failures: list[str] = field(default_factory=list)
+
+    @property
+    def rss_growth_percent(self) -> float:
+        return 100.0 * (self.rss_mb_end - self.rss_mb_warm) / max(self.rss_mb_warm, 1e-9)
+
+
+def random_faults(sim_hours: float, seed: int) -> SimFaults:
+    """Deaths, silences and stalls spread over the run (never in the first 10 minutes)."""
+    rng = random.Random(seed)
+    horizon_s = sim_hours * 3600.0
+    deaths: list[Death] = []
+    silences: list[Silence] = []
+    stalls: list[Stall] = []
+    at_s = 600.0
+    while True:
+        at_s += rng.uniform(1800.0, 5400.0)  # one fault every 0.5-1.5 h
+        if at_s > horizon_s - 900.0:
+            break
+        kind = rng.choice(("death", "silence", "stall"))
+        if kind == "death":
+            deaths.append(Death(at_s=at_s, down_s=rng.uniform(30.0, 120.0)))
+        elif kind == "silence":
+            silences.append(Silence(at_s=at_s, duration_s=rng.uniform(20.0, 60.0)))
+        else:
+            stalls.append(Stall(at_s=at_s, duration_s=rng.uniform(30.0, 90.0)))
+    return SimFaults(
+        seed=seed,
+        drop_outgoing=0.02,
+        drop_incoming=0.02,
+        delay_ms=200.0,
+        delay_fraction=0.1,
+        deaths=deaths,
+        silences=silences,
+        stalls=stalls,
+    )
+
+
+def _spans(faults: SimFaults) -> list[tuple[float, float]]:
+    spans = [(d.at_s, d.at_s + d.down_s) for d in faults.deaths]
+    spans += [(s.at_s, s.at_s + s.duration_s) for s in faults.silences]
+    spans += [(s.at_s or 0.0, (s.at_s or 0.0) + s.duration_s) for s in faults.stalls]
+    return sorted(spans)
+
+
+def _config(work: Path, map_path: Path, endpoint: str) -> Path:
+    data = {
+        "robot_id": ROBOT,
+        "map": str(map_path),
+        "sensor": {"range_m": 2.5, "fov_deg": 90.0},
+        "robot": {"v_lin_mps": V_LIN_MPS, "v_ang_radps": V_ANG_RADPS},
+        "planner": {"time_budget_s": 0.5, "heading_step_deg": 30.0},
+        "zenoh": {"mode": "peer", "listen": [], "connect": [endpoint], "lease_ms": 1000},
+        "logging": {
+            "mcap_dir": str(work / "logs"),
+            "flush_interval_s": 1.0,
+            "rotate_s": 600.0,  # wall seconds: several files per run
+        },
+        "state_dir": str(work / "state"),
+        "bridge": {"lost_after_s": LOST_AFTER_S, "lost_after_wall_s": 0.3},
+        "status_interval_s": 1.0,
+        "revisit": {"check_interval_s": 0.5},
+    }
+    path = work / "soak.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def _wait(condition: Any, timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.05)
+    return True
+
+
+def run_soak(
+    work: Path, *, sim_hours: float, time_scale: float, seed: int = 1, pose_rate_hz: float = 5.0
+) -> SoakResult:
+    """One soak run in ``work`` (see the module docstring); never raises on a failed check."""
+    work.mkdir(parents=True, exist_ok=True)
+    faults = random_faults(sim_hours, seed)
+    map_path = write_room(work / "maps")
+    endpoint = f"unixsock-stream/{work / 'hub.sock'}"
+    if len(endpoint) > 100:
+        import tempfile
+
+        endpoint = f"unixsock-stream/{tempfile.mkdtemp(prefix='soak-')}/hub.sock"
+    config_path = _config(work, map_path, endpoint)
+    result = SoakResult(sim_hours, time_scale, seed, 0.0, faults, [])
+    keys = Keys(ROBOT)
+    lock = threading.Lock()
+    alerts: list[Alert] = []
+    counts = {"loop_completed": 0, "goal_reached": 0, "goal_skipped": 0}
+    statuses: list[PatrolStatus] = []
+
+    bus = ZenohBus.open(listener(endpoint))
+
+    def on_event(_key: str, payload: bytes) -> None:
+        event = PatrolEvent.model_validate_json(payload)
+        with lock:
+            if event.kind in counts:
+                counts[event.kind] += 1
+
+    def on_alert(_key: str, payload: bytes) -> None:
+        with lock:
+            alerts.append(Alert.model_validate_json(payload))
+
+    def on_status(_key: str, payload: bytes) -> None:
+        with lock:
+            statuses[:] = [PatrolStatus.model_validate_json(payload)]
+
+    bus.subscribe(keys.patrol_event, on_event)
+    bus.subscribe(keys.patrol_alert, on_alert)
+    bus.subscribe(keys.patrol_status, on_status)
+    limits = Limits(max_speed_mps=V_LIN_MPS, max_turn_rate_radps=V_ANG_RADPS)
+    sim = SimConfig(time_scale=time_scale, limits=limits, pose_rate_hz=pose_rate_hz, faults=faults)
+    bridge = SimBridge(bus, load_map(map_path), ROBOT, sim).start()
+    log = (work / "daemon.log").open("wb")
+    daemon = subprocess.Popen(
+        [sys.executable, "-m", "daemon.cli", "daemon", "--config", str(config_path)],
+        cwd=ROOT,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+        stdout=log,
+        stderr=subprocess.STDOUT,
+    )
+    started = time.monotonic()
+    try:
+        process = psutil.Process(daemon.pid)
+        if not _wait(lambda: counts["goal_reached"] > 0 or daemon.poll() is not None, 120.0):
+            result.failures.append("the daemon never reached a goal")
+        sim0 = bridge.time_s
+        horizon_s = sim0 + sim_hours * 3600.0
+        rss: list[tuple[float, float]] = []
+        while bridge.time_s < horizon_s and daemon.poll() is None:
+            time.sleep(0.5)
+            rss.append((bridge.time_s, process.memory_info().rss / 2**20))
+        result.alive_at_end = daemon.poll() is None
+        warm = [mb for t_s, mb in rss if t_s >= sim0 + 0.1 * sim_hours * 3600.0]
+        if warm:
+            result.rss_mb_warm = min(warm[: max(1, len(warm) // 10)])
+            result.rss_mb_end = warm[-1]
+            result.rss_mb_max = max(warm)
+    finally:
+        if daemon.poll() is None:
+            daemon.send_signal(signal.SIGTERM)
+        try:
+            result.exit_code = daemon.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            daemon.kill()
+            result.exit_code = daemon.wait(timeout=10)
+        log.close()
+        bridge.stop()
+        bus.close()
+    result.wall_s = time.monotonic() - started
+    with lock:
+        result.loops = counts["loop_completed"]
+        result.goals_reached = counts["goal_reached"]
+        result.goals_skipped = counts["goal_skipped"]
+        if statuses:
+            result.planned_revisit_s = statuses[-1].planned_revisit_s
+        deadline_s = statuses[-1].deadline_s if statuses else 0.0
+        raised = [a for a in alerts if a.active]
+    margin_s = LOST_AFTER_S + deadline_s + result.planned_revisit_s
+    result.outages = [(start, end + margin_s) for start, end in _spans(faults)]
+    for alert in raised:
+        if alert.kind != "waypoint_overdue":
+            result.bridge_lost_alerts += alert.kind == "bridge_lost"
+            continue
+        if any(start <= alert.stamp_s <= end for start, end in result.outages):
+            result.overdue_in_outage += 1
+        else:
+            result.overdue_outside.append(alert)
+    files = sorted((work / "logs").glob("*.mcap"))
+    result.mcap_files = len(files)
+    result.mcap_mb = sum(f.stat().st_size for f in files) / 2**20
+    try:
+        records, read = read_all(files)
+        result.mcap_records = len(records)
+        result.mcap_complete = bool(files) and not read.salvaged and not read.errors
+    except Exception as error:  # a reader failure is a failed check, not a crash
+        result.failures.append(f"MCAP unreadable: {error}")
+    if not result.alive_at_end:
+        result.failures.append(f"daemon died (exit {result.exit_code}); see {work}/daemon.log")
+    if result.exit_code != 0:
+        result.failures.append(f"daemon exit code {result.exit_code} on SIGTERM")
+    if result.rss_growth_percent >= 10.0:
+        result.failures.append(f"RSS grew {result.rss_growth_percent:.1f} % after warm-up")
+    if result.overdue_outside:
+        first = result.overdue_outside[0]
+        result.failures.append(
+            f"{len(result.overdue_outside)} overdue alerts outside outages "
+            f"(first at {first.stamp_s:.0f} s: {first.message})"
+        )
+    if not result.mcap_complete:
+        result.failures.append("MCAP files incomplete after a clean stop")
+    if result.loops < 1:
+        result.failures.append("no loop completed")
+    return result
+
+
+def report(result: SoakResult) -> str:
+    faults = result.faults
+    lines = [
+        "## Soak (benchmarks/bench_soak.py)",
+        "",
+        f"Machine: {platform.machine()}, {psutil.cpu_count()} cores, Python "
+        f"{platform.python_version()}; shared and noisy. Map: hand-drawn 6 x 4 m room "
+        f"(tests/integration/daemon_harness.py), sensor 2.5 m / 90 deg, planner budget 0.5 s. "
+        f"Seed {result.seed}; daemon subprocess, simulator in-process at "
+        f"{result.time_scale:g}x with 5 Hz (sim) poses; one run (a soak is not repeated).",
+        "",
+        f"Faults injected: {len(faults.deaths)} bridge deaths, {len(faults.silences)} silences, "
+        f"{len(faults.stalls)} stalls, 2 % drops each way, 10 % of messages delayed 200 ms.",
+        "",
+        "| figure | value | target |",
+        "|---|---|---|",
+        f"| sim time | {result.sim_hours:g} h in {result.wall_s:.0f} s wall | 24 h |",
+        f"| loops / goals reached / skipped | {result.loops} / {result.goals_reached} / "
+        f"{result.goals_skipped} | |",
+        f"| planned revisit period | {result.planned_revisit_s:.1f} s | |",
+        f"| overdue alerts outside outages | {len(result.overdue_outside)} | 0 |",
+        f"| overdue alerts inside outage windows | {result.overdue_in_outage} | (expected) |",
+        f"| daemon RSS after warm-up -> end (max) | {result.rss_mb_warm:.0f} -> "
+        f"{result.rss_mb_end:.0f} MiB ({result.rss_mb_max:.0f}), "
+        f"{result.rss_growth_percent:+.1f} % | < +10 % |",
+        f"| daemon alive at end / exit code on SIGTERM | {result.alive_at_end} / "
+        f"{result.exit_code} | True / 0 |",
+        f"| MCAP files / records / size / complete | {result.mcap_files} / "
+        f"{result.mcap_records} / {result.mcap_mb:.1f} MiB / {result.mcap_complete} | complete |",
+        "",
+        "Result: " + ("PASS" if not result.failures else "FAIL: " + "; ".join(result.failures)),
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--sim-hours", type=float, default=24.0)
+    parser.add_argument("--time-scale", type=float, default=150.0)
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--work", type=Path, default=Path("/tmp/fare-soak"))
+    parser.add_argument("--no-write", action="store_true", help="print, do not write soak.md")
+    args = parser.parse_args()
+    result = run_soak(
+        args.work, sim_hours=args.sim_hours, time_scale=args.time_scale, seed=args.seed
+    )
+    text = report(result)
+    print(text)
+    if not args.no_write:
+        RESULTS.parent.mkdir(parents=True, exist_ok=True)
+        RESULTS.write_text(text)
+    return 0 if not result.failures else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
