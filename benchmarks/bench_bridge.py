@@ -5,7 +5,8 @@
    ``GoalStatus`` received here (a round trip: decode, queue, loop wake-up, encode, both ways),
    ``--goals`` goals one after another (each sent once the previous one is ``active``, and
    preempting it). Median and p99 [ms].
-   The one-way goal -> bridge time is at most this round trip.
+   The one-way goal -> bridge time is at most this round trip. For scale, the same round trip
+   to a subprocess that only echoes the payload (the floor of link + scheduling).
 2. Pose ingest: this process publishes ``RobotPose`` as fast as it can to a second session over
    tcp loopback that decodes and validates each with ``Decoder(RobotPose)``; received poses
    per second at the receiver, and the decode-only rate for comparison.
@@ -171,6 +172,52 @@ def bench_latency(map_yaml: Path, goals: int) -> tuple[float, float]:
         sim.close()
 
 
+ECHO_SCRIPT = """
+import sys, time
+sys.path.insert(0, sys.argv[2])
+from daemon.bus import ZenohBus
+from daemon.zenoh_config import ZenohSettings
+bus = ZenohBus.open(ZenohSettings(mode="peer", listen=(sys.argv[1],), connect=()))
+bus.subscribe("bench/echo/req", lambda k, p: bus.publish("bench/echo/rep", p))
+print("ready", flush=True)
+sys.stdin.read()
+bus.close()
+"""
+
+
+def bench_echo_floor(count: int) -> tuple[float, float]:
+    """The same round trip to a subprocess that only echoes: what the link and the machine cost."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", ECHO_SCRIPT, endpoint, str(ROOT)],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    assert proc.stdout is not None and proc.stdin is not None
+    proc.stdout.readline()
+    bus = ZenohBus.open(ZenohSettings(mode="peer", connect=(endpoint,), listen=()))
+    got: dict[bytes, float] = {}
+    try:
+        bus.subscribe("bench/echo/rep", lambda k, p: got.setdefault(p, time.monotonic()))
+        wait_until(lambda: bus.has_subscribers("bench/echo/req"), 10.0)
+        time.sleep(0.3)  # the echo's own reply route
+        latencies = []
+        for index in range(count):
+            key = str(index).encode()
+            sent = time.monotonic()
+            bus.publish("bench/echo/req", key)
+            if wait_until(lambda k=key: k in got, 2.0):  # type: ignore[misc]
+                latencies.append((got[key] - sent) * 1000.0)
+            time.sleep(0.02)
+        return statistics.median(latencies), percentile(latencies, 99)
+    finally:
+        bus.close()
+        proc.stdin.close()
+        proc.wait(timeout=10)
+        proc.stdout.close()
+
+
 def bench_pose_ingest(count: int) -> tuple[float, float, float]:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     receiver = ZenohBus.open(ZenohSettings(mode="peer", listen=(endpoint,), connect=()))
@@ -253,6 +300,7 @@ def main() -> int:
         map_yaml = ROOT / "configs" / "maps" / "recycling_yard.yaml"
     load_before = os.getloadavg()[0]
     latency = [bench_latency(map_yaml, args.goals) for _ in range(args.runs)]
+    echo = [bench_echo_floor(args.goals) for _ in range(args.runs)]
     ingest = [bench_pose_ingest(args.poses) for _ in range(args.runs)]
     cpu = [bench_cpu(map_yaml, args.cpu_seconds) for _ in range(args.runs)]
 
@@ -260,6 +308,7 @@ def main() -> int:
         return statistics.median(row[column] for row in rows)
 
     lat_med, lat_p99 = med(latency, 0), med(latency, 1)  # type: ignore[arg-type]
+    echo_med, echo_p99 = med(echo, 0), med(echo, 1)  # type: ignore[arg-type]
     ingest_rate, decode_rate, lost = med(ingest, 0), med(ingest, 1), med(ingest, 2)  # type: ignore[arg-type]
     cpu_idle, cpu_drive, pose_rate = med(cpu, 0), med(cpu, 1), med(cpu, 2)  # type: ignore[arg-type]
     try:
@@ -281,6 +330,8 @@ def main() -> int:
         "|---|---|---|",
         f"| goal -> `accepted` status round trip, median | {lat_med:.2f} ms | |",
         f"| goal -> `accepted` status round trip, p99 | {lat_p99:.2f} ms | p99 < 5 ms |",
+        f"| same round trip to a bare echo process (floor), median / p99 | {echo_med:.2f} / "
+        f"{echo_p99:.2f} ms | |",
         f"| pose ingest over Zenoh with validation | {ingest_rate:,.0f} poses/s | >= 2,000/s |",
         f"| poses lost in the ingest burst (pose is a DROP key) | {lost * 100:.1f} % | |",
         f"| `Decoder(RobotPose)` alone | {decode_rate:,.0f} poses/s | |",
