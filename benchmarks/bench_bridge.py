@@ -28,7 +28,6 @@ import socket
 import statistics
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -223,14 +222,17 @@ def bench_pose_ingest(count: int) -> tuple[float, float, float]:
     receiver = ZenohBus.open(ZenohSettings(mode="peer", listen=(endpoint,), connect=()))
     sender = ZenohBus.open(ZenohSettings(mode="peer", connect=(endpoint,), listen=()))
     decoder = Decoder(RobotPose)
-    done = threading.Event()
     times: list[float] = []
 
     def on_pose(_key: str, payload: bytes) -> None:
-        if decoder.decode(payload) is not None and decoder.accepted in (1, count):
-            times.append(time.monotonic())
-            if decoder.accepted == count:
-                done.set()
+        if decoder.decode(payload) is not None:
+            now = time.monotonic()
+            if not times:
+                times.append(now)
+            elif len(times) == 1:
+                times.append(now)
+            else:
+                times[1] = now
 
     try:
         receiver.subscribe(KEYS.pose, on_pose)
@@ -241,9 +243,16 @@ def bench_pose_ingest(count: int) -> tuple[float, float, float]:
         ]
         for payload in payloads:
             sender.publish(KEYS.pose, payload)
-        done.wait(30.0)
+        # done when everything arrived, or nothing new came for 0.25 s (DROP may lose some)
+        last = -1
+        for _ in range(240):
+            current = decoder.accepted
+            if current in (count, last):
+                break
+            last = current
+            time.sleep(0.25)
         received = decoder.accepted
-        rate = (received - 1) / (times[-1] - times[0]) if len(times) == 2 else float("nan")
+        rate = (received - 1) / (times[1] - times[0]) if len(times) == 2 else float("nan")
         lost = 1.0 - received / count
     finally:
         sender.close()

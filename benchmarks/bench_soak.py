@@ -143,6 +143,8 @@ def _config(work: Path, map_path: Path, endpoint: str) -> Path:
         "bridge": {"lost_after_s": LOST_AFTER_S, "lost_after_wall_s": 0.3},
         "status_interval_s": 1.0,
         "revisit": {"check_interval_s": 0.5},
+        # at 100x a 50 ms tick is 5 s of sim time added to every goal hand-over
+        "tick_interval_s": 0.01,
     }
     path = work / "soak.yaml"
     path.write_text(yaml.safe_dump(data))
@@ -159,7 +161,7 @@ def _wait(condition: Any, timeout_s: float) -> bool:
 
 
 def run_soak(
-    work: Path, *, sim_hours: float, time_scale: float, seed: int = 1, pose_rate_hz: float = 5.0
+    work: Path, *, sim_hours: float, time_scale: float, seed: int = 1, pose_rate_hz: float = 20.0
 ) -> SoakResult:
     """One soak run in ``work`` (see the module docstring); never raises on a failed check."""
     work.mkdir(parents=True, exist_ok=True)
@@ -197,9 +199,8 @@ def run_soak(
     bus.subscribe(keys.patrol_event, on_event)
     bus.subscribe(keys.patrol_alert, on_alert)
     bus.subscribe(keys.patrol_status, on_status)
-    limits = Limits(max_speed_mps=V_LIN_MPS, max_turn_rate_radps=V_ANG_RADPS)
-    sim = SimConfig(time_scale=time_scale, limits=limits, pose_rate_hz=pose_rate_hz, faults=faults)
-    bridge = SimBridge(bus, load_map(map_path), ROBOT, sim).start()
+    daemon_alive = threading.Event()
+    bus.watch_liveliness(keys.alive_daemon, lambda _k, alive: alive and daemon_alive.set())
     log = (work / "daemon.log").open("wb")
     daemon = subprocess.Popen(
         [sys.executable, "-m", "daemon.cli", "daemon", "--config", str(config_path)],
@@ -209,6 +210,12 @@ def run_soak(
         stderr=subprocess.STDOUT,
     )
     started = time.monotonic()
+    # the bridge starts once the daemon is up (see docs/reliability.md: a daemon started
+    # while the bridge clock is far from 0 raises false overdue alerts at first)
+    _wait(lambda: daemon_alive.is_set() or daemon.poll() is not None, 120.0)
+    limits = Limits(max_speed_mps=V_LIN_MPS, max_turn_rate_radps=V_ANG_RADPS)
+    sim = SimConfig(time_scale=time_scale, limits=limits, pose_rate_hz=pose_rate_hz, faults=faults)
+    bridge = SimBridge(bus, load_map(map_path), ROBOT, sim).start()
     try:
         process = psutil.Process(daemon.pid)
         if not _wait(lambda: counts["goal_reached"] > 0 or daemon.poll() is not None, 120.0):

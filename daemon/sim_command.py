@@ -97,6 +97,9 @@ def run(args: argparse.Namespace) -> int:
         bus.close()
         return _fail(" ".join(str(error).split()))
 
+    # this process is a latency-sensitive bridge: a bus callback waiting for the GIL while
+    # the sim loop runs Python would otherwise wait up to the default 5 ms switch interval
+    sys.setswitchinterval(0.0005)
     stop = threading.Event()
 
     def on_signal(signum: int, _frame: FrameType | None) -> None:

@@ -28,6 +28,7 @@ from __future__ import annotations
 import hashlib
 import math
 from collections import OrderedDict
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -161,13 +162,25 @@ def _check_cell(mask: NDArray[np.bool_], cell: Cell, what: str) -> None:
         raise ValueError(f"{what} {tuple(cell)} is outside the {mask.shape} grid")
 
 
-def shortest_path(traversable: NDArray[np.bool_], start: Cell, goal: Cell) -> list[Cell] | None:
+def shortest_path(
+    traversable: NDArray[np.bool_],
+    start: Cell,
+    goal: Cell,
+    *,
+    length_hint_cells: float | None = None,
+) -> list[Cell] | None:
     """The 8-connected shortest path from ``start`` to ``goal`` on ``traversable`` cells.
 
     Returns the cells from ``start`` to ``goal`` inclusive, or ``None`` when either end is
     not traversable or no path exists. Ties between equally short paths are broken by
-    scipy's Dijkstra (deterministic for a given mask). The search is bounded: it first
-    explores only cells within 1.5 x the octile distance and widens when that is not enough.
+    scipy's Dijkstra (deterministic for a given mask and ends).
+
+    The search is bounded and exact: with a length bound ``L`` (``1.5 x`` the octile
+    distance, or a little over ``length_hint_cells``, e.g. a coarse geodesic) every path
+    no longer than ``L`` stays within ``L / 2`` of the midpoint of the two ends (its points
+    ``p`` have ``|p - start| + |p - goal| <= L``), so a Dijkstra on that crop of the map
+    that finds a path of length ``<= L`` has found a shortest path of the whole map. Else
+    ``L`` doubles; once the crop is most of the map the cached whole-map graph is used.
     """
     mask = np.asarray(traversable, dtype=bool)
     _check_cell(mask, start, "start")
@@ -178,10 +191,40 @@ def shortest_path(traversable: NDArray[np.bool_], start: Cell, goal: Cell) -> li
         return None
     if start == goal:
         return [start]
+    octile = octile_distance(start, goal)
+    limit = 1.5 * octile + 4.0
+    if length_hint_cells is not None and math.isfinite(length_hint_cells):
+        limit = max(octile + 2.0, 1.05 * length_hint_cells + 4.0)
+    mid_r, mid_c = 0.5 * (start[0] + goal[0]), 0.5 * (start[1] + goal[1])
+    while True:
+        half = 0.5 * limit + 1.0
+        r_lo, r_hi = (
+            max(0, math.floor(mid_r - half)),
+            min(mask.shape[0], math.ceil(mid_r + half) + 1),
+        )
+        c_lo, c_hi = (
+            max(0, math.floor(mid_c - half)),
+            min(mask.shape[1], math.ceil(mid_c + half) + 1),
+        )
+        if (r_hi - r_lo) * (c_hi - c_lo) * 2 >= mask.size:
+            return _shortest_path_whole(mask, start, goal, limit)
+        graph = build_graph(mask[r_lo:r_hi, c_lo:c_hi])
+        source = int(graph.node_of[start[0] - r_lo, start[1] - c_lo])
+        target = int(graph.node_of[goal[0] - r_lo, goal[1] - c_lo])
+        dist, pred = _dijkstra(graph, [source], limit=limit)
+        if dist[0, target] <= limit:
+            nodes = _walk_back(pred[0], target)
+            return [Cell(int(graph.rows[k]) + r_lo, int(graph.cols[k]) + c_lo) for k in nodes]
+        limit *= 2.0
+
+
+def _shortest_path_whole(
+    mask: NDArray[np.bool_], start: Cell, goal: Cell, limit: float
+) -> list[Cell] | None:
+    """:func:`shortest_path` on the cached graph of the whole mask, widening ``limit``."""
     graph = graph_of(mask)
     source = int(graph.node_of[start])
     target = int(graph.node_of[goal])
-    limit = 1.5 * octile_distance(start, goal) + 4.0
     while True:
         dist, pred = _dijkstra(graph, [source], limit=limit)
         if np.isfinite(dist[0, target]):
@@ -397,13 +440,16 @@ def geodesic_matrix(
         return GeodesicMatrix(dist, depart, arrive, factor)
     # the real positions of the cells in the coarse block frame (block units)
     exact_rc = (pts + 0.5) / factor - 0.5
-    chunk = max(1, int(1.5e8 // max(1, 12 * graph.node_count)))
     unique_nodes, first_of = np.unique(nodes, return_inverse=True)
-    for lo in range(0, unique_nodes.shape[0], chunk):
-        src = unique_nodes[lo : lo + chunk]
-        d_all, p_all = _dijkstra(graph, src)
-        for k in range(src.shape[0]):
-            rows_i = np.nonzero(first_of == lo + k)[0]
+    limits = _search_limits(exact_rc, first_of, unique_nodes.shape[0], graph.node_count, max_work)
+    # sources in order of their limit, in chunks of one limit (scipy takes a scalar)
+    by_limit = np.argsort(limits, kind="stable")
+    chunk = max(1, int(1.5e8 // max(1, 12 * graph.node_count)))
+    for lo in range(0, by_limit.shape[0], chunk):
+        members = by_limit[lo : lo + chunk]
+        d_all, p_all = _dijkstra(graph, unique_nodes[members], limit=float(limits[members].max()))
+        for k, member in enumerate(members):
+            rows_i = np.nonzero(first_of == member)[0]
             d_row = d_all[k, nodes]
             arr_heading = _arrival_headings(graph, d_all[k], p_all[k], nodes, offset_cells)
             for i in rows_i:
@@ -414,8 +460,9 @@ def geodesic_matrix(
     straight = np.hypot(*(pts[:, None, :] - pts[None, :, :]).transpose(2, 0, 1)) * resolution_m
     if factor > 1:
         dist = np.where(same_block, straight, dist)
-        # add the offsets of the real cells inside their blocks (keeps the matrix metric-ish)
     np.fill_diagonal(dist, 0.0)
+    if not np.isfinite(dist).all():
+        dist, arrive = _complete_through_waypoints(graph, nodes, dist, arrive, step_m, offset_cells)
     # departure at i toward j = reverse of the arrival at i on the path from j (undirected)
     with np.errstate(invalid="ignore"):
         depart = np.where(
@@ -438,6 +485,90 @@ def geodesic_matrix(
 
 def _wrap(angle: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.asarray(np.mod(angle + math.pi, 2 * math.pi) - math.pi)
+
+
+#: The local searches of a big geodesic matrix reach this many nearest waypoints ...
+LOCAL_NEIGHBOURS = 16
+#: ... times this margin on their straight-line distance [ratio].
+LOCAL_RADIUS_MARGIN = 2.5
+
+
+def _search_limits(
+    exact_rc: NDArray[np.float64],
+    first_of: NDArray[np.intp],
+    sources: int,
+    node_count: int,
+    max_work: float,
+) -> NDArray[np.float64]:
+    """Per source node the Dijkstra radius [blocks]: ``inf`` while the whole matrix is cheap.
+
+    Above the work budget each source searches only out to ``LOCAL_RADIUS_MARGIN`` x the
+    straight-line distance of its ``LOCAL_NEIGHBOURS``-th nearest waypoint (plus two
+    blocks); the pairs left unknown are completed through the waypoints.
+    """
+    n = exact_rc.shape[0]
+    if sources * node_count <= max_work or n <= LOCAL_NEIGHBOURS + 1:
+        return np.full(sources, np.inf)
+    diff = exact_rc[:, None, :] - exact_rc[None, :, :]
+    euclid = np.hypot(diff[..., 0], diff[..., 1])
+    np.fill_diagonal(euclid, np.inf)
+    kth = np.partition(euclid, LOCAL_NEIGHBOURS - 1, axis=1)[:, LOCAL_NEIGHBOURS - 1]
+    per_row = LOCAL_RADIUS_MARGIN * kth + 2.0
+    limits = np.zeros(sources)
+    np.maximum.at(limits, first_of, per_row)
+    return limits
+
+
+def _complete_through_waypoints(
+    graph: GridGraph,
+    nodes: NDArray[np.int32],
+    dist: NDArray[np.float64],
+    arrive: NDArray[np.float64],
+    step_m: float,
+    offset_cells: float,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Fill the pairs no local search reached with shortest chains through the waypoints.
+
+    The known pairs form a graph over the waypoints; a pair's chain length is an upper
+    bound of its geodesic (tight where waypoints are dense, as coverage waypoints are) and
+    its arrival heading is that of the chain's last hop (the departure heading follows from
+    the reverse pair, as for the direct pairs). Pieces of the waypoint graph that the local
+    searches left apart are joined by whole-map searches from one waypoint of each piece.
+    """
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import connected_components, dijkstra
+
+    n = dist.shape[0]
+    dist = dist.copy()
+    arrive = arrive.copy()
+    for _ in range(n):  # bounded: every pass joins at least one piece to another
+        # an edge needs both directions: each gives the arrival heading at one end
+        both = np.isfinite(dist) & np.isfinite(dist.T) & ~np.eye(n, dtype=bool)
+        known = np.minimum(dist, dist.T)
+        rows, cols = np.nonzero(both)
+        # explicit zeros would not be edges: two waypoints in one cell are 1e-9 m apart
+        weights = np.maximum(known[rows, cols], 1e-9)
+        adjacency = csr_matrix((weights, (rows, cols)), shape=(n, n))
+        pieces, label = connected_components(adjacency, directed=False)
+        if pieces == 1:
+            break
+        for piece in range(pieces):
+            member = int(np.nonzero(label == piece)[0][0])
+            d_all, p_all = _dijkstra(graph, [int(nodes[member])])
+            reach = d_all[0, nodes] * step_m
+            dist[member] = np.where(np.isfinite(dist[member]), dist[member], reach)
+            # the reverse pairs get the distance; their arrival heading at ``member`` is
+            # left to the straight bearing (a handful of pairs, see ``geodesic_matrix``)
+            dist[:, member] = np.where(np.isfinite(dist[:, member]), dist[:, member], reach)
+            heading = _arrival_headings(graph, d_all[0], p_all[0], nodes, offset_cells)
+            arrive[member] = np.where(np.isnan(arrive[member]), heading, arrive[member])
+    chain, pred = dijkstra(adjacency, directed=False, return_predecessors=True)
+    dist = np.where(np.isfinite(dist), dist, chain)
+    i_idx, j_idx = np.nonzero(np.isnan(arrive) & ~np.eye(n, dtype=bool))
+    last_hop = pred[i_idx, j_idx]
+    has_hop = last_hop >= 0
+    arrive[i_idx[has_hop], j_idx[has_hop]] = arrive[last_hop[has_hop], j_idx[has_hop]]
+    return dist, arrive
 
 
 def _arrival_headings(
@@ -496,21 +627,41 @@ class Leg:
     length_cells: float
 
 
-def leg_between(traversable: NDArray[np.bool_], start: Cell, goal: Cell) -> Leg:
+def leg_between(
+    traversable: NDArray[np.bool_],
+    start: Cell,
+    goal: Cell,
+    *,
+    length_hint_cells: float | None = None,
+) -> Leg:
     """The leg from ``start`` to ``goal``; ``ValueError`` when they are not connected."""
-    cells = shortest_path(traversable, start, goal)
+    cells = shortest_path(traversable, start, goal, length_hint_cells=length_hint_cells)
     if cells is None:
         raise ValueError(f"no path from {tuple(start)} to {tuple(goal)} on the traversable mask")
     smoothed = smooth_path(traversable, cells)
     return Leg(tuple(cells), tuple(smoothed), path_length_cells(cells))
 
 
-def loop_legs(traversable: NDArray[np.bool_], cells: list[Cell]) -> list[Leg]:
-    """The closed loop through ``cells`` in order: leg i goes from cell i to cell i + 1 (mod N)."""
+def loop_legs(
+    traversable: NDArray[np.bool_],
+    cells: list[Cell],
+    length_hints_cells: Sequence[float] | None = None,
+) -> list[Leg]:
+    """The closed loop through ``cells`` in order: leg i goes from cell i to cell i + 1 (mod N).
+
+    ``length_hints_cells[i]`` (optional, e.g. from :func:`geodesic_matrix`) is an estimate
+    of leg i's length; it only bounds the search, the legs are exact shortest paths anyway.
+    """
     n = len(cells)
     if n == 0:
         return []
     if n == 1:
         c = Cell(int(cells[0][0]), int(cells[0][1]))
         return [Leg((c,), (c,), 0.0)]
-    return [leg_between(traversable, cells[i], cells[(i + 1) % n]) for i in range(n)]
+    hints = list(length_hints_cells) if length_hints_cells is not None else [None] * n
+    if len(hints) != n:
+        raise ValueError(f"{len(hints)} length hints for {n} legs")
+    return [
+        leg_between(traversable, cells[i], cells[(i + 1) % n], length_hint_cells=hints[i])
+        for i in range(n)
+    ]

@@ -150,7 +150,9 @@ def plan_from_viewpoints(
     report("ordering", 1.0)
     report("paths", 0.0)
     ordered_cells = [cells[k] for k in tour.order]
-    legs = loop_legs(free.reachable, ordered_cells)
+    order = list(tour.order)
+    hints = geo.dist_m[order, np.roll(order, -1)] / grid.resolution_m
+    legs = loop_legs(free.reachable, ordered_cells, hints.tolist())
     report("paths", 1.0)
     # the exact legs may leave a waypoint at another heading than the coarse geodesics
     # said: pick each yaw again from its options against the exact headings
