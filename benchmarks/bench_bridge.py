@@ -227,9 +227,7 @@ def bench_pose_ingest(count: int) -> tuple[float, float, float]:
     def on_pose(_key: str, payload: bytes) -> None:
         if decoder.decode(payload) is not None:
             now = time.monotonic()
-            if not times:
-                times.append(now)
-            elif len(times) == 1:
+            if not times or len(times) == 1:
                 times.append(now)
             else:
                 times[1] = now

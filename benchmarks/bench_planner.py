@@ -15,6 +15,7 @@ import argparse
 import json
 import os
 import platform
+import re
 import statistics
 import subprocess
 import sys
@@ -162,6 +163,11 @@ def bench_case(case: Case, runs: int, workdir: Path, seed: int) -> dict[str, Any
         mems.append(mem)
     plan = json.loads(out.read_text())
     metrics = plan["metrics"]
+    bound = None
+    for note in plan.get("notes", []):
+        found = re.search(r"no order below ([0-9.]+) s", note)
+        if found:
+            bound = float(found.group(1))
     judged = judge(out, map_path) if not case.slow else None
     return {
         "case": case.name,
@@ -179,6 +185,8 @@ def bench_case(case: Case, runs: int, workdir: Path, seed: int) -> dict[str, Any
         "rotation_rad": metrics["rotation_rad"],
         "revisit_s": metrics["revisit_time_s"],
         "max_place_revisit_s": metrics["max_cell_revisit_s"],
+        "order_bound_s": bound,
+        "notes": plan.get("notes", []),
         "judge": judged,
         "targets": case,
     }
@@ -207,35 +215,55 @@ def verdict(row: dict[str, Any]) -> str:
     return "; ".join(misses) if misses else "all targets met"
 
 
-def write_markdown(rows: list[dict[str, Any]], runs: int) -> str:
+#: Hand-written reading of the last run (kept in the script so the file is reproducible).
+ANALYSIS = ""
+
+
+def write_markdown(rows: list[dict[str, Any]], runs: int, load: tuple[str, str]) -> str:
     lines = [
         "## Planner (`fare-patrol plan`)",
         "",
-        f"Machine: {machine()}. Whole command as a subprocess (imports included), median of "
-        f"{runs} runs (1 for the large maps), seed 0, robot radius 0.15 m, 0.3 m/s, 0.52 rad/s, "
-        "coverage target 0.95, default heading step 15 deg and ordering budget 1 s. "
-        "`judge` columns: benchmarks/judge.py, an independent re-implementation of the "
-        "evaluation rules (own visibility, own Dijkstra).",
+        f"Machine: {machine()}; load average (1/5/15 min) {load[0]} before the run and "
+        f"{load[1]} after it (2 cores shared with other jobs: compare wall times within one "
+        f"run). Whole command as a subprocess (imports included), median of {runs} runs (1 "
+        "for the large maps), seed 0, robot radius 0.15 m, 0.3 m/s, 0.52 rad/s, the case's "
+        "coverage target (house 120 deg: 0.96, house 58.4 deg: 0.92, else 0.95), default "
+        "heading step 15 deg and ordering budget 1 s. `judge` columns: benchmarks/judge.py, "
+        "an independent re-implementation of the evaluation rules (own visibility, own "
+        "Dijkstra). `order bound`: no visiting order of the selected waypoints can beat it "
+        "(assignment relaxation of the ordering cost, on the same coarse geodesics as the "
+        "ordering; `order s` is the ordering's own estimate of its loop there).",
         "",
         "| case | strategy | waypoints | coverage % | length m | rotation rad | revisit s "
-        "| judge cov % | judge revisit s | max place revisit s | wall s | peak MB | verdict |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| judge cov % | judge revisit s | order s / bound s | max place revisit s | wall s "
+        "| peak MB | verdict |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in rows:
         if "skipped" in row or "failed" in row:
             lines.append(
-                f"| {row['case']} |" + " |" * 11 + f" {row.get('skipped') or row.get('failed')} |"
+                f"| {row['case']} |" + " |" * 12 + f" {row.get('skipped') or row.get('failed')} |"
             )
             continue
         j = row.get("judge")
         j_cov = f"{100 * j['coverage']:.2f}" if j else "-"
         j_rev = f"{j['revisit_time_s']:.1f}" if j else "-"
+        estimate = None
+        for note in row.get("notes", []):
+            found = re.search(r"; ([0-9.]+) s on the geodesic estimate", note)
+            if found:
+                estimate = float(found.group(1))
+        bound = (
+            f"{estimate:.0f} / {row['order_bound_s']:.0f}"
+            if estimate is not None and row.get("order_bound_s") is not None
+            else "-"
+        )
         lines.append(
             f"| {row['case']} | {row['strategy']} | {row['waypoints']} "
             f"| {100 * row['coverage']:.2f} "
             f"| {row['length_m']:.1f} | {row['rotation_rad']:.1f} | {row['revisit_s']:.1f} "
-            f"| {j_cov} | {j_rev} | {row['max_place_revisit_s']:.1f} | {row['wall_s']:.2f} "
-            f"| {row['peak_mb']:.0f} | {verdict(row)} |"
+            f"| {j_cov} | {j_rev} | {bound} | {row['max_place_revisit_s']:.1f} "
+            f"| {row['wall_s']:.2f} | {row['peak_mb']:.0f} | {verdict(row)} |"
         )
     lines += [
         "",
@@ -247,7 +275,16 @@ def write_markdown(rows: list[dict[str, Any]], runs: int) -> str:
         "the equally short paths a Dijkstra returns (length and coverage agree exactly).",
         "",
     ]
+    if ANALYSIS:
+        lines += [ANALYSIS.strip(), ""]
     return "\n".join(lines)
+
+
+def load_average() -> str:
+    try:
+        return " / ".join(f"{v:.1f}" for v in os.getloadavg())
+    except OSError:
+        return "unknown"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -260,6 +297,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     only = {s for s in args.only.split(",") if s}
     rows = []
+    load_before = load_average()
     with tempfile.TemporaryDirectory(prefix="bench_planner_") as tmp:
         for case in CASES:
             if only and case.name not in only:
@@ -270,7 +308,7 @@ def main(argv: list[str] | None = None) -> int:
             rows.append(row)
             printable = {k: v for k, v in row.items() if k != "targets"}
             print(json.dumps(printable, default=str), flush=True)
-    text = write_markdown(rows, args.runs)
+    text = write_markdown(rows, args.runs, (load_before, load_average()))
     print(text)
     if not args.no_write:
         RESULTS.parent.mkdir(parents=True, exist_ok=True)

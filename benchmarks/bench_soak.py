@@ -3,7 +3,8 @@
 The daemon runs as a subprocess (``python -m daemon.cli daemon``, MCAP on), the simulator and
 a monitor session in this process. Faults are drawn from one seed over the whole run: bridge
 deaths (token gone, 30-120 s), silences (token alive, no pose, 20-60 s), stalls mid-leg
-(30-90 s), plus 2 % dropped bridge messages and 10 % of messages delayed 200 ms throughout.
+(30-90 s), about one per sim hour, plus 2 % dropped bridge messages and 10 % of messages
+delayed 200 ms throughout.
 
 Checked (``SoakResult.failures`` lists what broke):
 
@@ -15,7 +16,12 @@ Checked (``SoakResult.failures`` lists what broke):
   notice, recover and come round again); there must be none;
 * MCAP: after the clean stop every file reads back complete (indexed, nothing salvaged).
 
-Run: ``.venv/bin/python benchmarks/bench_soak.py [--sim-hours 24] [--time-scale 150]``;
+Time scale: wall-clock latencies (the daemon's tick, goal hand-over, Zenoh) are multiplied by
+the time scale in sim time; above ~60x they lengthen every loop beyond the planned revisit
+period on this machine (measured: 100x gave 63 s loops for a 49 s plan and overdue alerts with
+no fault at all; 40x and 60x gave none), so the soak runs at 60x with a 10 ms tick.
+
+Run: ``.venv/bin/python benchmarks/bench_soak.py [--sim-hours 24] [--time-scale 60]``;
 writes benchmarks/results/soak.md. tests/reliability/test_soak.py runs a short version.
 """
 
@@ -89,16 +95,17 @@ class SoakResult:
 
 
 def random_faults(sim_hours: float, seed: int) -> SimFaults:
-    """Deaths, silences and stalls spread over the run (never in the first 10 minutes)."""
+    """Deaths, silences and stalls, about one per sim hour (none in the first 10 % of the run)."""
     rng = random.Random(seed)
     horizon_s = sim_hours * 3600.0
     deaths: list[Death] = []
     silences: list[Silence] = []
     stalls: list[Stall] = []
-    at_s = 600.0
+    spacing_s = min(3600.0, horizon_s / 4.0)  # one fault per hour (closer in short runs)
+    at_s = min(600.0, 0.1 * horizon_s)
     while True:
-        at_s += rng.uniform(1800.0, 5400.0)  # one fault every 0.5-1.5 h
-        if at_s > horizon_s - 900.0:
+        at_s += rng.uniform(0.5, 1.5) * spacing_s
+        if at_s > horizon_s - min(900.0, 0.15 * horizon_s):
             break
         kind = rng.choice(("death", "silence", "stall"))
         if kind == "death":
@@ -200,7 +207,12 @@ def run_soak(
     bus.subscribe(keys.patrol_alert, on_alert)
     bus.subscribe(keys.patrol_status, on_status)
     daemon_alive = threading.Event()
-    bus.watch_liveliness(keys.alive_daemon, lambda _k, alive: alive and daemon_alive.set())
+
+    def on_daemon_token(_key: str, alive: bool) -> None:
+        if alive:
+            daemon_alive.set()
+
+    bus.watch_liveliness(keys.alive_daemon, on_daemon_token)
     log = (work / "daemon.log").open("wb")
     daemon = subprocess.Popen(
         [sys.executable, "-m", "daemon.cli", "daemon", "--config", str(config_path)],
@@ -329,7 +341,7 @@ def report(result: SoakResult) -> str:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--sim-hours", type=float, default=24.0)
-    parser.add_argument("--time-scale", type=float, default=150.0)
+    parser.add_argument("--time-scale", type=float, default=60.0)
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--work", type=Path, default=Path("/tmp/fare-soak"))
     parser.add_argument("--no-write", action="store_true", help="print, do not write soak.md")

@@ -12,6 +12,7 @@ Bad input (map, config, faults, start pose) is one line on stderr and exit code 
 from __future__ import annotations
 
 import argparse
+import gc
 import signal
 import sys
 import threading
@@ -100,6 +101,10 @@ def run(args: argparse.Namespace) -> int:
     # this process is a latency-sensitive bridge: a bus callback waiting for the GIL while
     # the sim loop runs Python would otherwise wait up to the default 5 ms switch interval
     sys.setswitchinterval(0.0005)
+    # everything loaded so far (map, graph, libraries: ~54k objects) lives for the whole run:
+    # keep it out of the cyclic collector, whose full pass over it took 23 ms here
+    gc.collect()
+    gc.freeze()
     stop = threading.Event()
 
     def on_signal(signum: int, _frame: FrameType | None) -> None:

@@ -36,11 +36,15 @@ __all__ = [
     "MAX_LATTICE_POSITIONS",
     "SCORING_RANGE_CELLS",
     "Footprints",
+    "Lanes",
     "ScoringGrid",
     "compute_footprints",
     "frontier_candidates",
     "heading_angles",
     "lattice_candidates",
+    "lane_geometry",
+    "lane_stops",
+    "lanes_pay_off",
     "lattice_spacing_cells",
     "scoring_grid",
 ]
@@ -139,6 +143,174 @@ def _dilate4(mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
     out[:, 1:] |= mask[:, :-1]
     out[:, :-1] |= mask[:, 1:]
     return out
+
+
+# --- lanes (short-range sensors) --------------------------------------------------------
+
+#: Lanes are used when driving one sensor range takes less than this many U-turns (see
+#: ``lanes_pay_off``).
+LANE_RANGE_TURN_RATIO = 1.0
+#: Lane spacing as a multiple of the sector's half-width ``range * sin(fov / 2)``.
+LANE_SPACING_HALF_WIDTHS = float(__import__("os").environ.get("LSH", "1.6"))
+#: Stop spacing along a lane as a fraction of the range.
+LANE_STEP_RANGE_FRACTION = float(__import__("os").environ.get("LSR", "0.4"))
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Lanes:
+    """Stops along parallel lanes that look along the direction of travel.
+
+    ``cells`` ``(K, 2)`` in visiting order (lane after lane, each from its first stop to its
+    last); ``yaw_rad`` the grid-frame heading of each stop (the lane's direction of travel);
+    ``lane`` the lane index of each stop. ``spacing_cells`` is the distance between lanes,
+    ``step_cells`` between consecutive stops of a lane; ``vertical`` tells the lane axis
+    (lanes run along grid columns when true, along rows otherwise).
+    """
+
+    cells: NDArray[np.int32]
+    yaw_rad: NDArray[np.float64]
+    lane: NDArray[np.int32]
+    spacing_cells: int
+    step_cells: int
+    vertical: bool
+
+    @property
+    def count(self) -> int:
+        return int(self.cells.shape[0])
+
+
+def lanes_pay_off(sensor: SensorModel, v_lin_mps: float, v_ang_radps: float) -> bool:
+    """Whether a lane sweep is worth trying for this sensor and robot.
+
+    A stop that looks sideways costs about a U-turn of rotation (turn into the yaw and back
+    onto the path); lanes of forward-looking stops save that at the price of driving every
+    lane. When the sensor reaches less far than the robot drives during one U-turn
+    (``range / v_lin < LANE_RANGE_TURN_RATIO * pi / v_ang``) rotation dominates the revisit
+    time of a free-standing plan and lanes win; long-range sensors see whole rooms from a
+    few stops and do not need them. A FoV of 180 deg or more has no "forward" to speak of.
+    """
+    if sensor.fov_rad >= math.pi:
+        return False
+    return sensor.range_m / v_lin_mps < LANE_RANGE_TURN_RATIO * math.pi / v_ang_radps
+
+
+def lane_geometry(sensor: SensorModel, resolution_m: float) -> tuple[int, int]:
+    """``(lane spacing, stop step)`` [cells] for forward-looking stops of ``sensor``.
+
+    Consecutive forward-looking sectors of stops ``step`` apart sweep a strip about two
+    half-widths ``range * sin(fov / 2)`` wide; lanes that run in alternating directions fill
+    each other's gaps near the stops (where a sector is narrow) with the wide far end of
+    theirs, so lanes ``1.6`` half-widths apart with stops ``0.4`` ranges apart leave only a
+    few percent of open floor unseen (measured on a periodic tiling; see docs/selection.md).
+    """
+    half_width_m = sensor.range_m * math.sin(min(sensor.fov_rad, math.pi) / 2.0)
+    spacing = max(2, round(LANE_SPACING_HALF_WIDTHS * half_width_m / resolution_m))
+    step = max(1, round(LANE_STEP_RANGE_FRACTION * sensor.range_m / resolution_m))
+    return spacing, step
+
+
+def _row_lanes(
+    reach: NDArray[np.bool_], spacing: int, jump: int, min_cells: int
+) -> list[tuple[int, NDArray[np.int64], NDArray[np.int64]]]:
+    """Lanes along the rows of ``reach``: ``(band, rows, cols)`` from west to east.
+
+    The rows are cut into bands of ``spacing`` rows from the first reachable row; in every
+    column a band holds its reachable cell nearest the band's middle row. Consecutive
+    columns belong to one lane while the chosen row moves by at most ``jump`` rows (the
+    path jogs around a small obstacle); a lane shorter than ``min_cells`` is dropped (the
+    greedy fill covers such scraps at less cost than a lane end).
+    """
+    any_row = np.flatnonzero(reach.any(axis=1))
+    if any_row.size == 0:
+        return []
+    first, last = int(any_row[0]), int(any_row[-1])
+    result: list[tuple[int, NDArray[np.int64], NDArray[np.int64]]] = []
+    for band, top in enumerate(range(first, last + 1, spacing)):
+        block = reach[top : top + spacing]
+        middle = (block.shape[0] - 1) / 2.0
+        offset = np.abs(np.arange(block.shape[0], dtype=np.float64) - middle)
+        dist = np.where(block, offset[:, None], np.inf)
+        best = np.argmin(dist, axis=0).astype(np.int64) + top
+        has = block.any(axis=0)
+        # a lane breaks where a column has no cell or the chosen row jumps too far
+        cut = ~has[1:] | ~has[:-1] | (np.abs(np.diff(best)) > jump)
+        starts = np.concatenate(([0], np.flatnonzero(cut) + 1))
+        ends = np.concatenate((starts[1:], [has.size]))
+        for a, b in zip(starts.tolist(), ends.tolist(), strict=True):
+            if has[a] and b - a >= min_cells:
+                cols = np.arange(a, b, dtype=np.int64)
+                result.append((band, best[a:b], cols))
+    return result
+
+
+def lane_stops(free: FreeSpace, sensor: SensorModel, v_lin_mps: float, v_ang_radps: float) -> Lanes:
+    """Forward-looking stops along lanes across ``free.reachable`` (boustrophedon).
+
+    Lanes run along the grid rows or along the columns, whichever gives the shorter
+    estimated sweep (lane length / ``v_lin`` plus a U-turn, ``pi / v_ang``, per lane).
+    Neighbouring bands run in opposite directions; a lane's stops lie every ``step`` cells
+    from its first cell on, each looking along the lane. The lanes are chained in visiting
+    order greedily (from the end of a lane to the nearest first stop of a lane left), a
+    plausible loop for costing further stops; the ordering stage chooses the real one.
+    """
+    spacing, step = lane_geometry(sensor, free.grid.resolution_m)
+    reach = np.asarray(free.reachable)
+    jump = max(1, spacing // 4)
+    best: tuple[float, bool, list[tuple[int, NDArray[np.int64], NDArray[np.int64]]]] | None = None
+    for vertical in (False, True):
+        lanes = _row_lanes(reach.T if vertical else reach, spacing, jump, step)
+        cells = sum(int(cols.size) for _, _, cols in lanes)
+        cost = (
+            cells * free.grid.resolution_m / v_lin_mps + len(lanes) * math.pi / v_ang_radps
+        )
+        if best is None or cost < best[0]:
+            best = (cost, vertical, lanes)
+    assert best is not None
+    _, vertical, lanes = best
+    pieces: list[tuple[NDArray[np.int64], NDArray[np.int64], float]] = []
+    for band, rows, cols in lanes:
+        forward = band % 2 == 0
+        take = np.arange(0, cols.size, step) if forward else np.arange(cols.size - 1, -1, -step)
+        r, c = rows[take], cols[take]
+        if vertical:
+            # transposed: the lane runs along a column; +index is south (grid yaw -pi/2)
+            r, c = c, r
+            yaw = -math.pi / 2.0 if forward else math.pi / 2.0
+        else:
+            yaw = 0.0 if forward else math.pi
+        pieces.append((r, c, yaw))
+    order = _chain(pieces)
+    cells_parts = [np.stack((pieces[i][0], pieces[i][1]), axis=1) for i in order]
+    if not cells_parts:
+        empty = np.zeros((0, 2), dtype=np.int32)
+        return Lanes(empty, np.zeros(0), np.zeros(0, np.int32), spacing, step, vertical)
+    return Lanes(
+        cells=np.concatenate(cells_parts).astype(np.int32),
+        yaw_rad=np.concatenate([np.full(pieces[i][0].size, pieces[i][2]) for i in order]),
+        lane=np.concatenate(
+            [np.full(pieces[i][0].size, k, dtype=np.int32) for k, i in enumerate(order)]
+        ),
+        spacing_cells=spacing,
+        step_cells=step,
+        vertical=vertical,
+    )
+
+
+def _chain(pieces: list[tuple[NDArray[np.int64], NDArray[np.int64], float]]) -> list[int]:
+    """Greedy chaining: from the last stop of a lane to the nearest first stop left."""
+    if not pieces:
+        return []
+    heads = np.array([(p[0][0], p[1][0]) for p in pieces], dtype=np.float64)
+    tails = np.array([(p[0][-1], p[1][-1]) for p in pieces], dtype=np.float64)
+    left = np.ones(len(pieces), dtype=bool)
+    order = [0]
+    left[0] = False
+    for _ in range(len(pieces) - 1):
+        gap = np.hypot(*(heads - tails[order[-1]]).T)
+        nxt = int(np.argmin(np.where(left, gap, np.inf)))
+        order.append(nxt)
+        left[nxt] = False
+    return order
 
 
 # --- the scoring grid -------------------------------------------------------------------

@@ -48,11 +48,23 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["Tour", "TourCost", "order_tour", "tour_cost", "tour_time_s", "turn_angle"]
+__all__ = [
+    "Tour",
+    "TourCost",
+    "assignment_lower_bound_s",
+    "default_kicks",
+    "edge_cost_s",
+    "neighbour_lists",
+    "order_tour",
+    "tour_cost",
+    "tour_time_s",
+    "turn_angle",
+]
 
 _TENSOR_MAX_N = 128  # precompute the N^3 turn tensor up to this many waypoints (16 MB)
 _NEIGHBOURS = 12  # k of the neighbour lists
 _GRASP_MAX_N = 60  # GRASP restarts only below this size; iterated local search above
+_GRASP_STALE = 12  # GRASP ends after this many constructions in a row found nothing better
 _KICK_WINDOW = 30  # a kick exchanges two segments within this many loop positions
 _EPS = 1e-9
 
@@ -149,6 +161,15 @@ class _Turns:
             for w in range(n):
                 pad[w, : counts[w]] = np.arange(self.offsets[w], self.offsets[w + 1])
             self.padded = pad
+        # the cheapest turn into / out of each waypoint over its options: with one option a
+        # turn is exactly in_min[p, w] + out_min[w, s], so ``edge_s`` is the cost of an
+        # asymmetric TSP (with several options a lower bound of it)
+        starts = self.offsets[:-1]
+        if n:
+            self.in_min = np.minimum.reduceat(self.into[:, :total], starts, axis=1)
+            self.out_min = np.minimum.reduceat(self.out[:total, :], starts, axis=0)
+        else:
+            self.in_min = self.out_min = np.zeros((0, 0))
         self.tensor: NDArray[np.float64] | None = None
         if 0 < n <= _TENSOR_MAX_N:
             ws = np.arange(n)
@@ -178,6 +199,8 @@ class _Turns:
     ) -> NDArray[np.float64]:
         if self.tensor is not None:
             return np.asarray(self.tensor[p, w, s])
+        if p.ndim == 1 and p.shape == w.shape == s.shape:
+            return self._compute(p, w, s)
         shape = np.broadcast(p, w, s).shape
         p, w, s = (np.broadcast_to(a, shape).ravel() for a in (p, w, s))
         return self._compute(p, w, s).reshape(shape)
@@ -205,22 +228,59 @@ def _tour_time(leg_s: NDArray[np.float64], turns: _Turns, tour: NDArray[np.intp]
 
 @dataclass(frozen=True, slots=True)
 class Tour:
-    """The chosen loop: ``order`` (waypoint indices) and ``yaw_rad[k]`` for ``order[k]``."""
+    """The chosen loop: ``order`` (waypoint indices) and ``yaw_rad[k]`` for ``order[k]``.
+
+    ``lower_bound_s``: no loop over these waypoints is faster (the assignment bound, or the
+    loop's own time when it was found by enumeration); ``nan`` when not computed.
+    """
 
     order: tuple[int, ...]
     yaw_rad: tuple[float, ...]
     time_s: float
     iterations: int
     stop_reason: str
+    lower_bound_s: float = math.nan
 
 
-def neighbour_lists(leg_s: NDArray[np.float64], k: int) -> NDArray[np.intp]:
-    """Per waypoint its ``k`` nearest other waypoints by travel time (nearest first)."""
-    n = leg_s.shape[0]
+def edge_cost_s(cost: TourCost, turns: _Turns | None = None) -> NDArray[np.float64]:
+    """``edge[i, j]``: travel i -> j plus the cheapest turn out of i toward j and into j [s].
+
+    With one heading option per waypoint the loop time is exactly the sum of ``edge`` over
+    the loop's edges (an asymmetric TSP); with more options it is a lower bound of it.
+    """
+    turns = _Turns(cost) if turns is None else turns
+    return np.asarray(cost.leg_s + turns.out_min + turns.in_min)
+
+
+def assignment_lower_bound_s(cost: TourCost, turns: _Turns | None = None) -> float:
+    """A lower bound of the least loop time over all orders: the assignment relaxation.
+
+    Every loop is an assignment of one successor to each waypoint, so the cheapest
+    assignment under :func:`edge_cost_s` (scipy's ``linear_sum_assignment``) bounds every
+    loop from below. Used to report how far the found order can be from optimal.
+    """
+    from scipy.optimize import linear_sum_assignment
+
+    n = cost.size
+    if n <= 1:
+        return 0.0
+    edge = edge_cost_s(cost, turns).copy()
+    np.fill_diagonal(edge, np.inf)
+    edge[~np.isfinite(edge)] = 1e12
+    rows, cols = linear_sum_assignment(edge)
+    return float(edge[rows, cols].sum())
+
+
+def neighbour_lists(edge_s: NDArray[np.float64], k: int) -> NDArray[np.intp]:
+    """Per waypoint its ``k`` nearest other waypoints by ``min(edge[i, j], edge[j, i])``.
+
+    Symmetrised because the moves use a neighbour both as successor and as predecessor.
+    """
+    n = edge_s.shape[0]
     k = max(0, min(k, n - 1))
     if k == 0:
         return np.zeros((n, 0), dtype=np.intp)
-    dist = leg_s.copy()
+    dist = np.minimum(edge_s, edge_s.T)
     np.fill_diagonal(dist, np.inf)
     part = np.argpartition(dist, k - 1, axis=1)[:, :k]
     order = np.argsort(np.take_along_axis(dist, part, axis=1), axis=1, kind="stable")
@@ -298,9 +358,16 @@ class _Search:
 
     # -- Or-opt: move the segment of seg_len at position s to between positions q and q+1 --
     def or_opt_delta(
-        self, s: NDArray[np.intp], seg_len: int, q: NDArray[np.intp], reverse: bool
+        self,
+        s: NDArray[np.intp],
+        seg_len: int,
+        q: NDArray[np.intp],
+        reverse: NDArray[np.bool_] | bool,
     ) -> NDArray[np.float64]:
-        """Exact change; valid when ``(q - s) mod N`` is in ``[seg_len + 1, N - 3]``."""
+        """Exact change; valid when ``(q - s) mod N`` is in ``[seg_len + 1, N - 3]``.
+
+        ``reverse`` (per move or for all) inserts the segment the other way round.
+        """
         n, tour, leg, turns, r_fwd = self.n, self.tour, self.leg, self.turns, self.r_fwd
         pp, p = tour[(s - 2) % n], tour[(s - 1) % n]
         nx, nn_ = tour[(s + seg_len) % n], tour[(s + seg_len + 1) % n]
@@ -320,7 +387,8 @@ class _Search:
             - r_fwd[(q + 1) % n]
             - old_seg
         )
-        ys = seg[::-1] if reverse else seg
+        flip = np.broadcast_to(np.asarray(reverse, dtype=bool), np.shape(s))
+        ys = [np.where(flip, seg[seg_len - 1 - k], seg[k]) for k in range(seg_len)]
         delta = delta + leg[u, ys[0]] + leg[ys[-1], v]
         delta = delta + turns(uu, u, ys[0]) + turns(ys[-1], v, vv)
         for k in range(seg_len):
@@ -368,7 +436,7 @@ class _Moves:
     last: NDArray[np.intp]  # 2-opt: node at the stretch end; Or-opt: last segment node
     after: NDArray[np.intp]  # Or-opt: insert after this node (2-opt: unused, -1)
     seg_len: int  # 0 for 2-opt
-    reverse: bool
+    reverse: NDArray[np.bool_]  # Or-opt: insert the segment reversed
 
 
 def _two_opt_moves(search: _Search, active: NDArray[np.intp]) -> _Moves:
@@ -387,13 +455,13 @@ def _two_opt_moves(search: _Search, active: NDArray[np.intp]) -> _Moves:
     i, length = i[ok], length[ok]
     delta = search.two_opt_delta(i, length)
     empty = np.full(i.shape, -1, dtype=np.intp)
-    return _Moves(delta, tour[i], tour[(i + length - 1) % n], empty, 0, False)
+    return _Moves(delta, tour[i], tour[(i + length - 1) % n], empty, 0, empty >= 0)
 
 
-def _or_opt_moves(search: _Search, active: NDArray[np.intp], seg_len: int) -> list[_Moves]:
+def _or_opt_moves(search: _Search, active: NDArray[np.intp], seg_len: int) -> _Moves | None:
     n, pos, nbr, tour = search.n, search.pos, search.nbr, search.tour
     if n < seg_len + 5:
-        return []
+        return None
     starts = np.unique(np.concatenate([(pos[active] - off) % n for off in range(seg_len)]))
     x0, xl = tour[starts], tour[(starts + seg_len - 1) % n]
     k = nbr.shape[1]
@@ -403,19 +471,16 @@ def _or_opt_moves(search: _Search, active: NDArray[np.intp], seg_len: int) -> li
     combos = [(near0, False), (prev[near0], True)]  # u -> x0 ... / ... x0 -> v
     if seg_len > 1:
         combos += [(near_l, True), (prev[near_l], False)]
-    out = []
-    for after, reverse in combos:
-        if seg_len == 1 and reverse:
-            reverse = False  # one waypoint: both orientations are the same move
-        q = pos[after]
-        offset = (q - s_rep) % n
-        ok = (offset >= seg_len + 1) & (offset <= n - 3)
-        s_ok, q_ok = s_rep[ok], q[ok]
-        delta = search.or_opt_delta(s_ok, seg_len, q_ok, reverse)
-        out.append(
-            _Moves(delta, tour[s_ok], tour[(s_ok + seg_len - 1) % n], tour[q_ok], seg_len, reverse)
-        )
-    return out
+    after = np.concatenate([c[0] for c in combos])
+    reverse = np.concatenate([np.full(c[0].shape, c[1] and seg_len > 1) for c in combos])
+    s_all = np.tile(s_rep, len(combos))
+    q = pos[after]
+    offset = (q - s_all) % n
+    ok = (offset >= seg_len + 1) & (offset <= n - 3)
+    s_ok, q_ok, rev_ok = s_all[ok], q[ok], reverse[ok]
+    delta = search.or_opt_delta(s_ok, seg_len, q_ok, rev_ok)
+    last = tour[(s_ok + seg_len - 1) % n]
+    return _Moves(delta, tour[s_ok], last, tour[q_ok], seg_len, rev_ok)
 
 
 def _improve_round(search: _Search, active: NDArray[np.intp]) -> NDArray[np.intp]:
@@ -423,7 +488,9 @@ def _improve_round(search: _Search, active: NDArray[np.intp]) -> NDArray[np.intp
     n = search.n
     kinds = [_two_opt_moves(search, active)]
     for seg_len in (1, 2, 3):
-        kinds += _or_opt_moves(search, active, seg_len)
+        moves = _or_opt_moves(search, active, seg_len)
+        if moves is not None:
+            kinds.append(moves)
     flat_delta = np.concatenate([m.delta for m in kinds])
     kind_of = np.concatenate([np.full(m.delta.shape, k) for k, m in enumerate(kinds)])
     index_of = np.concatenate([np.arange(m.delta.shape[0]) for m in kinds])
@@ -441,7 +508,7 @@ def _improve_round(search: _Search, active: NDArray[np.intp]) -> NDArray[np.intp
             i = int(pos[first])
             length = (int(pos[last]) - i) % n + 1
             a, d = int(tour[(i - 1) % n]), int(tour[(i + length) % n])
-            keys = (a, first, last, d)
+            keys: tuple[int, ...] = (a, first, last, d)
             if touched[list(keys)].any() or not 2 <= length <= n - 2:
                 continue
             delta = float(search.two_opt_delta(np.array([i]), np.array([length]))[0])
@@ -467,18 +534,15 @@ def _improve_round(search: _Search, active: NDArray[np.intp]) -> NDArray[np.intp
             )
             if touched[list(keys)].any():
                 continue
-            delta = float(
-                search.or_opt_delta(np.array([s]), seg_len, np.array([q]), moves.reverse)[0]
-            )
+            reverse = bool(moves.reverse[m])
+            delta = float(search.or_opt_delta(np.array([s]), seg_len, np.array([q]), reverse)[0])
             if delta >= -_EPS:
                 continue
-            search.apply_or_opt(s, seg_len, q, moves.reverse)
+            search.apply_or_opt(s, seg_len, q, reverse)
         touched[list(keys)] = True
     hit = np.nonzero(touched)[0]
     # their loop neighbours' turns changed too
-    around = np.concatenate(
-        [search.tour[(search.pos[hit] + off) % n] for off in (-2, -1, 0, 1, 2)]
-    )
+    around = np.concatenate([search.tour[(search.pos[hit] + off) % n] for off in (-2, -1, 0, 1, 2)])
     return np.unique(around)
 
 
@@ -588,8 +652,12 @@ def _brute_force(leg_s: NDArray[np.float64], turns: _Turns, first: int) -> NDArr
 
 
 def default_kicks(n: int) -> int:
-    """How many iterated-local-search kicks ``order_tour`` tries by default for N waypoints."""
-    return 0 if n < 8 else 20 * n
+    """How many iterated-local-search kicks ``order_tour`` tries by default for N waypoints.
+
+    None while GRASP restarts run (small N: they find the same loops faster); above that
+    ``20 N``, in practice bounded by the time budget.
+    """
+    return 0 if n <= _GRASP_MAX_N else 20 * n
 
 
 def order_tour(
@@ -606,15 +674,17 @@ def order_tour(
     """The loop of least revisit time found by GRASP / iterated local search, with its yaws.
 
     ``order[0] == first`` (the loop is rotated so). Up to 7 waypoints are solved exactly by
-    enumeration. Up to ``_GRASP_MAX_N`` waypoints, ``iterations`` GRASP constructions each
-    get a local search; then ``kicks`` (default :func:`default_kicks`) iterated-local-search
-    kicks refine the best loop. ``time_budget_s`` and ``should_stop`` end the search early
-    with the best loop so far (``stop_reason`` says which); the first construction and its
-    local search always finish for up to 12 waypoints, and the first construction always.
+    enumeration. Otherwise the greedy loop is taken to its local optimum (always, unless
+    ``should_stop`` says so); up to ``_GRASP_MAX_N`` waypoints ``iterations - 1`` more
+    GRASP constructions each get a local search (ending after ``_GRASP_STALE`` in a row
+    that found nothing better); then ``kicks`` (default
+    :func:`default_kicks`) iterated-local-search kicks refine the best loop.
+    ``time_budget_s`` bounds everything after the first local optimum and ``should_stop``
+    everything; both end the search with the best loop so far (``stop_reason`` says which).
     """
     n = cost.size
     if n == 0:
-        return Tour((), (), 0.0, 0, "empty")
+        return Tour((), (), 0.0, 0, "empty", 0.0)
     if not 0 <= first < n:
         raise ValueError(f"first waypoint {first} out of range for {n} waypoints")
     started = time.perf_counter()
@@ -623,7 +693,7 @@ def order_tour(
     leg_s = cost.leg_s
     stop_reason = "iterations"
     done = 0
-    search = _Search(leg_s, turns, neighbour_lists(leg_s, _NEIGHBOURS))
+    search = _Search(leg_s, turns, neighbour_lists(edge_cost_s(cost, turns), _NEIGHBOURS))
 
     def stopped() -> str | None:
         if time.perf_counter() > deadline:
@@ -636,21 +706,26 @@ def order_tour(
         best = _brute_force(leg_s, turns, first)
         done, stop_reason = 1, "exact"
     else:
+        # the first local optimum is always reached (only should_stop cuts it): a greedy
+        # loop alone can be far from it, and the local search is fast (< 1 s for N = 850)
         search.set_tour(_grasp_construct(leg_s, turns, first, rng, 0.0))
-        cut = _local_search(search, None, math.inf if n <= 12 else deadline, None)
+        cut = _local_search(search, None, math.inf, should_stop)
         best, best_t = search.tour.copy(), search.cost
         done = 1
-        reason = "time_budget" if cut else None
+        reason = "should_stop" if cut else None
         grasp_runs = iterations - 1 if n <= _GRASP_MAX_N else 0
+        stale = 0
         for _ in range(max(0, grasp_runs)):
             reason = reason or stopped()
-            if reason:
+            if reason or stale >= _GRASP_STALE:
                 break
+            stale += 1
             search.set_tour(_grasp_construct(leg_s, turns, first, rng, alpha))
             cut = _local_search(search, None, deadline, should_stop)
             done += 1
             if search.cost < best_t - _EPS:
                 best, best_t = search.tour.copy(), search.cost
+                stale = 0
             if cut:
                 reason = stopped() or "time_budget"
         n_kicks = default_kicks(n) if kicks is None else kicks
@@ -676,6 +751,10 @@ def order_tour(
     yaws = tuple(
         turns.best_yaw(int(best[k - 1]), int(best[k]), int(best[(k + 1) % n])) for k in range(n)
     )
-    return Tour(
-        tuple(int(v) for v in best), yaws, _tour_time(leg_s, turns, best), done, stop_reason
-    )
+    time_s = _tour_time(leg_s, turns, best)
+    bound = math.nan  # small loops: not worth importing scipy.optimize for
+    if stop_reason == "exact":
+        bound = time_s
+    elif n > _GRASP_MAX_N:
+        bound = assignment_lower_bound_s(cost, turns)
+    return Tour(tuple(int(v) for v in best), yaws, time_s, done, stop_reason, bound)

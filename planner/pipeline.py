@@ -181,7 +181,13 @@ def plan_from_viewpoints(
     report("metrics", 1.0)
     all_notes = (
         *notes,
-        f"ordering: {tour.iterations} GRASP iterations, {tour.stop_reason}",
+        f"ordering: {tour.iterations} GRASP iterations, {tour.stop_reason}; "
+        f"{tour.time_s:.1f} s on the geodesic estimate"
+        + (
+            f", no order below {tour.lower_bound_s:.1f} s (assignment bound)"
+            if math.isfinite(tour.lower_bound_s)
+            else ""
+        ),
         f"geodesics at {geo.factor} x {grid.resolution_m:g} m",
     )
     seen.flags.writeable = False

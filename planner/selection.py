@@ -45,6 +45,8 @@ from planner.candidates import (
     compute_footprints,
     frontier_candidates,
     heading_angles,
+    lane_stops,
+    lanes_pay_off,
     lattice_candidates,
     lattice_spacing_cells,
     scoring_grid,
@@ -301,8 +303,25 @@ class _Context:
 
 def _lattice(context: _Context) -> tuple[list[_Pick], str]:
     free = context.free
-    spacing = lattice_spacing_cells(free, context.options.sensor)
+    options = context.options
+    spacing = lattice_spacing_cells(free, options.sensor)
     cells = lattice_candidates(free, spacing)
+    seed: list[tuple[int, int]] = []
+    if lanes_pay_off(options.sensor, options.robot.v_lin_mps, options.robot.v_ang_radps):
+        lanes = lane_stops(
+            free, options.sensor, options.robot.v_lin_mps, options.robot.v_ang_radps
+        )
+        if lanes.count:
+            # lane stops first (in their chained order), then the lattice cells not on them
+            width = free.grid.cols
+            taken = set((lanes.cells[:, 0].astype(np.int64) * width + lanes.cells[:, 1]).tolist())
+            flat = cells[:, 0].astype(np.int64) * width + cells[:, 1]
+            rest = cells[~np.isin(flat, np.fromiter(taken, dtype=np.int64))]
+            cells = np.concatenate((lanes.cells, rest)).astype(np.int32)
+            seed = [
+                (i, _nearest_heading(context.headings, float(lanes.yaw_rad[i])))
+                for i in range(lanes.count)
+            ]
     footprints = compute_footprints(
         context.scoring,
         cells,
@@ -313,11 +332,11 @@ def _lattice(context: _Context) -> tuple[list[_Pick], str]:
     )
     if footprints is None:
         raise PlanningCancelled("waypoint selection cancelled while scoring candidates")
-    target = min(1.0, context.options.coverage_target + COVERAGE_MARGIN)
+    target = min(1.0, options.coverage_target + COVERAGE_MARGIN)
     target_cells = math.ceil(target * context.floor_total - 1e-9)
     negligible = _negligible_cells(context)
     graph = _lattice_graph(context, footprints.cells, spacing)
-    picks, reason = _travel_greedy(context, footprints, graph, target_cells, negligible)
+    picks, reason = _travel_greedy(context, footprints, graph, target_cells, negligible, seed)
     context.report(0.9)
     picks = _prune(context, picks, target_cells)
     return picks, reason
@@ -359,6 +378,7 @@ def _travel_greedy(
     graph: csr_matrix,
     target_cells: int,
     negligible: int,
+    seed: list[tuple[int, int]] | None = None,
 ) -> tuple[list[_Pick], str]:
     """Cost-benefit greedy: the pose adding the most new floor per second of patrol time.
 
@@ -375,10 +395,29 @@ def _travel_greedy(
     n = footprints.count
     res = context.free.grid.resolution_m
     cells = footprints.cells.astype(np.float64)
-    table = footprints.all_gains(context.weight).astype(np.float64)
-    dead = table < negligible
+    dead = np.zeros((n, context.headings.size), dtype=bool)
     loop = _Loop(n)
     picks: list[_Pick] = []
+    if seed:
+        # the lane stops go in first, as a loop in their order; the greedy fills the gaps
+        kept: list[int] = []
+        for position, heading in seed:
+            cell = (int(footprints.cells[position, 0]), int(footprints.cells[position, 1]))
+            if context.new_cells(cell, heading) < negligible:
+                continue
+            picks.append(context.commit(cell, heading))
+            kept.append(position)
+            dead[position] = True
+        if kept:
+            rows = dijkstra(graph, directed=False, indices=np.asarray(kept))
+            rows = np.atleast_2d(rows)
+            for k, position in enumerate(kept):
+                fallback = _DISCONNECTED_FACTOR * np.hypot(*(cells - cells[position]).T) * res
+                rows[k] = np.where(np.isfinite(rows[k]), rows[k], fallback)
+            loop.seed(kept, rows)
+    seeded = len(picks)
+    table = footprints.all_gains(context.weight).astype(np.float64)
+    dead |= table < negligible
     batch = min(n, _RESCORE_BATCH)
     # equal ratios go to the more open position (far below any real ratio difference)
     clearance = np.asarray(context.free.clearance_m)[footprints.cells[:, 0], footprints.cells[:, 1]]
@@ -386,10 +425,18 @@ def _travel_greedy(
     # added time, ratio and its per-position bound are kept up to date row by row: only
     # positions whose insertion changed, or that were re-scored, are recomputed
     added_s = np.full(table.shape, overhead_s)
+    if loop.nodes:
+        everyone = np.arange(n, dtype=np.int64)
+        added_s = (
+            loop.cost_m[:, None] / robot.v_lin_mps
+            + _TURN_WEIGHT * _turns_rad(loop, cells, context.headings, everyone) / robot.v_ang_radps
+            + overhead_s
+        )
     ratio = np.where(dead, -1.0, table / added_s)
     bound = ratio.max(axis=1) + tie_break
     for _ in range(2 * n * context.headings.size + 1):
         if context.seen_count >= target_cells:
+            print("seeded", seeded, "total", len(picks))
             return picks, _reached(context, target_cells)
         if context.stopped():
             if not picks:
@@ -492,6 +539,22 @@ class _Loop:
             self.rows[np.ix_(slots, targets)] + self.rows[np.ix_(nxt, targets)] - span[:, None]
         )
         return result
+
+    def seed(self, nodes: list[int], rows: NDArray[np.float64]) -> None:
+        """Start from the loop visiting ``nodes`` in this order (``rows``: their distances)."""
+        k = len(nodes)
+        self.rows = np.array(rows, dtype=np.float64).reshape(k, self.n)
+        self.nodes = list(nodes)
+        self.succ = [(i + 1) % k for i in range(k)]
+        if k == 1:
+            self.cost_m = 2.0 * self.rows[0]
+            self.edge[:] = 0
+            return
+        slots = np.arange(k, dtype=np.int64)
+        costs = self._edge_costs(slots, np.arange(self.n, dtype=np.int64))
+        best = np.argmin(costs, axis=0)
+        self.cost_m = costs[best, np.arange(self.n)]
+        self.edge = slots[best]
 
     def insert(self, node: int, row: NDArray[np.float64]) -> NDArray[np.int64]:
         """Add ``node``; returns the positions whose insertion cost or edge changed."""

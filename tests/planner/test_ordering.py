@@ -47,7 +47,7 @@ def test_every_candidate_move_delta_is_exact(n: int, k: int, k_max: int) -> None
         active = np.arange(n)
         kinds = [ordering._two_opt_moves(search, active)]
         for seg_len in (1, 2, 3):
-            kinds += ordering._or_opt_moves(search, active, seg_len)
+            kinds.append(ordering._or_opt_moves(search, active, seg_len))
         for moves in kinds:
             picks = rng.choice(moves.delta.shape[0], min(25, moves.delta.shape[0]), replace=False)
             for m in picks:
@@ -57,7 +57,9 @@ def test_every_candidate_move_delta_is_exact(n: int, k: int, k_max: int) -> None
                     moved = ordering._apply_two_opt(tour, s, length)
                 else:
                     q = int(search.pos[moves.after[m]])
-                    moved = ordering._apply_or_opt(tour, s, moves.seg_len, q, moves.reverse)
+                    moved = ordering._apply_or_opt(
+                        tour, s, moves.seg_len, q, bool(moves.reverse[m])
+                    )
                 assert sorted(moved.tolist()) == list(range(n))
                 after = ordering._tour_time(cost.leg_s, turns, moved)
                 assert after - base == pytest.approx(float(moves.delta[m]), abs=1e-9)
@@ -93,7 +95,7 @@ def test_local_search_reaches_a_local_optimum_and_keeps_the_cost_exact() -> None
     active = np.arange(200)
     deltas = [ordering._two_opt_moves(search, active).delta]
     for seg_len in (1, 2, 3):
-        deltas += [m.delta for m in ordering._or_opt_moves(search, active, seg_len)]
+        deltas.append(ordering._or_opt_moves(search, active, seg_len).delta)
     assert np.concatenate(deltas).min() >= -1e-9
 
 
@@ -133,7 +135,9 @@ def test_final_yaws_are_the_best_for_the_final_order() -> None:
             cost.options_rad[w], dep
         )
         assert tour.yaw_rad[k] in cost.options_rad[w]
-        chosen = float(ordering.turn_angle(arr, tour.yaw_rad[k]) + ordering.turn_angle(tour.yaw_rad[k], dep))
+        chosen = float(
+            ordering.turn_angle(arr, tour.yaw_rad[k]) + ordering.turn_angle(tour.yaw_rad[k], dep)
+        )
         assert chosen == pytest.approx(float(costs.min()))
         total += cost.leg_s[w, s] + chosen / 0.52
     assert total == pytest.approx(tour.time_s)

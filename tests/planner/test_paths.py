@@ -135,3 +135,71 @@ def test_paths_never_cross_a_blocked_cell(seed: int, density: float) -> None:
     for p, q in itertools.pairwise(smoothed):
         rows, cols = segment_cells(p, q)
         assert mask[rows, cols].all()
+
+
+def rooms_mask(seed: int, size: int = 120) -> np.ndarray:
+    """A bigger random map: walls with gaps, so that legs detour and crops matter."""
+    rng = np.random.default_rng(seed)
+    mask = np.ones((size, size), dtype=bool)
+    for _ in range(14):
+        if rng.random() < 0.5:
+            row = int(rng.integers(5, size - 5))
+            mask[row, :] = False
+            for gap in rng.integers(0, size - 4, 2):
+                mask[row, gap : gap + 4] = True
+        else:
+            col = int(rng.integers(5, size - 5))
+            mask[:, col] = False
+            for gap in rng.integers(0, size - 4, 2):
+                mask[gap : gap + 4, col] = True
+    return mask
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_cropped_shortest_paths_are_as_short_as_whole_map_ones(seed: int) -> None:
+    from scipy.sparse.csgraph import connected_components
+
+    from planner.paths import build_graph
+
+    mask = rooms_mask(seed)
+    graph = build_graph(mask)
+    _, label = connected_components(graph.matrix, directed=False)
+    main = np.bincount(label).argmax()
+    cells = np.argwhere(mask)[label == main]
+    rng = np.random.default_rng(seed)
+    from scipy.sparse.csgraph import dijkstra
+
+    for _ in range(6):
+        a, b = (Cell(*map(int, cells[k])) for k in rng.choice(cells.shape[0], 2, replace=False))
+        exact = dijkstra(graph.matrix, indices=int(graph.node_of[a]))[int(graph.node_of[b])]
+        for hint in (None, 0.2 * exact, exact):  # a bad hint only costs retries
+            path = shortest_path(mask, a, b, length_hint_cells=hint)
+            assert path is not None and path[0] == a and path[-1] == b
+            assert all(mask[c] for c in path)
+            assert path_length_cells(path) == pytest.approx(exact)
+
+
+def test_limited_geodesic_matrix_is_exact_near_and_an_upper_bound_far() -> None:
+    mask = rooms_mask(4, 160)
+    rng = np.random.default_rng(0)
+    from scipy.sparse.csgraph import connected_components
+
+    from planner.paths import build_graph
+
+    graph = build_graph(mask)
+    _, label = connected_components(graph.matrix, directed=False)
+    main = np.argwhere(mask)[label == np.bincount(label).argmax()]
+    cells = [Cell(*map(int, main[k])) for k in rng.choice(main.shape[0], 60, replace=False)]
+    full = geodesic_matrix(mask, cells, factor=1, max_work=1e12)
+    local = geodesic_matrix(mask, cells, factor=1, max_work=1.0)  # force local searches
+    assert np.isfinite(local.dist_m).all()
+    assert (local.dist_m >= full.dist_m - 1e-9).all()
+    exact = np.isclose(local.dist_m, full.dist_m)
+    assert exact.mean() > 0.5
+    assert (local.dist_m <= 1.5 * full.dist_m + 1e-9).all()
+    # where the distance is exact the headings mostly agree (ties between equally short
+    # paths and chains through a waypoint may give another, equally short, path)
+    off = ~np.eye(60, dtype=bool)
+    both = exact & exact.T & off
+    diff = np.abs(np.mod(local.arrive_rad - full.arrive_rad + math.pi, 2 * math.pi) - math.pi)
+    assert (diff[both] < 1e-6).mean() > 0.8

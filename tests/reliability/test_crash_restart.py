@@ -22,7 +22,7 @@ import yaml
 
 from daemon.bus import ZenohBus
 from daemon.logread import read_all
-from daemon.protocol import Keys, PatrolEvent, PatrolStatus
+from daemon.protocol import Alert, Keys, PatrolEvent, PatrolStatus
 from daemon.service import PatrolService
 from daemon.zenoh_config import ZenohSettings
 from planner.map_io import load_map
@@ -47,6 +47,7 @@ class Watch:
 
     statuses: list[PatrolStatus] = field(default_factory=list)
     events: list[PatrolEvent] = field(default_factory=list)
+    alerts: list[Alert] = field(default_factory=list)
     lock: threading.Lock = field(default_factory=threading.Lock)
 
     def attach(self, bus: ZenohBus) -> None:
@@ -58,8 +59,13 @@ class Watch:
             with self.lock:
                 self.events.append(PatrolEvent.model_validate_json(payload))
 
+        def on_alert(_key: str, payload: bytes) -> None:
+            with self.lock:
+                self.alerts.append(Alert.model_validate_json(payload))
+
         bus.subscribe(KEYS.patrol_status, on_status)
         bus.subscribe(KEYS.patrol_event, on_event)
+        bus.subscribe(KEYS.patrol_alert, on_alert)
 
     def last(self) -> PatrolStatus | None:
         with self.lock:
@@ -122,7 +128,7 @@ def test_sigkill_loses_at_most_the_last_flush_and_restart_resumes_persisted_stat
     with the same plan id and loop count (persisted state) instead of planning afresh and
     counting from zero. Fails without the periodic flush (nothing on disk) or without the
     persisted state (loop count back to 0)."""
-    endpoint, _bus, _bridge_, watch, map_path = hub
+    endpoint, _bus, _sim, watch, map_path = hub
     zenoh = {"mode": "peer", "listen": [], "connect": [endpoint], "lease_ms": 1000}
     config = _daemon_config(tmp_path, map_path, zenoh)
     log = tmp_path / "daemon.log"
@@ -161,6 +167,28 @@ def test_sigkill_loses_at_most_the_last_flush_and_restart_resumes_persisted_stat
     assert resumed.loop_count >= state["loop_count"]
     assert resumed.loop_count >= loops_before - 1  # at most the loop in progress is lost
     assert wait_until(lambda: watch.count("goal_reached") >= reached + 4, 60.0)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="daemon/service.py start() builds the RevisitMonitor before the bridge clock is "
+    "synced, so its baseline is ~0 s: a daemon (re)started while the bridge clock reads T "
+    "reports every waypoint idle for T and raises false waypoint_overdue alerts",
+)
+def test_a_daemon_started_after_the_bridge_raises_no_false_overdue_alerts(
+    tmp_path: Path, processes: Processes, hub: tuple[str, ZenohBus, SimBridge, Watch, Path]
+) -> None:
+    """On a robot the bridge runs long before the daemon starts (or restarts): idleness must
+    count from when the daemon started watching, not from bridge time 0."""
+    endpoint, _bus, bridge, watch, map_path = hub
+    assert wait_until(lambda: bridge.time_s > 200.0, 30.0)  # > 1 deadline (73 s) of sim time
+    zenoh = {"mode": "peer", "listen": [], "connect": [endpoint], "lease_ms": 1000}
+    config = _daemon_config(tmp_path, map_path, zenoh)
+    processes.start([*DAEMON, str(config)], log=tmp_path / "daemon.log")
+    assert wait_until(lambda: _loops(watch) >= 1, 90.0)
+    with watch.lock:
+        overdue = [a for a in watch.alerts if a.kind == "waypoint_overdue" and a.active]
+    assert overdue == [], [a.message for a in overdue[:3]]
 
 
 ROUTER_SCRIPT = """

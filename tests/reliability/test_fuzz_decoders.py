@@ -70,7 +70,7 @@ FUZZ = settings(
 
 def _wire_models() -> set[type[BaseModel]]:
     """Every concrete wire message class defined in daemon.protocol."""
-    found = set()
+    found: set[type[BaseModel]] = set()
     for value in vars(protocol).values():
         if (
             isinstance(value, type)
