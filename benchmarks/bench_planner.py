@@ -253,11 +253,10 @@ def write_markdown(rows: list[dict[str, Any]], runs: int, load: tuple[str, str])
             found = re.search(r"; ([0-9.]+) s on the geodesic estimate", note)
             if found:
                 estimate = float(found.group(1))
-        bound = (
-            f"{estimate:.0f} / {row['order_bound_s']:.0f}"
-            if estimate is not None and row.get("order_bound_s") is not None
-            else "-"
-        )
+        bound = "-"
+        if estimate is not None:
+            known = row.get("order_bound_s")
+            bound = f"{estimate:.0f} / " + (f"{known:.0f}" if known is not None else "-")
         lines.append(
             f"| {row['case']} | {row['strategy']} | {row['waypoints']} "
             f"| {100 * row['coverage']:.2f} "

@@ -153,6 +153,11 @@ def main() -> int:
         runs = ", ".join(f"{t:.2f}" for t in times)
         lines.append(f"| {name} | {median:.2f} | {runs} |")
         print(lines[-1], flush=True)
+    lines += [
+        "",
+        "Almost all of the `visible` time is one exact `seen_from_pose` per waypoint (the",
+        "planner's kernel, see visibility.md); the drawing itself is the `sector` row.",
+    ]
     out = ROOT / "benchmarks" / "results" / "render.md"
     out.write_text("\n".join(lines) + "\n", encoding="utf-8")
     print(f"wrote {out}")

@@ -94,7 +94,7 @@ class SoakResult:
         return 100.0 * (self.rss_mb_end - self.rss_mb_warm) / max(self.rss_mb_warm, 1e-9)
 
 
-def random_faults(sim_hours: float, seed: int) -> SimFaults:
+def random_faults(sim_hours: float, seed: int, drop: float = 0.02) -> SimFaults:
     """Deaths, silences and stalls, about one per sim hour (none in the first 10 % of the run)."""
     rng = random.Random(seed)
     horizon_s = sim_hours * 3600.0
@@ -116,8 +116,8 @@ def random_faults(sim_hours: float, seed: int) -> SimFaults:
             stalls.append(Stall(at_s=at_s, duration_s=rng.uniform(30.0, 90.0)))
     return SimFaults(
         seed=seed,
-        drop_outgoing=0.02,
-        drop_incoming=0.02,
+        drop_outgoing=drop,
+        drop_incoming=drop,
         delay_ms=200.0,
         delay_fraction=0.1,
         deaths=deaths,
@@ -168,11 +168,17 @@ def _wait(condition: Any, timeout_s: float) -> bool:
 
 
 def run_soak(
-    work: Path, *, sim_hours: float, time_scale: float, seed: int = 1, pose_rate_hz: float = 20.0
+    work: Path,
+    *,
+    sim_hours: float,
+    time_scale: float,
+    seed: int = 1,
+    pose_rate_hz: float = 20.0,
+    drop: float = 0.02,
 ) -> SoakResult:
     """One soak run in ``work`` (see the module docstring); never raises on a failed check."""
     work.mkdir(parents=True, exist_ok=True)
-    faults = random_faults(sim_hours, seed)
+    faults = random_faults(sim_hours, seed, drop)
     map_path = write_room(work / "maps")
     endpoint = f"unixsock-stream/{work / 'hub.sock'}"
     if len(endpoint) > 100:
@@ -305,7 +311,8 @@ def run_soak(
 def report(result: SoakResult) -> str:
     faults = result.faults
     lines = [
-        "## Soak (benchmarks/bench_soak.py)",
+        f"## Soak (benchmarks/bench_soak.py): {result.sim_hours:g} sim h at "
+        f"{result.time_scale:g}x, drops {100 * faults.drop_outgoing:g} %",
         "",
         f"Machine: {platform.machine()}, {psutil.cpu_count()} cores, Python "
         f"{platform.python_version()}; shared and noisy. Map: hand-drawn 6 x 4 m room "
@@ -314,7 +321,8 @@ def report(result: SoakResult) -> str:
         f"{result.time_scale:g}x with 5 Hz (sim) poses; one run (a soak is not repeated).",
         "",
         f"Faults injected: {len(faults.deaths)} bridge deaths, {len(faults.silences)} silences, "
-        f"{len(faults.stalls)} stalls, 2 % drops each way, 10 % of messages delayed 200 ms.",
+        f"{len(faults.stalls)} stalls, {100 * faults.drop_outgoing:g} % drops each way, "
+        "10 % of messages delayed 200 ms.",
         "",
         "| figure | value | target |",
         "|---|---|---|",
@@ -343,17 +351,24 @@ def main() -> int:
     parser.add_argument("--sim-hours", type=float, default=24.0)
     parser.add_argument("--time-scale", type=float, default=60.0)
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--drop", type=float, default=0.02, help="message drop fraction")
+    parser.add_argument("--append", action="store_true", help="append to soak.md")
     parser.add_argument("--work", type=Path, default=Path("/tmp/fare-soak"))
     parser.add_argument("--no-write", action="store_true", help="print, do not write soak.md")
     args = parser.parse_args()
     result = run_soak(
-        args.work, sim_hours=args.sim_hours, time_scale=args.time_scale, seed=args.seed
+        args.work,
+        sim_hours=args.sim_hours,
+        time_scale=args.time_scale,
+        seed=args.seed,
+        drop=args.drop,
     )
     text = report(result)
     print(text)
     if not args.no_write:
         RESULTS.parent.mkdir(parents=True, exist_ok=True)
-        RESULTS.write_text(text)
+        previous = RESULTS.read_text() if args.append and RESULTS.exists() else ""
+        RESULTS.write_text(previous + ("\n" if previous else "") + text)
     return 0 if not result.failures else 1
 
 

@@ -26,9 +26,16 @@ from numpy.typing import NDArray
 
 from planner.errors import NoReachableFreeSpace, PlanningCancelled
 from planner.grid import Cell, OccupancyGrid, Pose
-from planner.metrics import best_yaws, compute_metrics, loop_rotation, pose_sightings
+from planner.metrics import (
+    LoopRotation,
+    best_yaws,
+    compute_metrics,
+    loop_rotation,
+    pose_sightings,
+)
 from planner.paths import Leg, geodesic_matrix, loop_legs
 from planner.types import FreeSpace, PatrolPlan, PlanMetrics, PlanOptions, Viewpoint, Waypoint
+from planner.visibility import Window
 
 __all__ = ["Progress", "plan_from_viewpoints", "plan_patrol"]
 
@@ -161,6 +168,11 @@ def plan_from_viewpoints(
     yaws = best_yaws(rotation, ordered_options)
     poses = [_waypoint_pose(grid, c, y) for c, y in zip(ordered_cells, yaws, strict=True)]
     sightings = pose_sightings(grid, poses, options.sensor)
+    selected_yaws = [float(viewpoints[k].yaw_rad) for k in tour.order]
+    yaws, sightings = _repair_yaws(
+        free, ordered_cells, yaws, selected_yaws, sightings, rotation, options
+    )
+    poses = [_waypoint_pose(grid, c, y) for c, y in zip(ordered_cells, yaws, strict=True)]
     report("metrics", 0.0)
     path_m, path_index = _path_points(grid, legs)
     metrics, seen = compute_metrics(
@@ -235,6 +247,91 @@ def _path_points(
         cols.append(cols[0])
     xs, ys = grid.cells_to_world(np.asarray(rows), np.asarray(cols))
     return np.column_stack((xs, ys)), tuple(index)
+
+
+_REPAIR_MAX_STEPS = 64
+
+
+def _repair_yaws(
+    free: FreeSpace,
+    cells: Sequence[Cell],
+    yaws: list[float],
+    selected_yaws: list[float],
+    sightings: list[Window],
+    rotation: LoopRotation,
+    options: PlanOptions,
+) -> tuple[list[float], list[Window]]:
+    """Give back selected yaws, one at a time, until the loop sees the coverage target.
+
+    Each heading option keeps the target when swapped in alone, but several swaps together
+    can lose it. Greedy repair: revert the waypoint whose selected yaw regains the most
+    unseen floor per radian of extra turning, until the target is met (at most
+    ``_REPAIR_MAX_STEPS`` reverts; ``_fallback_to_selected_yaws`` is the last resort).
+    """
+    floor = np.asarray(free.floor, dtype=bool)
+    floor_cells = int(floor.sum())
+    need = math.ceil(options.coverage_target * floor_cells - 1e-9)
+    counts = np.zeros(floor.shape, dtype=np.int32)
+
+    def on_floor(window: Window) -> tuple[tuple[slice, slice], NDArray[np.bool_]]:
+        rows, cols = window.shape
+        box = (
+            slice(window.row0, window.row0 + rows),
+            slice(window.col0, window.col0 + cols),
+        )
+        return box, window.mask & floor[box]
+
+    for window in sightings:
+        box, mask = on_floor(window)
+        counts[box] += mask
+    seen = int((counts > 0).sum())
+    changed = [k for k, (a, b) in enumerate(zip(yaws, selected_yaws, strict=True)) if a != b]
+    if seen >= need or not changed:
+        return yaws, sightings
+    grid = free.grid
+    back = pose_sightings(
+        grid, [_waypoint_pose(grid, cells[k], selected_yaws[k]) for k in changed], options.sensor
+    )
+    alternative = dict(zip(changed, back, strict=True))
+    yaws, sightings = list(yaws), list(sightings)
+
+    def turn(k: int, yaw: float) -> float:
+        return _turn_rad(rotation.arrive_rad[k], yaw) + _turn_rad(yaw, rotation.depart_rad[k])
+
+    for _ in range(_REPAIR_MAX_STEPS):
+        best, best_score = -1, 0.0
+        for k in alternative:
+            box, new = on_floor(alternative[k])
+            box_old, old = on_floor(sightings[k])
+            if box != box_old:  # both are the visible disk around one cell: never
+                continue
+            here = counts[box]
+            # regained: unseen cells the selected yaw sees; lost: cells only the current
+            # yaw sees that the selected one does not
+            net = int((new & (here == 0)).sum()) - int((old & ~new & (here == 1)).sum())
+            if net <= 0:
+                continue
+            score = net / (1e-6 + max(0.0, turn(k, selected_yaws[k]) - turn(k, yaws[k])))
+            if score > best_score:
+                best, best_score = k, score
+        if best < 0:
+            break
+        box_old, old = on_floor(sightings[best])
+        counts[box_old] -= old
+        box_new, new = on_floor(alternative.pop(best))
+        counts[box_new] += new
+        sightings[best] = back[changed.index(best)]
+        yaws[best] = selected_yaws[best]
+        seen = int((counts > 0).sum())
+        if seen >= need or not alternative:
+            break
+    return yaws, sightings
+
+
+def _turn_rad(a: float, b: float) -> float:
+    if math.isnan(a) or math.isnan(b):
+        return 0.0
+    return abs((b - a + math.pi) % (2.0 * math.pi) - math.pi)
 
 
 def _fallback_to_selected_yaws(
