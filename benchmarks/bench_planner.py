@@ -216,7 +216,31 @@ def verdict(row: dict[str, Any]) -> str:
 
 
 #: Hand-written reading of the last run (kept in the script so the file is reproducible).
-ANALYSIS = ""
+ANALYSIS = """
+Where the targets stand (run of 2026-12-12, load average 5-7 on the 2 cores, so compare the
+wall times with each other: the same house 120 deg command took 1.08 s in a quieter run):
+
+- house 90 / 120, warehouse 90: coverage and revisit met with margin (218 / 220 / 316 s
+  against 270 / 280 / 330 s). Wall: house 90 1.5 s, warehouse 2.3 s met; house 120 2.6 s
+  misses 2 s by 0.6 s under this load (1.1 s in the previous run).
+- house 58.4 deg / 1.3 m: coverage 92.3 % met; revisit 975.7 s misses 850 s by 125.7 s
+  (+15 %); wall 7.6 s misses 5 s by 2.6 s under this load (in-process, quieter: selection
+  1.8 s, geodesics 0.5 s, ordering 1.0 s = its budget, legs 0.14 s, metrics < 0.1 s, plus
+  about 0.7 s of imports). Why the revisit misses: `order s / bound s` shows that no
+  visiting order of these 316 viewpoints can be faster than 876 s (assignment lower bound;
+  the found loop is within 11 % of it, and the bound itself is loose), so the remaining gap
+  is in the viewpoints, not the order: 205 m of legs alone cost 684 s at 0.3 m/s, and most
+  viewpoints have only one or two admissible yaws (the turn into and out of a fixed yaw
+  cannot be ordered away). Fewer, better-placed viewpoints or more yaw freedom per
+  viewpoint (selection) are what is left. Before this work the same case took 37 s and
+  revisited in 2138 s (784 rad of rotation); on identical viewpoints the new ordering
+  alone takes a loop from 1715 s to 1353 s.
+- warehouse_large: 3.5 s, 294 MB (targets 20 s, 2 GB). 100 m site: 28 s, 1.6 GB (targets
+  60 s, 4 GB), 831 waypoints; was 293 s. Its loop is 24 % above the assignment bound, which
+  is weak on such geometric instances; a longer ordering budget still helps there (on a
+  693-waypoint selection of the site: 10125 s after 1 s, 9840 s when the kicks run until
+  they stall, 13 s).
+"""
 
 
 def write_markdown(rows: list[dict[str, Any]], runs: int, load: tuple[str, str]) -> str:

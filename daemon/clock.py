@@ -53,7 +53,16 @@ class BridgeClock:
 
     Before the first message it reports 0. It never goes backwards (a restarted bridge
     that starts its clock at 0 again is handled by ``offset``: time keeps increasing).
+
+    A restart is recognised by the bridge's *own* stamps going back (by more than
+    ``RESTART_BACK_S``), never by a message being behind the extrapolation: a message that
+    arrives late (a busy machine, batching) is always behind it, and taking that for a
+    restart would add every delivery delay to a permanent offset (at 50x, 40 ms of latency
+    per message ran the daemon's clock 270 s ahead in one loop). An older stamp by less
+    than ``RESTART_BACK_S`` (a reordered message) is ignored.
     """
+
+    RESTART_BACK_S = 1.0
 
     def __init__(self, wall: Clock | None = None) -> None:
         self._wall = wall or MonotonicClock()
@@ -63,14 +72,18 @@ class BridgeClock:
         self._scale = 1.0
         self._offset_s = 0.0
         self._last_reported_s = 0.0
+        self._last_stamp_s = 0.0
         self.synced = False
 
     def update(self, sim_time_s: float, time_scale: float) -> None:
         with self._lock:
             now_wall = self._wall.now_s()
-            if self.synced and sim_time_s + self._offset_s < self._extrapolate(now_wall) - 1.0:
+            if self.synced and sim_time_s < self._last_stamp_s - self.RESTART_BACK_S:
                 # the bridge restarted its clock: keep our time line monotonic
                 self._offset_s = self._extrapolate(now_wall) - sim_time_s
+            elif self.synced and sim_time_s <= self._last_stamp_s:
+                return  # a reordered (older) or repeated stamp: nothing new
+            self._last_stamp_s = sim_time_s
             self._sim_s = sim_time_s + self._offset_s
             self._wall_at_s = now_wall
             self._scale = time_scale

@@ -101,12 +101,19 @@ class RevisitConfig(_Section):
 class FailureConfig(_Section):
     """Goal failures: timeout = ``goal_timeout_factor`` x planned leg time
     + ``goal_timeout_slack_s`` [bridge s]; a failed or timed-out goal is resent
-    ``retries`` times, then skipped (``skip``) or retried forever (``skip: false``)."""
+    ``retries`` times, then skipped (``skip``) or retried forever (``skip: false``).
+
+    Delivery: a goal with no status after ``ack_timeout_s`` [bridge s] and
+    ``ack_timeout_wall_s`` [wall s] (or a robot standing at its goal that long without a final
+    status) is re-sent with the same goal id, at most ``max_resends`` times per goal."""
 
     goal_timeout_factor: Annotated[float, Field(ge=1.0, allow_inf_nan=False)] = 3.0
     goal_timeout_slack_s: NonNegative = 10.0
     retries: Annotated[int, Field(ge=0, le=100)] = 2
     skip: bool = True
+    ack_timeout_s: Positive = 2.0
+    ack_timeout_wall_s: NonNegative = 0.5
+    max_resends: Annotated[int, Field(ge=0, le=100)] = 3
 
 
 class BridgeConfig(_Section):

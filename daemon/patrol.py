@@ -17,6 +17,12 @@ not listed for a state changes nothing but the bookkeeping of the last pose and 
     paused ──bridge back / Resume──▶ patrolling, at the waypoint nearest the robot
     any ──Stop──▶ stopped (terminal; the outstanding goal is cancelled)
 
+Goal delivery is at-least-once: a goal with no status for it after the ack timeout (in bridge
+time *and* wall time), or whose robot stands at the goal without a final status for that
+long, is re-sent with the same ``goal_id`` (the bridge treats a goal id it already has
+idempotently and re-announces its state), at most ``max_resends`` times per goal; the goal
+deadline is not extended by a re-send.
+
 A ``NewPlan`` while a goal is outstanding is held and swapped in at the next goal boundary
 (reached or skipped), starting at the new plan's waypoint nearest the robot; when no goal is
 outstanding it is swapped in at once. Loops: a loop starts at the first waypoint reached after
@@ -63,18 +69,28 @@ class PlanRef:
     waypoints: tuple[tuple[float, float, float], ...]
     leg_times_s: tuple[float, ...] = ()
     revisit_time_s: float = 0.0
+    nearest_fn: Callable[[float, float], int | None] | None = field(
+        default=None, compare=False, repr=False
+    )
+    """Optional ``(x_m, y_m) -> waypoint index`` (None: no answer, use Euclidean)."""
 
     def __post_init__(self) -> None:
         if not self.waypoints:
             raise ValueError("a plan needs at least one waypoint")
 
     @classmethod
-    def from_plan(cls, plan: PatrolPlan, plan_id: str) -> PlanRef:
+    def from_plan(
+        cls,
+        plan: PatrolPlan,
+        plan_id: str,
+        nearest_fn: Callable[[float, float], int | None] | None = None,
+    ) -> PlanRef:
         return cls(
             plan_id,
             tuple((w.x_m, w.y_m, w.yaw_rad) for w in plan.waypoints),
             tuple(float(t) for t in plan.metrics.leg_times_s),
             float(plan.metrics.revisit_time_s),
+            nearest_fn,
         )
 
     @property
@@ -91,6 +107,15 @@ class PlanRef:
         return max(self.leg_times_s)
 
     def nearest(self, x_m: float, y_m: float) -> int:
+        """Index of the waypoint nearest to ``(x_m, y_m)``: by ``nearest_fn`` (the service
+        gives a geodesic one) when set and it has an answer, else Euclidean; lowest on ties."""
+        if self.nearest_fn is not None:
+            index = self.nearest_fn(x_m, y_m)
+            if index is not None and 0 <= index < self.count:
+                return index
+        return self.nearest_euclidean(x_m, y_m)
+
+    def nearest_euclidean(self, x_m: float, y_m: float) -> int:
         """Index of the waypoint nearest (Euclidean) to ``(x_m, y_m)``; the lowest on ties."""
         best, best_d2 = 0, math.inf
         for index, (wx, wy, _) in enumerate(self.waypoints):
@@ -112,6 +137,9 @@ class Policy:
     lost_after_wall_s: float = 0.5
     xy_tolerance_m: float = 0.10
     yaw_tolerance_rad: float = 0.10
+    ack_timeout_s: float = 2.0
+    ack_timeout_wall_s: float = 0.5
+    max_resends: int = 3
 
     @classmethod
     def from_config(cls, config: Any) -> Policy:
@@ -125,6 +153,9 @@ class Policy:
             lost_after_wall_s=config.bridge.lost_after_wall_s,
             xy_tolerance_m=config.patrol.xy_tolerance_m,
             yaw_tolerance_rad=config.patrol.yaw_tolerance_rad,
+            ack_timeout_s=config.failure.ack_timeout_s,
+            ack_timeout_wall_s=config.failure.ack_timeout_wall_s,
+            max_resends=config.failure.max_resends,
         )
 
     def goal_timeout_s(self, planned_leg_s: float) -> float:
@@ -163,6 +194,19 @@ class Patrol:
     goals_sent: int = 0
     goals_reached: int = 0
     goals_skipped: int = 0
+    goal_acked: bool = False
+    """A status of the outstanding goal has arrived."""
+    goal_sent_s: float = 0.0
+    goal_sent_wall_s: float = 0.0
+    """When the outstanding goal was last (re)sent, or last probed."""
+    resends: int = 0
+    """Re-sends of the outstanding goal (same goal_id)."""
+    goals_resent: int = 0
+    at_goal_since_s: float | None = None
+    at_goal_since_wall_s: float = 0.0
+    """Since when the robot stands at the outstanding goal (None: it does not)."""
+    last_wall_s: float = 0.0
+    """The latest wall time any event carried."""
 
 
 # --- events ---------------------------------------------------------------------------------
@@ -190,6 +234,7 @@ class GoalUpdate:
     goal_id: str
     state: str
     reason: str = ""
+    wall_s: float | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -243,6 +288,8 @@ class SendGoal:
     yaw_tolerance_rad: float
     attempt: int
     timeout_s: float
+    resend: int = 0
+    """0 for a new goal; n for the n-th re-send of the same ``goal_id``."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -290,6 +337,7 @@ Outcome = tuple[Patrol, tuple[Command, ...]]
 EVENT_KINDS = (
     "started",
     "goal_sent",
+    "goal_resent",
     "goal_reached",
     "goal_failed",
     "goal_timeout",
@@ -335,6 +383,11 @@ def _send(p: Patrol, now_s: float, index: int, *, in_order: bool, attempt: int =
         attempt=attempt,
         goal_deadline_s=now_s + timeout_s,
         goals_sent=p.goals_sent + 1,
+        goal_acked=False,
+        goal_sent_s=now_s,
+        goal_sent_wall_s=p.last_wall_s,
+        resends=0,
+        at_goal_since_s=None,
     )
     event = Emit(
         "goal_sent",
@@ -342,6 +395,73 @@ def _send(p: Patrol, now_s: float, index: int, *, in_order: bool, attempt: int =
         {"goal_id": goal_id, "seq": index, "plan_id": plan.plan_id, "attempt": attempt},
     )
     return p, (command, event)
+
+
+def _resend(p: Patrol, now_s: float, wall_s: float, why: str) -> Outcome:
+    """Send the outstanding goal again with the same id (the deadline stays)."""
+    assert p.plan is not None
+    x_m, y_m, yaw_rad = p.plan.waypoints[p.index]
+    resend = p.resends + 1
+    command = SendGoal(
+        p.goal_id,
+        p.index,
+        p.plan.plan_id,
+        x_m,
+        y_m,
+        yaw_rad,
+        p.policy.xy_tolerance_m,
+        p.policy.yaw_tolerance_rad,
+        p.attempt,
+        max(0.0, p.goal_deadline_s - now_s),
+        resend,
+    )
+    p = replace(
+        p,
+        resends=resend,
+        goals_resent=p.goals_resent + 1,
+        goal_sent_s=now_s,
+        goal_sent_wall_s=wall_s,
+    )
+    event = Emit(
+        "goal_resent",
+        f"goal {p.goal_id} to waypoint {p.index} re-sent ({resend}/{p.policy.max_resends}): {why}",
+        {"goal_id": p.goal_id, "seq": p.index, "resend": resend, "reason": why},
+    )
+    return p, (command, event)
+
+
+def _resend_due(p: Patrol, now_s: float, wall_s: float) -> str | None:
+    """Why the outstanding goal should be re-sent now (None: it should not)."""
+    if not p.goal_id or p.resends >= p.policy.max_resends:
+        return None
+    policy = p.policy
+    if not p.goal_acked:
+        if (
+            now_s - p.goal_sent_s >= policy.ack_timeout_s
+            and wall_s - p.goal_sent_wall_s >= policy.ack_timeout_wall_s
+        ):
+            return "no status for it"
+        return None
+    since = p.at_goal_since_s
+    if since is None:
+        return None
+    # at the goal without a final status: probe no more often than the ack timeout
+    since_s = max(since, p.goal_sent_s)
+    since_wall_s = max(p.at_goal_since_wall_s, p.goal_sent_wall_s)
+    if now_s - since_s >= policy.ack_timeout_s and wall_s - since_wall_s >= policy.ack_timeout_wall_s:
+        return "at the goal but no final status"
+    return None
+
+
+def _at_goal(p: Patrol, x_m: float, y_m: float, yaw_rad: float) -> bool:
+    if not p.goal_id or p.plan is None or not 0 <= p.index < p.plan.count:
+        return False
+    gx, gy, gyaw = p.plan.waypoints[p.index]
+    yaw_error = abs(math.remainder(yaw_rad - gyaw, math.tau))
+    return (
+        math.hypot(x_m - gx, y_m - gy) <= 2.0 * p.policy.xy_tolerance_m
+        and yaw_error <= 2.0 * p.policy.yaw_tolerance_rad
+    )
 
 
 def _swap_pending(p: Patrol) -> tuple[Patrol, tuple[Command, ...]]:
@@ -547,6 +667,8 @@ def _stop(p: Patrol, e: Stop) -> Outcome:
 def _patrolling_goal(p: Patrol, e: GoalUpdate) -> Outcome:
     if e.goal_id != p.goal_id or not p.goal_id:
         return p, ()  # a stale status of an earlier goal
+    if not p.goal_acked:
+        p = replace(p, goal_acked=True)
     if e.state == "reached":
         commands: tuple[Command, ...] = (
             Emit("goal_reached", f"waypoint {p.index}", _goal_data(p, e.reason)),
@@ -570,6 +692,9 @@ def _patrolling_tick(p: Patrol, e: Tick) -> Outcome:
         cancel = CancelGoal(p.goal_id, "timeout")
         p, commands = _goal_failed(p, e.now_s, "goal_timeout", "timeout")
         return p, (cancel, *commands)
+    why = _resend_due(p, e.now_s, e.wall_s)
+    if why is not None:
+        return _resend(p, e.now_s, e.wall_s, why)
     return p, ()
 
 
@@ -641,12 +766,25 @@ TRANSITIONS: dict[tuple[PatrolState, type], Handler] = {
 def _bookkeeping(p: Patrol, event: Event) -> Patrol:
     """Updates that hold in every state: the last pose and the bridge's liveliness."""
     if isinstance(event, Pose):
+        at_goal = _at_goal(p, event.x_m, event.y_m, event.yaw_rad)
+        since_s, since_wall_s = p.at_goal_since_s, p.at_goal_since_wall_s
+        if not at_goal:
+            since_s = None
+        elif since_s is None:
+            since_s, since_wall_s = event.now_s, event.wall_s
         return replace(
             p,
             last_pose=(event.x_m, event.y_m, event.yaw_rad),
             last_pose_s=event.now_s,
             last_pose_wall_s=event.wall_s,
+            last_wall_s=max(p.last_wall_s, event.wall_s),
+            at_goal_since_s=since_s,
+            at_goal_since_wall_s=since_wall_s,
         )
+    if isinstance(event, Tick | Start):
+        return replace(p, last_wall_s=max(p.last_wall_s, event.wall_s))
+    if isinstance(event, GoalUpdate) and event.wall_s is not None:
+        return replace(p, last_wall_s=max(p.last_wall_s, event.wall_s))
     if isinstance(event, BridgeLiveliness):
         return replace(p, bridge_alive=event.alive)
     return p

@@ -35,7 +35,6 @@ import json
 import logging
 import math
 import os
-import pickle
 import queue
 import secrets
 import signal
@@ -72,12 +71,15 @@ from daemon.protocol import (
 from daemon.protocol import Clock as ClockMessage
 from daemon.replanner import MapWatcher, PlanRequest, PlanResult, Replanner, map_digest, upload_path
 from daemon.systemd import notify, watchdog_interval_s
-from planner.grid import OccupancyGrid
+from planner.grid import Cell, OccupancyGrid, Point
 from planner.types import PatrolPlan
 
 log = logging.getLogger("fare-patrol")
 STATE_FILE = "state.json"
-PLAN_CACHE = "plan.pkl"
+PLAN_CACHE = "plan.json"
+"""The cached plan: ``planner.plan_io`` JSON (never a pickle) plus the daemon's fields."""
+LEGACY_PLAN_CACHE = "plan.pkl"
+"""The pickle cache of earlier versions: never loaded, removed at start."""
 STATE_VERSION = 1
 
 
@@ -91,6 +93,83 @@ class _Reply:
     body: bytes = b""
 
 
+class GeodesicNearest:
+    """``(x_m, y_m) -> index`` of the plan's waypoint nearest by path length (not straight
+    line) on the plan's reachable free space (``planner.free_space``, the planner's own
+    8-connected graph of ``planner.paths``): one single-source Dijkstra from the robot's
+    cell, the waypoint with the smallest distance wins (lowest index on ties).
+
+    Built lazily at the first call (free space and graph: about 0.1 s per million cells), so
+    it costs only on resume and plan swap. ``None`` when the robot (or every waypoint) is off
+    the graph farther than ``SNAP_CELLS``: the caller falls back to Euclidean distance.
+    """
+
+    SNAP_CELLS = 6
+
+    def __init__(self, plan: PatrolPlan) -> None:
+        self._plan = plan
+        self._lock = threading.Lock()
+        self._built = False
+        self._mask: Any = None
+        self._graph: Any = None
+        self._nodes: list[int] = []
+        self.calls = 0
+        self.failures = 0
+
+    def _node(self, x_m: float, y_m: float) -> int:
+        import numpy as np
+
+        grid, mask = self._plan.grid, self._mask
+        cell = grid.world_to_cell(Point(x_m, y_m))
+        if grid.in_bounds(cell) and mask[cell.row, cell.col]:
+            return int(self._graph.node_of[cell.row, cell.col])
+        radius = self.SNAP_CELLS
+        r0, c0 = max(cell.row - radius, 0), max(cell.col - radius, 0)
+        r1, c1 = min(cell.row + radius + 1, grid.rows), min(cell.col + radius + 1, grid.cols)
+        if r0 >= r1 or c0 >= c1:
+            return -1
+        rows, cols = np.nonzero(mask[r0:r1, c0:c1])
+        if rows.size == 0:
+            return -1
+        d2 = (rows + r0 - cell.row) ** 2 + (cols + c0 - cell.col) ** 2
+        best = int(np.argmin(d2))
+        if d2[best] > radius * radius:
+            return -1
+        snapped = Cell(int(rows[best] + r0), int(cols[best] + c0))
+        return int(self._graph.node_of[snapped.row, snapped.col])
+
+    def _build(self) -> None:
+        from planner.free_space import compute_free_space
+        from planner.paths import graph_of
+
+        plan = self._plan
+        free = compute_free_space(plan.grid, plan.options.robot.radius_m, plan.start)
+        self._mask = free.reachable
+        self._graph = graph_of(free.reachable)
+        self._nodes = [self._node(w.x_m, w.y_m) for w in plan.waypoints]
+        self._built = True
+
+    def __call__(self, x_m: float, y_m: float) -> int | None:
+        import numpy as np
+        from scipy.sparse.csgraph import dijkstra
+
+        with self._lock:
+            self.calls += 1
+            try:
+                if not self._built:
+                    self._build()
+                source = self._node(x_m, y_m)
+                if source < 0 or not any(node >= 0 for node in self._nodes):
+                    return None
+                dist = np.atleast_1d(dijkstra(self._graph.matrix, directed=True, indices=source))
+                by_waypoint = [float(dist[n]) if n >= 0 else math.inf for n in self._nodes]
+            except Exception:  # noqa: BLE001 - a geometry problem: fall back to Euclidean
+                self.failures += 1
+                return None
+        best = min(range(len(by_waypoint)), key=lambda i: (by_waypoint[i], i))
+        return best if math.isfinite(by_waypoint[best]) else None
+
+
 @dataclass(frozen=True, slots=True, eq=False)
 class ActivePlan:
     """The plan being patrolled, with what is needed to publish, record and persist it."""
@@ -101,10 +180,11 @@ class ActivePlan:
     map_sha256: str
     content_digest: str
     map_path: str
+    nearest: GeodesicNearest | None = None
 
     @property
     def ref(self) -> pm.PlanRef:
-        return pm.PlanRef.from_plan(self.plan, self.plan_id)
+        return pm.PlanRef.from_plan(self.plan, self.plan_id, self.nearest)
 
 
 def _options_key(config: DaemonConfig) -> str:

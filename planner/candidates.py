@@ -41,10 +41,10 @@ __all__ = [
     "compute_footprints",
     "frontier_candidates",
     "heading_angles",
-    "lattice_candidates",
     "lane_geometry",
     "lane_stops",
     "lanes_pay_off",
+    "lattice_candidates",
     "lattice_spacing_cells",
     "scoring_grid",
 ]
@@ -151,9 +151,9 @@ def _dilate4(mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
 #: ``lanes_pay_off``).
 LANE_RANGE_TURN_RATIO = 1.0
 #: Lane spacing as a multiple of the sector's half-width ``range * sin(fov / 2)``.
-LANE_SPACING_HALF_WIDTHS = float(__import__("os").environ.get("LSH", "1.6"))
+LANE_SPACING_HALF_WIDTHS = 1.6
 #: Stop spacing along a lane as a fraction of the range.
-LANE_STEP_RANGE_FRACTION = float(__import__("os").environ.get("LSR", "0.4"))
+LANE_STEP_RANGE_FRACTION = 0.4
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -209,9 +209,10 @@ def lane_geometry(sensor: SensorModel, resolution_m: float) -> tuple[int, int]:
     return spacing, step
 
 
-def _row_lanes(
-    reach: NDArray[np.bool_], spacing: int, jump: int, min_cells: int
-) -> list[tuple[int, NDArray[np.int64], NDArray[np.int64]]]:
+_RowLanes = list[tuple[int, NDArray[np.int64], NDArray[np.int64]]]
+
+
+def _row_lanes(reach: NDArray[np.bool_], spacing: int, jump: int, min_cells: int) -> _RowLanes:
     """Lanes along the rows of ``reach``: ``(band, rows, cols)`` from west to east.
 
     The rows are cut into bands of ``spacing`` rows from the first reachable row; in every
@@ -231,7 +232,7 @@ def _row_lanes(
         offset = np.abs(np.arange(block.shape[0], dtype=np.float64) - middle)
         dist = np.where(block, offset[:, None], np.inf)
         best = np.argmin(dist, axis=0).astype(np.int64) + top
-        has = block.any(axis=0)
+        has: NDArray[np.bool_] = np.asarray(block.any(axis=0))
         # a lane breaks where a column has no cell or the chosen row jumps too far
         cut = ~has[1:] | ~has[:-1] | (np.abs(np.diff(best)) > jump)
         starts = np.concatenate(([0], np.flatnonzero(cut) + 1))
@@ -256,21 +257,23 @@ def lane_stops(free: FreeSpace, sensor: SensorModel, v_lin_mps: float, v_ang_rad
     spacing, step = lane_geometry(sensor, free.grid.resolution_m)
     reach = np.asarray(free.reachable)
     jump = max(1, spacing // 4)
-    best: tuple[float, bool, list[tuple[int, NDArray[np.int64], NDArray[np.int64]]]] | None = None
-    for vertical in (False, True):
-        lanes = _row_lanes(reach.T if vertical else reach, spacing, jump, step)
-        cells = sum(int(cols.size) for _, _, cols in lanes)
-        cost = (
-            cells * free.grid.resolution_m / v_lin_mps + len(lanes) * math.pi / v_ang_radps
-        )
+    res = free.grid.resolution_m
+
+    # one axis for the whole site, whichever sweeps faster (choosing the axis per room was
+    # tried: on open-plan floors it cuts the lanes into more, shorter pieces)
+    best: tuple[float, bool, _RowLanes] | None = None
+    for axis_vertical in (False, True):
+        found = _row_lanes(reach.T if axis_vertical else reach, spacing, jump, step)
+        cells = sum(int(cols.size) for _, _, cols in found)
+        cost = cells * res / v_lin_mps + len(found) * math.pi / v_ang_radps
         if best is None or cost < best[0]:
-            best = (cost, vertical, lanes)
+            best = (cost, axis_vertical, found)
     assert best is not None
     _, vertical, lanes = best
     pieces: list[tuple[NDArray[np.int64], NDArray[np.int64], float]] = []
     for band, rows, cols in lanes:
         forward = band % 2 == 0
-        take = np.arange(0, cols.size, step) if forward else np.arange(cols.size - 1, -1, -step)
+        take = _lane_take(cols, step, (band % 2) * (step // 2), forward)
         r, c = rows[take], cols[take]
         if vertical:
             # transposed: the lane runs along a column; +index is south (grid yaw -pi/2)
@@ -294,6 +297,24 @@ def lane_stops(free: FreeSpace, sensor: SensorModel, v_lin_mps: float, v_ang_rad
         step_cells=step,
         vertical=vertical,
     )
+
+
+def _lane_take(cols: NDArray[np.int64], step: int, phase: int, forward: bool) -> NDArray[np.int64]:
+    """Indices of a lane's stops in travel order: its first cell, then every ``step`` cells.
+
+    (The gap after the first stop is between half a step and 1.5 steps.)
+    The stops after the first sit on a global grid (``col % step == phase``) so that the
+    stops of neighbouring lanes keep a fixed offset (``phase`` alternates by half a step),
+    which closes the small gaps between lanes better than arbitrary offsets would.
+    """
+    order = np.arange(cols.size) if forward else np.arange(cols.size - 1, -1, -1)
+    along = cols[order]
+    on_grid = (along - phase) % step == 0
+    far = np.abs(along - along[0]) >= max(1, step // 2)
+    keep = on_grid & far
+    keep[0] = True
+    result: NDArray[np.int64] = order[keep]
+    return result
 
 
 def _chain(pieces: list[tuple[NDArray[np.int64], NDArray[np.int64], float]]) -> list[int]:

@@ -66,6 +66,8 @@ _NEIGHBOURS = 12  # k of the neighbour lists
 _GRASP_MAX_N = 60  # GRASP restarts only below this size; iterated local search above
 _GRASP_STALE = 12  # GRASP ends after this many constructions in a row found nothing better
 _KICK_WINDOW = 30  # a kick exchanges two segments within this many loop positions
+_KICK_STALE = 150  # default kicks end after this many in a row found nothing better ...
+_KICK_PROGRESS = 1e-4  # ... by at least this fraction of the loop time
 _EPS = 1e-9
 
 
@@ -655,7 +657,8 @@ def default_kicks(n: int) -> int:
     """How many iterated-local-search kicks ``order_tour`` tries by default for N waypoints.
 
     None while GRASP restarts run (small N: they find the same loops faster); above that
-    ``20 N``, in practice bounded by the time budget.
+    ``20 N``, ending early after ``_KICK_STALE`` kicks in a row that did not shorten the
+    loop by ``_KICK_PROGRESS`` of its time, and in practice often bounded by the budget.
     """
     return 0 if n <= _GRASP_MAX_N else 20 * n
 
@@ -730,14 +733,18 @@ def order_tour(
                 reason = stopped() or "time_budget"
         n_kicks = default_kicks(n) if kicks is None else kicks
         search.set_tour(best)
+        stale = 0
         for _ in range(n_kicks):
             reason = reason or stopped()
-            if reason:
+            if reason or (kicks is None and stale >= _KICK_STALE):
                 break
+            stale += 1
             kicked, around = _double_bridge(search.tour, rng, _KICK_WINDOW)
             search.set_tour(kicked)
             cut = _local_search(search, around, deadline, should_stop, verify=False)
             if search.cost < best_t - _EPS:
+                if search.cost < best_t * (1.0 - _KICK_PROGRESS):
+                    stale = 0
                 best, best_t = search.tour.copy(), search.cost
             else:
                 search.set_tour(best)

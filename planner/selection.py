@@ -29,7 +29,6 @@ Deterministic: no randomness, ties broken by candidate order.
 
 from __future__ import annotations
 
-import heapq
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -306,12 +305,11 @@ def _lattice(context: _Context) -> tuple[list[_Pick], str]:
     free = context.free
     options = context.options
     spacing = lattice_spacing_cells(free, options.sensor)
+    use_lanes = lanes_pay_off(options.sensor, options.robot.v_lin_mps, options.robot.v_ang_radps)
     cells = lattice_candidates(free, spacing)
     seed: list[tuple[int, int]] = []
-    if lanes_pay_off(options.sensor, options.robot.v_lin_mps, options.robot.v_ang_radps):
-        lanes = lane_stops(
-            free, options.sensor, options.robot.v_lin_mps, options.robot.v_ang_radps
-        )
+    if use_lanes:
+        lanes = lane_stops(free, options.sensor, options.robot.v_lin_mps, options.robot.v_ang_radps)
         if lanes.count:
             # lane stops first (in their chained order), then the lattice cells not on them
             width = free.grid.cols
@@ -319,13 +317,10 @@ def _lattice(context: _Context) -> tuple[list[_Pick], str]:
             flat = cells[:, 0].astype(np.int64) * width + cells[:, 1]
             rest = cells[~np.isin(flat, np.fromiter(taken, dtype=np.int64))]
             cells = np.concatenate((lanes.cells, rest)).astype(np.int32)
-            seed = _trim_lanes(
-                context,
-                cells[: lanes.count],
-                [_nearest_heading(context.headings, float(y)) for y in lanes.yaw_rad],
-                lanes.lane,
-                lanes.spacing_cells,
-            )
+            seed = [
+                (i, _nearest_heading(context.headings, float(yaw)))
+                for i, yaw in enumerate(lanes.yaw_rad.tolist())
+            ]
     footprints = compute_footprints(
         context.scoring,
         cells,
@@ -341,87 +336,11 @@ def _lattice(context: _Context) -> tuple[list[_Pick], str]:
     negligible = _negligible_cells(context)
     graph = _lattice_graph(context, footprints.cells, spacing)
     picks, reason = _travel_greedy(context, footprints, graph, target_cells, negligible, seed)
+    if seed:
+        reason = f"{reason}; lane sweep of {len(seed)} forward-looking stops, then the greedy fill"
     context.report(0.9)
     picks = _prune(context, picks, target_cells)
     return picks, reason
-
-
-def _trim_lanes(
-    context: _Context,
-    cells: NDArray[np.int32],
-    headings: list[int],
-    lane: NDArray[np.int32],
-    spacing_cells: int,
-) -> list[tuple[int, int]]:
-    """Shorten lanes from their ends while the floor lost per second saved is small.
-
-    Dropping an interior stop of a lane saves no time (the robot drives the lane anyway),
-    but dropping its first or last stop shortens the lane, and dropping a lane's only stop
-    saves the lane's U-turn and the shift to it. An end stop whose uniquely seen floor per
-    second saved is below ``LANE_TRIM_CELLS_PER_S`` times the stop's sector area in cells
-    per ... is worth leaving to the greedy fill (which pays about a U-turn per stop).
-    Lazy: removals only raise the other stops' unique counts, so a stale ratio is a lower
-    bound. Returns the ``(position, heading)`` of the stops kept, in lane order.
-    """
-    robot = context.options.robot
-    res = context.free.grid.resolution_m
-    count = np.zeros(context.floor_flat.size, dtype=np.int32)
-    seen_by: list[NDArray[np.int64]] = []
-    for i in range(cells.shape[0]):
-        view = context.footprint((int(cells[i, 0]), int(cells[i, 1])), headings[i])
-        seen_by.append(view)
-        count[view] += 1
-    rate = _lane_trim_rate(context)
-    spans: dict[int, list[int]] = {}
-    for i, k in enumerate(lane.tolist()):
-        spans.setdefault(k, []).append(i)
-    alive = np.ones(cells.shape[0], dtype=bool)
-    members = {k: list(v) for k, v in spans.items()}
-    lane_end_s = math.pi / robot.v_ang_radps + spacing_cells * res / robot.v_lin_mps
-
-    def saved_s(k: int, i: int) -> float:
-        rest = members[k]
-        if len(rest) == 1:
-            return lane_end_s
-        other = rest[1] if rest[0] == i else rest[-2]
-        return float(np.hypot(*(cells[i] - cells[other]).astype(np.float64))) * res / robot.v_lin_mps
-
-    def ratio(k: int, i: int) -> float:
-        unique = int(np.count_nonzero(count[seen_by[i]] == 1))
-        return unique / max(1e-9, saved_s(k, i))
-
-    heap: list[tuple[float, int, int]] = []
-    for k, rest in members.items():
-        for i in {rest[0], rest[-1]}:
-            heapq.heappush(heap, (ratio(k, i), i, k))
-    for _ in range(4 * cells.shape[0] + 1):
-        if not heap:
-            break
-        value, i, k = heapq.heappop(heap)
-        if value >= rate:
-            break
-        rest = members[k]
-        if not alive[i] or i not in (rest[0], rest[-1]):
-            continue
-        fresh = ratio(k, i)
-        if heap and fresh > heap[0][0]:
-            heapq.heappush(heap, (fresh, i, k))
-            continue
-        if fresh >= rate:
-            heapq.heappush(heap, (fresh, i, k))
-            continue
-        alive[i] = False
-        count[seen_by[i]] -= 1
-        rest.remove(i)
-        if rest:
-            for j in {rest[0], rest[-1]}:
-                heapq.heappush(heap, (ratio(k, j), j, k))
-    return [(i, headings[i]) for i in range(cells.shape[0]) if alive[i]]
-
-
-def _lane_trim_rate(context: _Context) -> float:
-    """Floor cells per second below which a lane end is not worth driving."""
-    return float(__import__("os").environ.get("TRIM", "10"))
 
 
 def _lattice_graph(context: _Context, cells: NDArray[np.int32], spacing: int) -> csr_matrix:
@@ -497,7 +416,6 @@ def _travel_greedy(
                 fallback = _DISCONNECTED_FACTOR * np.hypot(*(cells - cells[position]).T) * res
                 rows[k] = np.where(np.isfinite(rows[k]), rows[k], fallback)
             loop.seed(kept, rows)
-    seeded = len(picks)
     table = footprints.all_gains(context.weight).astype(np.float64)
     dead |= table < negligible
     batch = min(n, _RESCORE_BATCH)
@@ -518,7 +436,6 @@ def _travel_greedy(
     bound = ratio.max(axis=1) + tie_break
     for _ in range(2 * n * context.headings.size + 1):
         if context.seen_count >= target_cells:
-            print("seeded", seeded, "total", len(picks))
             return picks, _reached(context, target_cells)
         if context.stopped():
             if not picks:

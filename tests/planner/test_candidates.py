@@ -11,6 +11,9 @@ from planner.candidates import (
     compute_footprints,
     frontier_candidates,
     heading_angles,
+    lane_geometry,
+    lane_stops,
+    lanes_pay_off,
     lattice_candidates,
     lattice_spacing_cells,
     scoring_grid,
@@ -158,3 +161,60 @@ def test_cancelled_scoring_returns_none() -> None:
         should_stop=lambda: True,
     )
     assert fp is None
+
+
+# --- lanes (short-range sensors) -------------------------------------------------------
+
+
+def test_lanes_pay_off_only_for_short_narrow_sensors() -> None:
+    assert lanes_pay_off(SensorModel.from_degrees(58.4, 1.3), 0.3, 0.52)
+    assert not lanes_pay_off(SensorModel.from_degrees(90.0, 5.0), 0.3, 0.52)
+    assert not lanes_pay_off(SensorModel.from_degrees(180.0, 1.3), 0.3, 0.52)
+    # a slow robot turning fast makes rotation cheap: no lanes
+    assert not lanes_pay_off(SensorModel.from_degrees(58.4, 1.3), 0.1, 2.0)
+
+
+def test_lane_geometry_follows_the_sector_width() -> None:
+    # half-width 1.3 sin(29.2 deg) = 0.634 m; 1.6 of it = 1.01 m = 20 cells; 0.4 * 1.3 = 0.52 m
+    assert lane_geometry(SensorModel.from_degrees(58.4, 1.3), 0.05) == (20, 10)
+    assert lane_geometry(SensorModel.from_degrees(10.0, 0.2), 0.1) == (2, 1)
+
+
+def test_lanes_run_along_the_long_side_and_alternate() -> None:
+    free = _free(_box(42, 122), res=0.05)  # 6 m x 2 m room
+    lanes = lane_stops(free, SensorModel.from_degrees(58.4, 1.3), 0.3, 0.52)
+    assert not lanes.vertical
+    assert lanes.count > 0
+    assert free.reachable[lanes.cells[:, 0], lanes.cells[:, 1]].all()
+    directions = set()
+    for k in np.unique(lanes.lane):
+        stops = lanes.cells[lanes.lane == k]
+        yaw = lanes.yaw_rad[lanes.lane == k]
+        assert np.all(yaw == yaw[0])
+        assert yaw[0] in (0.0, math.pi)
+        directions.add(float(yaw[0]))
+        # stops advance along the lane in the direction they look, ``step`` apart (the
+        # first gap, to the global stop grid, between half a step and 1.5 steps)
+        step = np.diff(stops[:, 1]) * (1 if yaw[0] == 0.0 else -1)
+        assert np.all(step[1:] == lanes.step_cells)
+        assert lanes.step_cells // 2 <= step[0] <= 1.5 * lanes.step_cells
+        assert np.all(stops[:, 0] == stops[0, 0])
+    assert directions == {0.0, math.pi}
+
+
+def test_lanes_turn_with_the_room() -> None:
+    free = _free(_box(122, 42), res=0.05)  # 2 m x 6 m room: lanes along the columns
+    lanes = lane_stops(free, SensorModel.from_degrees(58.4, 1.3), 0.3, 0.52)
+    assert lanes.vertical
+    assert set(lanes.yaw_rad.tolist()) == {math.pi / 2.0, -math.pi / 2.0}
+    # looking "south" (grid yaw -pi/2) means walking to larger rows
+    south = lanes.cells[(lanes.yaw_rad < 0) & (lanes.lane == lanes.lane[lanes.yaw_rad < 0][0])]
+    assert np.all(np.diff(south[:, 0]) > 0)
+
+
+def test_no_lanes_without_reachable_space() -> None:
+    occ = np.full((10, 10), OCCUPIED, dtype=np.int8)
+    occ[5, 5] = FREE
+    free = _free(occ, res=0.05, radius=0.0)
+    lanes = lane_stops(free, SensorModel.from_degrees(58.4, 1.3), 0.3, 0.52)
+    assert lanes.count == 0

@@ -127,6 +127,26 @@ def test_heading_options_each_keep_the_target() -> None:
     assert swapped >= len(sel.viewpoints)
 
 
+def test_short_narrow_sensor_sweeps_lanes_looking_along_them() -> None:
+    """58.4 deg / 1.3 m in a 6 m x 2 m room: forward-looking lane stops, then the fill."""
+    free = compute_free_space(OccupancyGrid(_box(42, 122), 0.05), 0.15)
+    options = _options(58.4, 1.3, coverage_target=0.9)
+    sel = select_viewpoints(free, options)
+    assert "lane sweep" in sel.stop_reason
+    assert sel.coverage >= 0.9
+    _check(free, sel, options)
+    along = [
+        vp for vp in sel.viewpoints if min(abs(vp.yaw_rad), abs(abs(vp.yaw_rad) - math.pi)) < 1e-9
+    ]
+    # most stops look east or west, along the room's long side
+    assert len(along) >= 0.7 * len(sel.viewpoints)
+
+
+def test_long_range_sensor_does_not_sweep_lanes() -> None:
+    sel = select_viewpoints(two_rooms(), _options(90.0, 5.0))
+    assert "lane sweep" not in sel.stop_reason
+
+
 def test_unreachable_target_stops_on_negligible_gain() -> None:
     # a 1-cell slot runs 3 m away from the room: floor, but too narrow to enter and
     # beyond a 1 m range from anywhere the robot can stand
