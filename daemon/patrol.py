@@ -448,7 +448,10 @@ def _resend_due(p: Patrol, now_s: float, wall_s: float) -> str | None:
     # at the goal without a final status: probe no more often than the ack timeout
     since_s = max(since, p.goal_sent_s)
     since_wall_s = max(p.at_goal_since_wall_s, p.goal_sent_wall_s)
-    if now_s - since_s >= policy.ack_timeout_s and wall_s - since_wall_s >= policy.ack_timeout_wall_s:
+    if (
+        now_s - since_s >= policy.ack_timeout_s
+        and wall_s - since_wall_s >= policy.ack_timeout_wall_s
+    ):
         return "at the goal but no final status"
     return None
 

@@ -153,6 +153,8 @@ class PatrolStatus(Message):
     bridge_alive: bool = False
     active_alerts: list[str] = Field(default_factory=list)
     detail: str = ""
+    goals_sent: int = 0
+    goals_resent: int = 0
 
 
 class PlanWaypoint(BaseModel):

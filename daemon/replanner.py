@@ -165,6 +165,22 @@ def map_digest(yaml_path: str | Path) -> str:
     return digest.hexdigest()
 
 
+def image_sha256(yaml_path: str | Path) -> str:
+    """sha256 of the map's image file (what ``planner.map_io.load_map`` puts in
+    ``grid.sha256``); empty if unreadable."""
+    image = _image_path(Path(yaml_path))
+    if image is None:
+        return ""
+    digest = hashlib.sha256()
+    try:
+        with image.open("rb") as handle:
+            while chunk := handle.read(1 << 20):
+                digest.update(chunk)
+    except OSError:
+        return ""
+    return digest.hexdigest()
+
+
 def _stat_key(path: Path | None) -> tuple[int, int] | None:
     if path is None:
         return None

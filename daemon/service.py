@@ -69,7 +69,15 @@ from daemon.protocol import (
     RobotPose,
 )
 from daemon.protocol import Clock as ClockMessage
-from daemon.replanner import MapWatcher, PlanRequest, PlanResult, Replanner, map_digest, upload_path
+from daemon.replanner import (
+    MapWatcher,
+    PlanRequest,
+    PlanResult,
+    Replanner,
+    image_sha256,
+    map_digest,
+    upload_path,
+)
 from daemon.systemd import notify, watchdog_interval_s
 from planner.grid import Cell, OccupancyGrid, Point
 from planner.types import PatrolPlan
@@ -276,6 +284,10 @@ class PatrolService:
         self.watcher: MapWatcher | None = None
         self.map_path = Path(config.map)
         self._queue: queue.Queue[tuple[Any, ...]] = queue.Queue(maxsize=100_000)
+        # goal statuses and liveliness jump the queue of poses: under load a status must not
+        # wait behind a burst of poses while the robot stands idle at its goal
+        self._urgent: deque[tuple[Any, ...]] = deque()
+        self._monitor_on_bridge_clock = not isinstance(clock, BridgeClock)
         self._stop_flag = threading.Event()
         self._stopped = threading.Event()
         self._started = False
@@ -313,14 +325,25 @@ class PatrolService:
             "publish_errors": 0,
             "watchdog_pings": 0,
             "loop_iterations": 0,
+            "status_latency_max_s": 0.0,
+            "goals_resent": 0,
         }
 
     # --- small helpers --------------------------------------------------------------------
     def now_s(self) -> float:
-        """Bridge time; before the bridge clock is heard, wall seconds since start."""
+        """Bridge time; before the bridge clock is heard, wall seconds since start (the state
+        machine's time line: it times the start-up ``bridge_lost`` alert)."""
         if isinstance(self.clock, BridgeClock) and not self.clock.synced:
             return self._wall() - self._t0_wall
         return self.clock.now_s()
+
+    def stamp_s(self) -> float:
+        """The ``stamp_s`` of everything published and recorded: bridge time, and 0 before
+        the bridge clock is heard (bridge time is unknown then), so stamps never run
+        backwards across the first clock message."""
+        if isinstance(self.clock, BridgeClock) and not self.clock.synced:
+            return 0.0
+        return max(0.0, self.clock.now_s())
 
     def add_listener(self, listener: Callable[[str, BaseModel], None]) -> None:
         """``listener(key, message)`` for every message sent or received (loop thread)."""
@@ -338,6 +361,20 @@ class PatrolService:
             self._queue.put_nowait(item)
         except queue.Full:
             self.stats["queue_full"] += 1
+
+    def _put_urgent(self, item: tuple[Any, ...]) -> None:
+        """Queue ``item`` ahead of the poses (and wake the loop)."""
+        self._urgent.append(item)
+        with contextlib.suppress(queue.Full):  # a full queue: the loop is awake anyway
+            self._queue.put_nowait(("wake",))
+
+    def _drain_urgent(self) -> None:
+        for _ in range(1024):
+            try:
+                item = self._urgent.popleft()
+            except IndexError:
+                return
+            self._handle(item)
 
     def _publish(self, key: str, message: BaseModel, stamp_s: float | None = None) -> None:
         payload = message.model_dump_json().encode()
@@ -357,19 +394,19 @@ class PatrolService:
         except OSError as error:
             raise ServiceError(f"state_dir {self.state_dir}: {error}") from None
         self._persisted = self._load_state()
+        with contextlib.suppress(OSError):  # the old pickle cache is never loaded
+            (self.state_dir / LEGACY_PLAN_CACHE).unlink(missing_ok=True)
         self.replanner = Replanner(self._on_plan_result)
         self.active = self._initial_plan()
         self.watcher = MapWatcher(self.map_path, self.active.content_digest)
         if self.recorder is None:
             self.recorder = self._open_recorder()
-        now = self.now_s()
-        self.recorder.record_map(self.active.grid, stamp_s=now)
-        self.recorder.record_plan(self.active.plan, self.active.plan_id, stamp_s=now)
+        stamp = self.stamp_s()
+        self.recorder.record_map(self.active.grid, stamp_s=stamp)
+        self.recorder.record_plan(self.active.plan, self.active.plan_id, stamp_s=stamp)
         self.monitor = self._make_monitor(self.active)
-        revisit_state = self._persisted.get("revisit")
-        if self._persisted.get("plan_id") == self.active.plan_id and revisit_state:
-            with contextlib.suppress(Exception):
-                self.monitor.restore(revisit_state)
+        self._restore_monitor()
+        now = self.now_s()
         if self._bus is None:
             self._bus = self._open_bus()
         self._declare()
@@ -415,6 +452,25 @@ class PatrolService:
         except OSError as error:
             raise ServiceError(f"logging.mcap_dir {logging_config.mcap_dir}: {error}") from None
 
+    def _restore_monitor(self) -> None:
+        """Apply the persisted revisit snapshot when it is of the current plan."""
+        revisit_state = self._persisted.get("revisit")
+        active = self.active
+        fits = active is not None and self._persisted.get("plan_id") == active.plan_id
+        if fits and revisit_state:
+            with contextlib.suppress(Exception):
+                self.monitor.restore(revisit_state)
+
+    def _monitor_to_bridge_clock(self) -> None:
+        """At the first bridge clock: start the revisit monitor afresh on the bridge's time
+        line (it was built before bridge time was known, with a baseline of 0, so a daemon
+        started while the bridge clock reads T would report every place idle for T)."""
+        self._monitor_on_bridge_clock = True
+        if self.active is None:
+            return
+        self.monitor = self._make_monitor(self.active)
+        self._restore_monitor()
+
     def _make_monitor(self, active: ActivePlan) -> Any:
         from daemon.revisit import RevisitMonitor
 
@@ -458,6 +514,7 @@ class PatrolService:
             result.map_sha256,
             result.content_digest,
             result.map_path or str(self.map_path),
+            GeodesicNearest(result.plan),
         )
 
     def _declare(self) -> None:
@@ -518,10 +575,10 @@ class PatrolService:
     def _on_status(self, key: str, payload: bytes) -> None:
         message = self.decoders["status"].decode(payload)
         if message is not None:
-            self._put(("status", message))
+            self._put_urgent(("status", message, self._wall()))
 
     def _on_bridge_liveliness(self, key: str, alive: bool) -> None:
-        self._put(("liveliness", alive))
+        self._put_urgent(("liveliness", alive))
 
     def _on_map_put(self, key: str, payload: bytes) -> None:
         self._put(("command", "map", payload, None))
@@ -590,10 +647,13 @@ class PatrolService:
             except queue.Empty:
                 item = None
             try:
+                self._drain_urgent()
                 if item is not None:
                     self._handle(item)
-                    # drain what is already queued before the next tick (bounded)
+                    # drain what is already queued before the next tick (bounded); statuses
+                    # and liveliness first, whenever they arrive
                     for _ in range(256):
+                        self._drain_urgent()
                         try:
                             self._handle(self._queue.get_nowait())
                         except queue.Empty:
@@ -609,24 +669,36 @@ class PatrolService:
         """Handle what is queued now, then one tick; returns the items handled (tests)."""
         handled = 0
         while handled < max_items:
+            self._drain_urgent()
             try:
                 item = self._queue.get_nowait()
             except queue.Empty:
                 break
             self._handle(item)
             handled += 1
+        self._drain_urgent()
         self._apply(pm.Tick(self.now_s(), self._wall()))
         return handled
 
     def _handle(self, item: tuple[Any, ...]) -> None:
         kind = item[0]
+        if kind == "wake":
+            return
         if kind == "pose":
             self._handle_pose(item[1], item[2])
         elif kind == "status":
             status: GoalStatus = item[1]
+            wall = self._wall()
+            if len(item) > 2:
+                latency = wall - float(item[2])
+                self.stats["status_latency_max_s"] = max(
+                    self.stats["status_latency_max_s"], latency
+                )
             self.recorder.record(self.keys.status, status, stamp_s=status.stamp_s)
             self._notify_listeners(self.keys.status, status)
-            self._apply(pm.GoalUpdate(self.now_s(), status.goal_id, status.state, status.reason))
+            self._apply(
+                pm.GoalUpdate(self.now_s(), status.goal_id, status.state, status.reason, wall)
+            )
         elif kind == "liveliness":
             self._apply(pm.BridgeLiveliness(self.now_s(), bool(item[1])))
         elif kind == "plan":
@@ -648,6 +720,8 @@ class PatrolService:
     def _handle_pose(self, pose: RobotPose, queued_wall: float) -> None:
         if isinstance(self.clock, BridgeClock) and not self.clock.synced:
             self.clock.update(pose.stamp_s, 1.0)  # until the bridge's Clock is heard
+        if not self._monitor_on_bridge_clock and getattr(self.clock, "synced", True):
+            self._monitor_to_bridge_clock()
         latency = self._wall() - queued_wall
         self.stats["poses"] += 1
         self.stats["pose_latency_sum_s"] += latency
@@ -681,8 +755,10 @@ class PatrolService:
             _notify(f"STATUS={self._status_line()}")
 
     def _execute(self, command: pm.Command) -> None:
-        now = self.now_s()
+        now = self.stamp_s()
         if isinstance(command, pm.SendGoal):
+            if command.resend:
+                self.stats["goals_resent"] += 1
             goal = Goal(
                 goal_id=command.goal_id,
                 seq=command.seq,
@@ -711,7 +787,7 @@ class PatrolService:
             self._activate(command.plan_id)
 
     def _event(self, kind: str, message: str, data: dict[str, Any] | None = None) -> None:
-        now = self.now_s()
+        now = self.stamp_s()
         event = PatrolEvent(
             robot_id=self.config.robot_id,
             stamp_s=now,
@@ -731,7 +807,7 @@ class PatrolService:
                 alert_id=alert_id,
                 kind=kind,  # type: ignore[arg-type]
                 active=True,
-                stamp_s=self.now_s(),
+                stamp_s=self.stamp_s(),
                 message=message[:2048],
                 waypoint_index=index,
             )
@@ -746,19 +822,21 @@ class PatrolService:
                 alert_id=alert_id,
                 kind=kind,  # type: ignore[arg-type]
                 active=False,
-                stamp_s=self.now_s(),
+                stamp_s=self.stamp_s(),
                 message=message[:2048],
                 waypoint_index=index,
             )
         )
 
     def _publish_alert(self, alert: Alert) -> None:
+        # publish (and tell the listeners) first, then show it in ``active_alerts``: whoever
+        # sees it there can rely on the alert having been sent and observed
+        self.alerts.append(alert)
+        self._publish(self.keys.patrol_alert, alert, alert.stamp_s)
         if alert.active:
             self.active_alerts[alert.alert_id] = alert
         else:
             self.active_alerts.pop(alert.alert_id, None)
-        self.alerts.append(alert)
-        self._publish(self.keys.patrol_alert, alert, alert.stamp_s)
         level = "WARNING" if alert.active else "INFO"
         text = f"alert {'raised' if alert.active else 'cleared'}: {alert.kind}: {alert.message}"
         self.recorder.record_log(level, text, stamp_s=alert.stamp_s)
@@ -816,7 +894,7 @@ class PatrolService:
         self._pending.clear()  # older pending plans were superseded
         previous = self.active
         self.active = active
-        now = self.now_s()
+        now = self.stamp_s()
         if previous is None or previous.grid is not active.grid:
             self.recorder.record_map(active.grid, stamp_s=now)
         self.recorder.record_plan(active.plan, active.plan_id, stamp_s=now)
@@ -836,7 +914,7 @@ class PatrolService:
             robot_id=self.config.robot_id,
             plan_id=active.plan_id,
             map_sha256=active.map_sha256,
-            stamp_s=self.now_s(),
+            stamp_s=self.stamp_s(),
             waypoints=[
                 PlanWaypoint(x_m=w.x_m, y_m=w.y_m, yaw_rad=w.yaw_rad) for w in plan.waypoints
             ],
@@ -916,7 +994,7 @@ class PatrolService:
             worst = float(self.monitor.report().worst_idleness_s) if self.monitor else 0.0
         return PatrolStatus(
             robot_id=self.config.robot_id,
-            stamp_s=max(0.0, self.now_s()),
+            stamp_s=self.stamp_s(),
             state=p.state.value,
             plan_id=active.plan_id if active else "",
             map_sha256=active.map_sha256 if active else "",
@@ -931,6 +1009,8 @@ class PatrolService:
             bridge_alive=p.bridge_alive is not False and p.last_pose is not None,
             active_alerts=sorted(self.active_alerts),
             detail=", ".join(sorted(p.pause_reasons)),
+            goals_sent=p.goals_sent,
+            goals_resent=p.goals_resent,
         )
 
     def _publish_status(self) -> None:
@@ -968,7 +1048,7 @@ class PatrolService:
             "options_key": _options_key(self.config),
             "loop_count": self.patrol.loop_count,
             "waypoint_index": self.patrol.index,
-            "stamp_s": self.now_s(),
+            "stamp_s": self.stamp_s(),
             "revisit": snapshot,
         }
         try:
@@ -978,50 +1058,75 @@ class PatrolService:
             log.warning("saving state failed: %s", error)
 
     def _save_plan_cache(self, active: ActivePlan) -> None:
-        data = {
-            "plan_id": active.plan_id,
-            "plan": active.plan,
-            "grid": active.grid,
-            "map_sha256": active.map_sha256,
-            "content_digest": active.content_digest,
-            "map_path": active.map_path,
-            "options_key": _options_key(self.config),
-        }
+        """Write the plan as ``planner.plan_io`` JSON plus a ``daemon`` section (plan id, map
+        digests, options key); never a pickle."""
+        from planner.plan_io import plan_to_json
+
         try:
-            _atomic_write(self.state_dir / PLAN_CACHE, pickle.dumps(data, protocol=5))
-        except (OSError, pickle.PicklingError) as error:
+            data = plan_to_json(active.plan, active.map_path)
+            data["daemon"] = {
+                "plan_id": active.plan_id,
+                "map_sha256": active.map_sha256,
+                "image_sha256": image_sha256(active.map_path),
+                "content_digest": active.content_digest,
+                "map_path": active.map_path,
+                "options_key": _options_key(self.config),
+            }
+            _atomic_write(self.state_dir / PLAN_CACHE, json.dumps(data).encode())
+        except (OSError, TypeError, ValueError) as error:
             self.stats["state_save_errors"] += 1
             log.warning("saving the plan cache failed: %s", error)
 
     def _load_cached_plan(self) -> ActivePlan | None:
         """The plan of the last run, if the map content and planner options are unchanged.
 
-        The cache is a pickle in the daemon's private state directory (systemd
-        StateDirectory, mode 0700); nothing else writes there.
+        The cache is JSON (``planner.plan_io``); the map is loaded again from its file and
+        must have the sha256 recorded with the plan, so a cache never stands for another map.
+        Anything that does not fit (damaged, other plan id, options, map) means: plan afresh.
         """
+        from planner.map_io import load_map
+        from planner.plan_io import plan_from_file, read_plan
+
         path = self.state_dir / PLAN_CACHE
         if not path.is_file() or not self._persisted:
             return None
         try:
-            data = pickle.loads(path.read_bytes())
-        except Exception:  # noqa: BLE001 - a damaged cache is ignored: plan afresh
-            return None
-        if not isinstance(data, dict) or data.get("plan_id") != self._persisted.get("plan_id"):
-            return None
-        if data.get("options_key") != _options_key(self.config):
-            return None
-        map_path = Path(str(data.get("map_path", "")))
-        if map_path != self.map_path and not str(map_path).startswith(str(self.state_dir)):
-            return None
-        digest = map_digest(map_path)
-        if not digest or digest != data.get("content_digest"):
-            return None
-        plan, grid = data.get("plan"), data.get("grid")
-        if not isinstance(plan, PatrolPlan) or not isinstance(grid, OccupancyGrid):
+            plan_file = read_plan(path)
+            extra = plan_file.data.get("daemon")
+            if not isinstance(extra, dict):
+                return None
+            plan_id = str(extra.get("plan_id", ""))
+            if not plan_id or plan_id != self._persisted.get("plan_id"):
+                return None
+            if extra.get("options_key") != _options_key(self.config):
+                return None
+            map_path = Path(str(extra.get("map_path", "")))
+            if map_path != self.map_path and not map_path.resolve().is_relative_to(
+                self.state_dir.resolve()
+            ):
+                return None
+            digest = map_digest(map_path)
+            if not digest or digest != extra.get("content_digest"):
+                return None
+            grid = load_map(map_path)
+            if not grid.sha256 or grid.sha256 != extra.get("image_sha256"):
+                return None
+            map_info = plan_file.data.get("map", {})
+            if (map_info.get("rows"), map_info.get("cols")) != grid.shape:
+                return None
+            plan = plan_from_file(plan_file, grid)
+        except Exception as error:  # noqa: BLE001 - a damaged cache is ignored: plan afresh
+            log.info("plan cache not used: %s", " ".join(str(error).split())[:300])
             return None
         self.map_path = map_path
         return ActivePlan(
-            str(data["plan_id"]), plan, grid, str(data["map_sha256"]), digest, str(map_path)
+            plan_id,
+            plan,
+            grid,
+            str(extra.get("map_sha256", "")),
+            digest,
+            str(map_path),
+            GeodesicNearest(plan),
         )
 
     # --- stop -----------------------------------------------------------------------------

@@ -18,6 +18,10 @@ Threads: bus callbacks decode and queue messages and wake the loop; a goal witho
 delay is answered ``accepted`` right in the callback (under the bridge lock, so the world is
 never changed by two threads at once), and the loop thread plans it (``active`` or
 ``failed``) and does everything else.
+
+Goals are idempotent by ``goal_id`` (the daemon re-sends a goal it has no status for): a goal
+with the id of the goal waiting, being driven or recently finished is not restarted and does
+not preempt anything; its current status is published again (``stats()['duplicate_goals']``).
 """
 
 from __future__ import annotations
@@ -414,6 +418,7 @@ class SimBridge:
                 "dead": self.dead,
                 "collisions_avoided": self.world.collisions_avoided,
                 "goals_received": self.world.goals_received,
+                "duplicate_goals": self.world.duplicates_received,
                 "slipped_wall_s": self.slipped_wall_s,
             }
 

@@ -40,6 +40,9 @@ SNAP_RADIUS_CELLS = 6
 shave corners a little; a robot pushed farther than this is stuck)."""
 
 
+MAX_FINISHED = 256
+"""How many finished goals' final statuses ``World`` remembers for duplicate goals."""
+
 MAX_PREDICTIONS = 1000
 """How many goals' predicted times ``World.predictions`` keeps (oldest dropped first)."""
 
@@ -98,7 +101,11 @@ class World:
         self.timeout_factor = timeout_factor
         self.timeout_margin_s = timeout_margin_s
         self.goals_received = 0
+        self.duplicates_received = 0
         self.collisions_avoided = 0
+        self._active_status: GoalStatus | None = None
+        self._finished: dict[str, GoalStatus] = {}
+        """goal_id -> final status of the latest finished goals (oldest dropped first)."""
         self.predictions: dict[str, float] = {}
         """goal_id -> the kinematics' predicted drive time [s] when it became active."""
 
@@ -138,7 +145,15 @@ class World:
 
         ``activate()`` must follow (the bridge publishes ``accepted`` in between, so the
         daemon hears about the goal before path planning runs).
+
+        A goal whose ``goal_id`` is the one waiting, the one being driven or one that
+        finished recently (a re-send: delivery is at-least-once) changes nothing: its current
+        state is announced again (``accepted``, ``active`` or its final status, restamped).
         """
+        again = self._duplicate(request.goal_id)
+        if again is not None:
+            self.duplicates_received += 1
+            return again
         events: list[GoalStatus] = []
         for previous in (self._pending, self.goal.request if self.goal else None):
             if previous is not None:
@@ -149,7 +164,7 @@ class World:
         self.goals_received += 1
         self._pending = request
         events.append(self._status(request.goal_id, "accepted"))
-        return events
+        return self._remember(events)
 
     def activate(self) -> list[GoalStatus]:
         """Plan the accepted goal: ``active``, or ``failed`` with a reason."""
@@ -164,7 +179,7 @@ class World:
             else:
                 self.goal = planned
         if failure is not None:
-            return [self._status(request.goal_id, "failed", failure)]
+            return self._remember([self._status(request.goal_id, "failed", failure)])
         assert self.goal is not None
         self.predictions[request.goal_id] = self.goal.predicted_s
         while len(self.predictions) > MAX_PREDICTIONS:  # bounded on a days-long run
@@ -172,13 +187,39 @@ class World:
         length_m = sum(
             math.dist(a, b) for a, b in zip(self.goal.path_m, self.goal.path_m[1:], strict=False)
         )
-        return [
-            self._status(
-                request.goal_id,
-                "active",
-                f"path {length_m:.2f} m, predicted {self.goal.predicted_s:.2f} s",
-            )
-        ]
+        return self._remember(
+            [
+                self._status(
+                    request.goal_id,
+                    "active",
+                    f"path {length_m:.2f} m, predicted {self.goal.predicted_s:.2f} s",
+                )
+            ]
+        )
+
+    def _duplicate(self, goal_id: str) -> list[GoalStatus] | None:
+        """The state of a goal id the world already has, announced again; None if new."""
+        if self._pending is not None and self._pending.goal_id == goal_id:
+            return [self._status(goal_id, "accepted")]
+        if self.goal is not None and self.goal.request.goal_id == goal_id:
+            active = self._active_status
+            return [self._status(goal_id, "active", active.reason if active else "")]
+        final = self._finished.get(goal_id)
+        if final is not None:
+            return [self._status(goal_id, final.state, final.reason)]
+        return None
+
+    def _remember(self, events: list[GoalStatus]) -> list[GoalStatus]:
+        """Keep final statuses (for duplicates) and the active one; returns ``events``."""
+        for event in events:
+            if event.state == "active":
+                self._active_status = event
+            elif event.state in ("reached", "failed", "canceled"):
+                self._finished.pop(event.goal_id, None)
+                self._finished[event.goal_id] = event
+                while len(self._finished) > MAX_FINISHED:
+                    del self._finished[next(iter(self._finished))]
+        return events
 
     @property
     def has_pending(self) -> bool:
@@ -191,7 +232,7 @@ class World:
             return []
         canceled = self.goal.request.goal_id
         self.goal = None
-        return [self._status(canceled, "canceled", reason or "canceled")]
+        return self._remember([self._status(canceled, "canceled", reason or "canceled")])
 
     def drop_goal(self) -> None:
         """Forget the current goal without a status (the bridge died)."""
@@ -329,7 +370,7 @@ class World:
                     f"(predicted {timed_out.predicted_s:.1f} s)",
                 )
             )
-        return events
+        return self._remember(events)
 
     def _finish(self, goal: ActiveGoal) -> list[GoalStatus]:
         self.goal = None

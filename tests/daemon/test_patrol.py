@@ -46,6 +46,10 @@ POLICY = Policy(
     retries=1,
     lost_after_s=3.0,
     lost_after_wall_s=0.0,
+    max_resends=0,  # re-sends have their own tests (RESEND_POLICY)
+)
+RESEND_POLICY = replace(
+    POLICY, max_resends=2, ack_timeout_s=2.0, ack_timeout_wall_s=0.5, lost_after_s=1000.0
 )
 
 
@@ -127,6 +131,7 @@ def test_a_failed_goal_is_retried_then_skipped_with_an_alert_and_the_patrol_goes
 
 def test_a_goal_timeout_cancels_and_retries() -> None:
     p, _ = started()
+    p, _ = step(p, GoalUpdate(1.5, p.goal_id, "accepted"))  # acknowledged: no re-send
     p, _ = step(p, Pose(24.0, 24.0, 3.0, 0.0, 0.0))
     p, commands = step(p, Tick(25.0, 25.0))
     assert commands == ()  # deadline is 26
@@ -323,3 +328,64 @@ def test_plan_ref_helpers() -> None:
         PlanRef("x", ())
     assert Policy().goal_timeout_s(10.0) == pytest.approx(40.0)
     assert math.isinf(Patrol().goal_deadline_s)
+
+
+# --- at-least-once delivery: re-sends of the same goal id ---------------------------------
+def started_resending() -> tuple[Patrol, SendGoal]:
+    p, _ = step(Patrol(policy=RESEND_POLICY), Start(0.0, 0.0, PLAN, session="t"))
+    p, commands = step(p, Pose(1.0, 1.0, 3.9, 0.2, 0.0))
+    return p, goal(commands)
+
+
+def test_an_unanswered_goal_is_resent_with_the_same_id_bounded_and_counted() -> None:
+    p, first = started_resending()
+    # 2 s of bridge time but only 0.1 s of wall time: a fast sim, not a lost goal
+    p, commands = step(p, Tick(3.5, 1.1))
+    assert commands == ()
+    p, commands = step(p, Tick(3.5, 1.6))
+    again = goal(commands)
+    assert again.goal_id == first.goal_id and again.seq == first.seq and again.resend == 1
+    assert events(commands) == ["goal_resent"]
+    assert p.goals_resent == 1 and p.goals_sent == 1 and p.goal_deadline_s == 1.0 + 25.0
+    p, commands = step(p, Tick(4.0, 2.0))
+    assert commands == ()  # the ack timeout runs again from the re-send
+    p, commands = step(p, Tick(6.0, 2.5))
+    assert goal(commands).resend == 2
+    p, commands = step(p, Tick(9.0, 9.0))
+    assert commands == ()  # max_resends reached: the goal timeout takes over
+    p, commands = step(p, Tick(26.0, 26.0))
+    assert "goal_timeout" in events(commands) and goal(commands).goal_id != first.goal_id
+
+
+def test_any_status_of_the_goal_stops_the_resends() -> None:
+    p, first = started_resending()
+    p, _ = step(p, GoalUpdate(1.2, "someone-else", "accepted"))
+    p, _ = step(p, GoalUpdate(1.2, first.goal_id, "active"))
+    p, commands = step(p, Tick(10.0, 10.0))
+    assert commands == ()
+
+
+def test_standing_at_the_goal_without_a_final_status_probes_with_a_resend() -> None:
+    p, first = started_resending()
+    p, _ = step(p, GoalUpdate(1.2, first.goal_id, "active"))
+    p, _ = step(p, Pose(8.0, 8.0, first.x_m + 0.05, first.y_m, first.yaw_rad))
+    p, commands = step(p, Tick(9.0, 9.0))
+    assert commands == ()  # at the goal for 1 s only
+    p, _ = step(p, Pose(10.0, 10.0, first.x_m + 0.05, first.y_m, first.yaw_rad))
+    p, commands = step(p, Tick(10.5, 10.5))
+    again = goal(commands)
+    assert again.goal_id == first.goal_id and again.resend == 1
+    # the bridge answers the re-send with the final status: the patrol goes on
+    p, commands = step(p, GoalUpdate(10.6, first.goal_id, "reached"))
+    assert goal(commands).seq == 2 and "goal_reached" in events(commands)
+
+
+def test_geodesic_nearest_is_used_when_given_and_falls_back_to_euclidean() -> None:
+    plan = replace(PLAN, nearest_fn=lambda _x, _y: 3)
+    assert plan.nearest(3.9, 0.2) == 3 and plan.nearest_euclidean(3.9, 0.2) == 1
+    assert replace(PLAN, nearest_fn=lambda _x, _y: None).nearest(3.9, 0.2) == 1
+    assert replace(PLAN, nearest_fn=lambda _x, _y: 99).nearest(3.9, 0.2) == 1
+    assert plan == PLAN  # the function is not part of the plan's identity
+    p, _ = step(Patrol(policy=POLICY), Start(0.0, 0.0, plan, session="t"))
+    p, commands = step(p, Pose(1.0, 1.0, 3.9, 0.2, 0.0))
+    assert goal(commands).seq == 3

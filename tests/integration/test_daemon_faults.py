@@ -31,8 +31,10 @@ def test_an_unreachable_waypoint_is_retried_skipped_reported_and_the_patrol_goes
         assert rig.observed.kinds("goal_retry")
         alerts = [a for a in rig.observed.alerts if a.kind == "goal_skipped"]
         assert alerts and alerts[0].active and alerts[0].waypoint_index == blocked
-        assert f"goal_skipped/{blocked}" in rig.service.status().active_alerts
-        assert rig.service.patrol.state.value == "patrolling"
+        assert rig.wait(
+            lambda: f"goal_skipped/{blocked}" in rig.service.status().active_alerts, 10.0
+        )
+        assert rig.wait(lambda: rig.service.patrol.state.value == "patrolling", 10.0)
     finally:
         rig.close()
 
@@ -43,17 +45,18 @@ def test_killing_the_bridge_pauses_with_an_alert_and_restarting_it_resumes(tmp_p
         assert rig.wait(lambda: len(rig.observed.kinds("goal_reached")) >= 3, 60.0)
         rig.kill_bridge()
         assert rig.wait(lambda: "bridge_lost" in service.status().active_alerts, 10.0)
-        assert service.patrol.state.value == "paused"
-        lost = [a for a in rig.observed.alerts if a.kind == "bridge_lost" and a.active]
-        assert lost
+        assert rig.wait(lambda: service.patrol.state.value == "paused", 10.0)
+        assert rig.wait(
+            lambda: any(a.kind == "bridge_lost" and a.active for a in rig.observed.alerts), 10.0
+        )
         reached_before = len(rig.observed.kinds("goal_reached"))
         rig.start_bridge()
         assert rig.wait(lambda: bool(rig.observed.kinds("resumed")), 15.0)
         assert rig.wait(lambda: "bridge_lost" not in service.status().active_alerts, 5.0)
         # resumed at the waypoint nearest the robot, and goals flow again
         assert rig.wait(lambda: len(rig.observed.kinds("goal_reached")) > reached_before + 2, 60.0)
-        first_after = rig.observed.kinds("goal_sent")[-1]
-        assert first_after.data["plan_id"] == service.active.plan_id  # type: ignore[union-attr]
+        last_sent = rig.observed.kinds("goal_sent")[-1]
+        assert last_sent.data["plan_id"] == service.active.plan_id  # type: ignore[union-attr]
 
 
 def test_a_silent_bridge_pauses_and_resumes_when_poses_return(tmp_path: Path) -> None:

@@ -53,8 +53,8 @@ def check_patrol(rig: DemoRig, loops: int, timeout_s: float) -> None:
 def test_patrol_of_several_loops_on_a_small_map(tmp_path: Path) -> None:
     with make_rig(tmp_path) as rig:
         check_patrol(rig, loops=3, timeout_s=90.0)
-        status = rig.service.status()
-        assert status.state == "patrolling" and status.loop_count >= 3
+        assert rig.wait(lambda: rig.service.status().state == "patrolling", 10.0)
+        assert rig.service.status().loop_count >= 3
         assert rig.service.decoders["pose"].accepted > 100
 
 

@@ -203,3 +203,23 @@ def test_start_pose_near_a_wall_is_allowed_but_not_inside_one() -> None:
     assert bridge.step_until(lambda: "reached" in rec.states("back"), 30.0)
     with pytest.raises(StartNotNavigable):
         make(start=Pose(1.25, 1.0, 0.0))  # in the wall
+
+
+def test_a_resent_goal_id_is_idempotent_and_reannounces_its_state() -> None:
+    bridge, bus, rec = make()
+    bus.publish(KEYS.goal, goal("g1"))
+    bus.publish(KEYS.goal, goal("g1"))  # before it was planned: "accepted" again
+    bridge.advance(0.5)
+    bus.publish(KEYS.goal, goal("g1"))  # while driving: "active" again, not restarted
+    assert rec.states("g1") == ["accepted", "accepted", "active", "active"]
+    assert rec.statuses[-1].reason == rec.statuses[-2].reason  # the same path and prediction
+    assert bridge.world.goal is not None and bridge.world.goal.started_s == 0.0
+    assert bridge.step_until(lambda: "reached" in rec.states("g1"), 60.0)
+    bus.publish(KEYS.goal, goal("g1"))  # after it finished: the final status again
+    assert rec.states("g1")[-2:] == ["reached", "reached"]
+    assert bridge.world.goal is None and bridge.world.goals_received == 1
+    bus.publish(KEYS.goal, goal("g2", x_m=0.45))
+    bus.publish(KEYS.goal, goal("g1"))  # a stale duplicate neither preempts nor restarts
+    bridge.advance(0.1)
+    assert rec.states("g2") == ["accepted", "active"] and rec.states("g1")[-1] == "reached"
+    assert bridge.stats()["duplicate_goals"] == 4
