@@ -87,6 +87,7 @@ class SoakResult:
     mcap_complete: bool = False
     mcap_mb: float = 0.0
     planned_revisit_s: float = 0.0
+    pose_rate_hz: float = 20.0
     failures: list[str] = field(default_factory=list)
 
     @property
@@ -186,7 +187,7 @@ def run_soak(
 
         endpoint = f"unixsock-stream/{tempfile.mkdtemp(prefix='soak-')}/hub.sock"
     config_path = _config(work, map_path, endpoint)
-    result = SoakResult(sim_hours, time_scale, seed, 0.0, faults, [])
+    result = SoakResult(sim_hours, time_scale, seed, 0.0, faults, [], pose_rate_hz=pose_rate_hz)
     keys = Keys(ROBOT)
     lock = threading.Lock()
     alerts: list[Alert] = []
@@ -318,7 +319,8 @@ def report(result: SoakResult) -> str:
         f"{platform.python_version()}; shared and noisy. Map: hand-drawn 6 x 4 m room "
         f"(tests/integration/daemon_harness.py), sensor 2.5 m / 90 deg, planner budget 0.5 s. "
         f"Seed {result.seed}; daemon subprocess, simulator in-process at "
-        f"{result.time_scale:g}x with 5 Hz (sim) poses; one run (a soak is not repeated).",
+        f"{result.time_scale:g}x with {result.pose_rate_hz:g} Hz (sim) poses; one run "
+        "(a soak is not repeated).",
         "",
         f"Faults injected: {len(faults.deaths)} bridge deaths, {len(faults.silences)} silences, "
         f"{len(faults.stalls)} stalls, {100 * faults.drop_outgoing:g} % drops each way, "

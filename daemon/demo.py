@@ -45,6 +45,9 @@ ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_CONFIG = ROOT / "configs" / "default.yaml"
 DEFAULT_MAP = ROOT / "configs" / "maps" / "recycling_yard.yaml"
 _MAX_SOCKET_PATH = 100
+DEMO_TIME_SCALE = 40.0
+"""``make demo``'s speed-up: two loops of the bundled map (~1250 s of sim time each) take
+about 65 s of wall time, plus ~10 s of planning."""
 
 
 def socket_endpoint(directory: Path, name: str = "daemon") -> str:
@@ -243,24 +246,22 @@ def summary_lines(rig: DemoRig) -> list[str]:
 
 
 def write_trajectory_png(rig: DemoRig, path: Path) -> Path:
-    """The plan (seen area, waypoints, FoV wedges, loop) with the driven trajectory over it."""
+    """The plan (seen area, footprints, loop, start, key figures) with the driven trajectory
+    over it, drawn by ``planner.render.render_patrol_plan`` like ``fare-patrol plan
+    --report``, so the planned and the driven loop look the same."""
     import numpy as np
 
-    from planner.render import render_plan, write_png
+    from planner.render import render_patrol_plan, write_png
 
     active = rig.service.active
     assert active is not None
-    plan = active.plan
     trajectory = np.array([(x, y) for _, x, y in rig.observed.poses], dtype=np.float64)
-    image = render_plan(
-        active.grid,
-        seen=plan.seen,
-        waypoints=[w.pose for w in plan.waypoints],
-        path_m=plan.path_m,
-        trajectory_m=trajectory.reshape(-1, 2),
-        sensor=plan.options.sensor,
-        title=f"plan {active.plan_id}: planned loop and driven trajectory",
-    )
+    loops = rig.observed.kinds("loop_completed")
+    measured = ", ".join(f"{float(e.data.get('loop_time_s', 0.0)):.0f} s" for e in loops[:4])
+    title = f"plan {active.plan_id}: planned loop and driven trajectory"
+    if measured:
+        title += f" ({len(loops)} loops: {measured})"
+    image = render_patrol_plan(active.plan, trajectory_m=trajectory.reshape(-1, 2), title=title)
     path.parent.mkdir(parents=True, exist_ok=True)
     write_png(image, path)
     return path
@@ -271,7 +272,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--map", type=Path, default=None, help="map_server YAML (default: bundled)")
     parser.add_argument("--config", type=Path, default=None, help="daemon config to start from")
     parser.add_argument("--loops", type=int, default=2, help="loops to patrol (default 2)")
-    parser.add_argument("--time-scale", type=float, default=20.0, help="sim speed-up (default 20)")
+    parser.add_argument(
+        "--time-scale", type=float, default=DEMO_TIME_SCALE, help="sim speed-up (default 40)"
+    )
     parser.add_argument("--out", type=Path, default=Path("out/demo"), help="output directory")
     parser.add_argument(
         "--max-wall-s", type=float, default=600.0, help="give up after this many wall seconds"

@@ -224,7 +224,13 @@ def render_trajectory(
                 waypoint_colors_bgr=colors[: len(waypoints)],
                 sensor=plan.sensor,
                 heat=None,
-                title="; ".join([title, *lines]),
+                title=title,
+                figures="; ".join(lines),
+                legend=[
+                    ("worst idleness <= planned", idleness_color_bgr(1.0, 1.0)),
+                    ("1.5 x planned", idleness_color_bgr(1.5, 1.0)),
+                    (">= 2 x planned", idleness_color_bgr(2.0, 1.0)),
+                ],
             )
             return image
         except TypeError:

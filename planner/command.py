@@ -1,5 +1,9 @@
 """``fare-patrol plan``: plan a patrol loop from a ROS map; write plan.json (+ PNG), print metrics.
 
+``--report DIR`` also writes ``DIR/plan.png`` (drawn by ``planner.render.render_patrol_plan``,
+the renderer the demo uses for the driven trajectory, so a planned and a driven loop look the
+same) and ``DIR/plan.md`` (the metrics table in Markdown).
+
 Expected failures (``PlanningError``: bad map, bad start, nothing reachable; bad arguments)
 print one line on stderr and exit 2, never a traceback. A progress bar is drawn on stderr
 only when stderr is a terminal and the work has lasted more than a second.
@@ -16,7 +20,7 @@ from typing import TextIO
 
 from planner.errors import PlanningError
 
-__all__ = ["add_arguments", "format_metrics", "run", "write_plan_image"]
+__all__ = ["add_arguments", "format_metrics", "run", "write_plan_image", "write_plan_report"]
 
 EXIT_PLANNING_ERROR = 2
 
@@ -43,10 +47,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--heading-step-deg", type=float, default=15.0, help="heading search resolution [deg]"
     )
     parser.add_argument(
-        "--time-budget-s", type=float, default=1.0, help="time budget of the ordering search [s]"
+        "--time-budget-s",
+        type=float,
+        default=1.0,
+        help="time for the ordering's restarts and kicks after its first local optima [s]; "
+        "they also stop by themselves when they stall",
     )
     parser.add_argument("--out", required=True, type=Path, help="plan.json to write")
     parser.add_argument("--png", type=Path, help="also draw the plan into this PNG")
+    parser.add_argument(
+        "--report", type=Path, metavar="DIR", help="also write DIR/plan.png and DIR/plan.md"
+    )
     parser.add_argument("--quiet", action="store_true", help="do not print the metrics table")
 
 
@@ -109,13 +120,12 @@ class ProgressBar:
             self.stream.flush()
 
 
-def format_metrics(plan: object) -> str:
-    """The metrics table printed by the command."""
+def _metric_rows(plan: object) -> list[tuple[str, str]]:
     from planner.types import PatrolPlan
 
     assert isinstance(plan, PatrolPlan)
     m = plan.metrics
-    rows = [
+    return [
         ("waypoints", f"{m.waypoint_count}"),
         ("coverage", f"{100 * m.coverage:.2f} % ({m.seen_cells} / {m.floor_cells} cells)"),
         ("loop length", f"{m.length_m:.2f} m"),
@@ -127,6 +137,11 @@ def format_metrics(plan: object) -> str:
         ("path turning", f"{m.path_turning_rad:.2f} rad (smoothed path)"),
         ("compute time", f"{m.compute_time_s:.2f} s"),
     ]
+
+
+def format_metrics(plan: object) -> str:
+    """The metrics table printed by the command."""
+    rows = _metric_rows(plan)
     width = max(len(name) for name, _ in rows)
     return "\n".join(f"{name:<{width}}  {value}" for name, value in rows)
 
@@ -140,14 +155,37 @@ def write_plan_image(plan: object, path: Path) -> None:
     from planner.types import PatrolPlan
 
     assert isinstance(plan, PatrolPlan)
-    image = render.render_plan(
-        plan.grid,
-        seen=plan.seen,
-        waypoints=[w.pose for w in plan.waypoints],
-        path_m=plan.path_m,
-        sensor=plan.options.sensor,
-    )
-    render.write_png(image, path)
+    render.write_png(render.render_patrol_plan(plan), path)
+
+
+def write_plan_report(plan: object, directory: Path, map_path: Path | None = None) -> list[Path]:
+    """``directory/plan.png`` (as ``write_plan_image``) and ``directory/plan.md`` (map, start
+    pose and the metrics table in Markdown); returns both paths."""
+    from planner.types import PatrolPlan
+
+    assert isinstance(plan, PatrolPlan)
+    directory.mkdir(parents=True, exist_ok=True)
+    png = directory / "plan.png"
+    write_plan_image(plan, png)
+    s = plan.start
+    lines = [
+        "# Patrol plan",
+        "",
+        f"Map: `{map_path if map_path is not None else plan.grid.source}` "
+        f"(sha256 `{plan.grid.sha256[:12]}`)",
+        "",
+        f"Start pose: x = {s.x_m:.3f} m, y = {s.y_m:.3f} m, yaw = {s.yaw_rad:.3f} rad",
+        "",
+        "![plan](plan.png)",
+        "",
+        "| metric | value |",
+        "|---|---|",
+        *(f"| {name} | {value} |" for name, value in _metric_rows(plan)),
+        "",
+    ]
+    markdown = directory / "plan.md"
+    markdown.write_text("\n".join(lines), encoding="utf-8")
+    return [png, markdown]
 
 
 def run(args: argparse.Namespace) -> int:
@@ -180,6 +218,8 @@ def run(args: argparse.Namespace) -> int:
         write_plan(plan, args.out, map_path=Path(args.map).resolve())
         if args.png is not None:
             write_plan_image(plan, args.png)
+        if args.report is not None:
+            write_plan_report(plan, args.report, Path(args.map).resolve())
     except PlanningError as exc:
         bar.close()
         print(f"fare-patrol plan: {exc}", file=sys.stderr)
@@ -195,5 +235,8 @@ def run(args: argparse.Namespace) -> int:
                 f"start pose (default)  x={s.x_m:.3f} m  y={s.y_m:.3f} m  yaw={s.yaw_rad:.3f} rad"
             )
         print(format_metrics(plan))
-        print(f"wrote {args.out}" + (f" and {args.png}" if args.png is not None else ""))
+        written = [args.out, *(p for p in (args.png,) if p is not None)]
+        if args.report is not None:
+            written += [args.report / "plan.png", args.report / "plan.md"]
+        print("wrote " + ", ".join(str(p) for p in written))
     return 0

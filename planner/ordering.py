@@ -65,6 +65,7 @@ _TENSOR_MAX_N = 128  # precompute the N^3 turn tensor up to this many waypoints 
 _NEIGHBOURS = 12  # k of the neighbour lists
 _GRASP_MAX_N = 60  # GRASP restarts only below this size; iterated local search above
 _GRASP_STALE = 12  # GRASP ends after this many constructions in a row found nothing better
+_SEGMENT_MAX = 30  # segment insertion moves stretches of 4 .. this many waypoints
 _KICK_WINDOW = 30  # a kick exchanges two segments within this many loop positions
 _KICK_STALE = 150  # default kicks end after this many in a row found nothing better ...
 _KICK_PROGRESS = 1e-4  # ... by at least this fraction of the loop time
@@ -399,6 +400,48 @@ class _Search:
             delta = delta + turns(before, ys[k], after)
         return np.asarray(delta)
 
+    # -- segment insertion (or-3opt): move a stretch of any length, direction kept --
+    def segment_delta(
+        self, s: NDArray[np.intp], length: NDArray[np.intp], q: NDArray[np.intp]
+    ) -> NDArray[np.float64]:
+        """Exact change of moving ``length`` positions from ``s`` to between ``q`` and ``q+1``.
+
+        The stretch keeps its direction, so only the turns at its two ends and at the four
+        waypoints around the two gaps change (O(1) per move whatever the length; inserting
+        it reversed was tried and never paid on lanes, whose stops look along them). Valid
+        for ``length >= 2`` when ``(q - s) mod N`` is in ``[length + 1, N - 3]``.
+        """
+        n, tour, leg, turns, r_fwd = self.n, self.tour, self.leg, self.turns, self.r_fwd
+        e = s + length - 1
+        pp, p = tour[(s - 2) % n], tour[(s - 1) % n]
+        x0, x1 = tour[s % n], tour[(s + 1) % n]
+        y1, y0 = tour[(e - 1) % n], tour[e % n]
+        nx, nn_ = tour[(e + 1) % n], tour[(e + 2) % n]
+        uu, u, v, vv = tour[(q - 1) % n], tour[q % n], tour[(q + 1) % n], tour[(q + 2) % n]
+        old = (
+            leg[p, x0]
+            + leg[y0, nx]
+            + leg[u, v]
+            + r_fwd[(s - 1) % n]
+            + r_fwd[(e + 1) % n]
+            + r_fwd[q % n]
+            + r_fwd[(q + 1) % n]
+            + r_fwd[s % n]
+            + r_fwd[e % n]
+        )
+        new = (
+            leg[p, nx]
+            + leg[u, x0]
+            + leg[y0, v]
+            + turns(pp, p, nx)
+            + turns(p, nx, nn_)
+            + turns(uu, u, x0)
+            + turns(y0, v, vv)
+            + turns(u, x0, x1)
+            + turns(y1, y0, v)
+        )
+        return np.asarray(new - old)
+
     def apply_or_opt(self, s: int, seg_len: int, q: int, reverse: bool) -> None:
         self.set_tour(_apply_or_opt(self.tour, s, seg_len, q, reverse))
 
@@ -437,8 +480,9 @@ class _Moves:
     first: NDArray[np.intp]  # 2-opt: node at the stretch start; Or-opt: first segment node
     last: NDArray[np.intp]  # 2-opt: node at the stretch end; Or-opt: last segment node
     after: NDArray[np.intp]  # Or-opt: insert after this node (2-opt: unused, -1)
-    seg_len: int  # 0 for 2-opt
+    seg_len: int  # 0 for 2-opt, -1 for segment insertion (lengths in ``lengths``)
     reverse: NDArray[np.bool_]  # Or-opt: insert the segment reversed
+    lengths: NDArray[np.intp] | None = None  # segment insertion: per-move stretch length
 
 
 def _two_opt_moves(search: _Search, active: NDArray[np.intp]) -> _Moves:
@@ -485,6 +529,41 @@ def _or_opt_moves(search: _Search, active: NDArray[np.intp], seg_len: int) -> _M
     return _Moves(delta, tour[s_ok], last, tour[q_ok], seg_len, rev_ok)
 
 
+def _segment_moves(search: _Search, active: NDArray[np.intp], max_len: int) -> _Moves | None:
+    """Segment insertion (or-3opt) of stretches of 4 .. ``max_len`` waypoints, direction kept.
+
+    A stretch starting at an active waypoint ``x`` is inserted after a neighbour ``u`` of
+    ``x`` (new edge ``u -> x``), a stretch ending at an active ``y`` before a neighbour ``v``
+    of ``y`` (new edge ``y -> v``). This moves whole lanes of a sweep, which 1-3 waypoint
+    Or-opt cannot, and without the turn cost a 2-opt reversal of a lane pays.
+    """
+    n, pos, nbr, tour = search.n, search.pos, search.nbr, search.tour
+    max_len = min(max_len, n - 5)
+    if max_len < 4 or active.shape[0] == 0:
+        return None
+    k = nbr.shape[1]
+    lengths = np.arange(4, max_len + 1, dtype=np.intp)
+    node = np.repeat(pos[active], k)  # position of the active waypoint
+    near = pos[nbr[active].ravel()]  # position of its neighbour
+    here = np.repeat(node, lengths.size)
+    there = np.repeat(near, lengths.size)
+    ell = np.tile(lengths, node.shape[0])
+    # (stretch start, insert after): the active waypoint first of the stretch with the new
+    # edge u -> first (u the neighbour), or last of it with last -> v (v the neighbour)
+    s_all = np.concatenate((here, here - ell + 1)) % n
+    q_all = np.concatenate((there, there - 1)) % n
+    l_all = np.tile(ell, 2)
+    offset = (q_all - s_all) % n
+    ok = (offset >= l_all + 1) & (offset <= n - 3)
+    s_ok, q_ok, l_ok = s_all[ok], q_all[ok], l_all[ok]
+    delta = search.segment_delta(s_ok, l_ok, q_ok)
+    keep = delta < -_EPS  # only improving ones matter; keeps the round's arrays small
+    s_ok, q_ok, l_ok, delta = s_ok[keep], q_ok[keep], l_ok[keep], delta[keep]
+    last = tour[(s_ok + l_ok - 1) % n]
+    never = np.zeros(s_ok.shape, dtype=bool)
+    return _Moves(delta, tour[s_ok], last, tour[q_ok], -1, never, l_ok)
+
+
 def _improve_round(search: _Search, active: NDArray[np.intp]) -> NDArray[np.intp]:
     """Evaluate the moves around ``active``, apply the improving ones; return touched nodes."""
     n = search.n
@@ -493,6 +572,9 @@ def _improve_round(search: _Search, active: NDArray[np.intp]) -> NDArray[np.intp
         moves = _or_opt_moves(search, active, seg_len)
         if moves is not None:
             kinds.append(moves)
+    segments = _segment_moves(search, active, _SEGMENT_MAX)
+    if segments is not None:
+        kinds.append(segments)
     flat_delta = np.concatenate([m.delta for m in kinds])
     kind_of = np.concatenate([np.full(m.delta.shape, k) for k, m in enumerate(kinds)])
     index_of = np.concatenate([np.arange(m.delta.shape[0]) for m in kinds])
@@ -519,6 +601,8 @@ def _improve_round(search: _Search, active: NDArray[np.intp]) -> NDArray[np.intp
             search.apply_two_opt(i, length)
         else:
             seg_len, after = moves.seg_len, int(moves.after[m])
+            if moves.lengths is not None:
+                seg_len = int(moves.lengths[m])
             s = int(pos[first])
             if int(tour[(s + seg_len - 1) % n]) != last:
                 continue  # the segment was broken up by an earlier move
@@ -537,7 +621,14 @@ def _improve_round(search: _Search, active: NDArray[np.intp]) -> NDArray[np.intp
             if touched[list(keys)].any():
                 continue
             reverse = bool(moves.reverse[m])
-            delta = float(search.or_opt_delta(np.array([s]), seg_len, np.array([q]), reverse)[0])
+            if moves.lengths is not None:
+                delta = float(
+                    search.segment_delta(np.array([s]), np.array([seg_len]), np.array([q]))[0]
+                )
+            else:
+                delta = float(
+                    search.or_opt_delta(np.array([s]), seg_len, np.array([q]), reverse)[0]
+                )
             if delta >= -_EPS:
                 continue
             search.apply_or_opt(s, seg_len, q, reverse)
@@ -673,6 +764,7 @@ def order_tour(
     iterations: int = 32,
     first: int = 0,
     kicks: int | None = None,
+    initial: Sequence[int] | None = None,
 ) -> Tour:
     """The loop of least revisit time found by GRASP / iterated local search, with its yaws.
 
@@ -682,6 +774,10 @@ def order_tour(
     GRASP constructions each get a local search (ending after ``_GRASP_STALE`` in a row
     that found nothing better); then ``kicks`` (default
     :func:`default_kicks`) iterated-local-search kicks refine the best loop.
+    ``initial`` (a permutation of the waypoints, e.g. a selection's lane sweep) is one more
+    construction: it is also taken to its local optimum (never cut by the budget) and the
+    better of the two local optima seeds the rest. Every move the search applies shortens
+    the loop, so the result is never slower than ``initial`` with its best yaws.
     ``time_budget_s`` bounds everything after the first local optimum and ``should_stop``
     everything; both end the search with the best loop so far (``stop_reason`` says which).
     """
@@ -690,6 +786,11 @@ def order_tour(
         return Tour((), (), 0.0, 0, "empty", 0.0)
     if not 0 <= first < n:
         raise ValueError(f"first waypoint {first} out of range for {n} waypoints")
+    start_tour: NDArray[np.intp] | None = None
+    if initial is not None:
+        start_tour = np.asarray(list(initial), dtype=np.intp).reshape(-1)
+        if start_tour.shape[0] != n or not np.array_equal(np.sort(start_tour), np.arange(n)):
+            raise ValueError(f"initial order must be a permutation of the {n} waypoints")
     started = time.perf_counter()
     deadline = started + max(0.0, time_budget_s)
     turns = _Turns(cost)
@@ -715,6 +816,13 @@ def order_tour(
         cut = _local_search(search, None, math.inf, should_stop)
         best, best_t = search.tour.copy(), search.cost
         done = 1
+        if start_tour is not None:
+            search.set_tour(start_tour)
+            if not cut:
+                cut = _local_search(search, None, math.inf, should_stop)
+            done += 1
+            if search.cost < best_t - _EPS:
+                best, best_t = search.tour.copy(), search.cost
         reason = "should_stop" if cut else None
         grasp_runs = iterations - 1 if n <= _GRASP_MAX_N else 0
         stale = 0

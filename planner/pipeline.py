@@ -88,6 +88,7 @@ def plan_patrol(
         progress=progress,
         started_s=started,
         notes=notes,
+        initial_order=selection.initial_order,
     )
 
 
@@ -107,10 +108,14 @@ def plan_from_viewpoints(
     progress: Progress | None = None,
     started_s: float | None = None,
     notes: Sequence[str] = (),
+    initial_order: Sequence[int] | None = None,
 ) -> PatrolPlan:
     """Order ``viewpoints`` into a loop, choose their yaws, build the path and the metrics.
 
     Every viewpoint must lie on ``free.reachable`` (``NoReachableFreeSpace`` otherwise).
+    ``initial_order`` (indices into ``viewpoints``, a permutation; ``Selection.initial_order``)
+    is handed to the ordering as one more construction; ``ValueError`` if it is not a
+    permutation.
     """
     from planner.ordering import order_tour, tour_cost
 
@@ -153,6 +158,7 @@ def plan_from_viewpoints(
         alpha=options.grasp_alpha,
         iterations=options.grasp_iterations,
         first=first,
+        initial=initial_order,
     )
     report("ordering", 1.0)
     report("paths", 0.0)

@@ -98,11 +98,12 @@ def select_viewpoints(
     with ``stop_reason`` saying so. ``progress`` receives fractions in [0, 1].
     """
     context = _Context.create(free, options, should_stop, progress)
+    order: tuple[int, ...] | None = None
     if options.strategy == "frontier":
         chosen, reason = _frontier(context)
     else:
-        chosen, reason = _lattice(context)
-    return context.finish(chosen, reason)
+        chosen, reason, order = _lattice(context)
+    return context.finish(chosen, reason, order)
 
 
 # --- shared state -----------------------------------------------------------------------
@@ -263,7 +264,9 @@ class _Context:
         return int(np.count_nonzero(~self.seen[cells]))
 
     # -- the result
-    def finish(self, picks: list[_Pick], reason: str) -> Selection:
+    def finish(
+        self, picks: list[_Pick], reason: str, order: tuple[int, ...] | None = None
+    ) -> Selection:
         grid = self.free.grid
         sensor = self.options.sensor
         options = _heading_options(self, picks)
@@ -295,13 +298,20 @@ class _Context:
             coverage=coverage,
             strategy=self.options.strategy,
             stop_reason=f"{reason}; {len(viewpoints)} viewpoints see {coverage:.2%}",
+            initial_order=order,
         )
 
 
 # --- lattice ----------------------------------------------------------------------------
 
 
-def _lattice(context: _Context) -> tuple[list[_Pick], str]:
+def _lattice(context: _Context) -> tuple[list[_Pick], str, tuple[int, ...] | None]:
+    """The lattice strategy: picks, stop reason and the greedy's insertion loop over them.
+
+    The loop (indices into the returned picks) is the lane sweep in its chained order with
+    every gap fill at the edge where its insertion was cheapest (for a selection without
+    lanes: the cheapest-insertion loop of the greedy); ``None`` if the greedy built none.
+    """
     free = context.free
     options = context.options
     spacing = lattice_spacing_cells(free, options.sensor)
@@ -335,12 +345,15 @@ def _lattice(context: _Context) -> tuple[list[_Pick], str]:
     target_cells = math.ceil(target * context.floor_total - 1e-9)
     negligible = _negligible_cells(context)
     graph = _lattice_graph(context, footprints.cells, spacing)
-    picks, reason = _travel_greedy(context, footprints, graph, target_cells, negligible, seed)
+    picks, reason, loop = _travel_greedy(context, footprints, graph, target_cells, negligible, seed)
     if seed:
         reason = f"{reason}; lane sweep of {len(seed)} forward-looking stops, then the greedy fill"
     context.report(0.9)
-    picks = _prune(context, picks, target_cells)
-    return picks, reason
+    kept = _prune(context, picks, target_cells)
+    # the loop order survives pruning: the remaining picks keep their places on it
+    index = {id(pick): k for k, pick in enumerate(kept)}
+    order = tuple(index[id(picks[slot])] for slot in loop if id(picks[slot]) in index)
+    return kept, reason, (order if len(order) == len(kept) and kept else None)
 
 
 def _lattice_graph(context: _Context, cells: NDArray[np.int32], spacing: int) -> csr_matrix:
@@ -380,7 +393,7 @@ def _travel_greedy(
     target_cells: int,
     negligible: int,
     seed: list[tuple[int, int]] | None = None,
-) -> tuple[list[_Pick], str]:
+) -> tuple[list[_Pick], str, list[int]]:
     """Cost-benefit greedy: the pose adding the most new floor per second of patrol time.
 
     The time a pose adds is its cheapest insertion into the loop through the poses chosen
@@ -390,6 +403,9 @@ def _travel_greedy(
     as the floor gets seen, so a stale gain over the current added time bounds a pose's
     ratio from above: each step re-scores only the positions whose bound is on top until a
     freshly scored one is the best (lazy evaluation, exact for the scored gains).
+
+    Also returns the insertion loop (indices into the picks, in loop order): pick ``k`` is
+    slot ``k`` of the loop, the seed in its order and every later pick at its cheapest edge.
     """
     robot = context.options.robot
     overhead_s = _STOP_OVERHEAD_RAD / robot.v_ang_radps
@@ -436,11 +452,11 @@ def _travel_greedy(
     bound = ratio.max(axis=1) + tie_break
     for _ in range(2 * n * context.headings.size + 1):
         if context.seen_count >= target_cells:
-            return picks, _reached(context, target_cells)
+            return picks, _reached(context, target_cells), loop.order()
         if context.stopped():
             if not picks:
                 raise PlanningCancelled("waypoint selection cancelled before any viewpoint")
-            return picks, "stopped by the caller before the target"
+            return picks, "stopped by the caller before the target", loop.order()
         fresh = np.zeros(n, dtype=bool)
         choice = -1
         for _ in range(n + 1):
@@ -458,7 +474,7 @@ def _travel_greedy(
             bound[stale] = ratio[stale].max(axis=1) + tie_break[stale]
             fresh[stale] = True
         if choice < 0:
-            return picks, _exhausted(context, target_cells)
+            return picks, _exhausted(context, target_cells), loop.order()
         heading = int(np.argmax(ratio[choice]))
         cell = (int(footprints.cells[choice, 0]), int(footprints.cells[choice, 1]))
         if context.new_cells(cell, heading) < negligible:
@@ -482,7 +498,7 @@ def _travel_greedy(
         bound[changed] = ratio[changed].max(axis=1) + tie_break[changed]
         bound[choice] = -1.0
         context.report(0.5 + 0.4 * min(1.0, context.seen_count / max(1, target_cells)))
-    return picks, _exhausted(context, target_cells)
+    return picks, _exhausted(context, target_cells), loop.order()
 
 
 def _turns_rad(
@@ -527,6 +543,15 @@ class _Loop:
         self.rows = np.zeros((0, n))  # slot -> distances [m] to every position
         self.cost_m = np.zeros(n)
         self.edge = np.zeros(n, dtype=np.int64)  # slot where the best edge starts
+
+    def order(self) -> list[int]:
+        """The slots in loop order, from slot 0 (slot ``k`` is the ``k``-th node added)."""
+        if not self.nodes:
+            return []
+        slots = [0]
+        for _ in range(len(self.nodes) - 1):
+            slots.append(self.succ[slots[-1]])
+        return slots
 
     def _edge_costs(
         self, slots: NDArray[np.int64], targets: NDArray[np.int64]

@@ -164,10 +164,16 @@ class Viewpoint:
 
 @dataclass(frozen=True, slots=True, eq=False)
 class Selection:
-    """The output of waypoint selection: viewpoints (unordered) and what they see together."""
+    """The output of waypoint selection: viewpoints (unordered) and what they see together.
+
+    ``initial_order``: a loop the selection already knows (indices into ``viewpoints``, a
+    permutation), e.g. the lane sweep with the gap fills inserted where they were cheapest;
+    the ordering stage uses it as one of its constructions. ``None``: no suggestion.
+    """
 
     viewpoints: tuple[Viewpoint, ...]
     seen: NDArray[np.bool_]
     coverage: float
     strategy: Strategy
     stop_reason: str
+    initial_order: tuple[int, ...] | None = None

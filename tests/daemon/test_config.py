@@ -24,6 +24,8 @@ def test_minimal_config_gets_the_documented_defaults(tmp_path: Path) -> None:
     assert config.logging.mcap_dir == tmp_path / "logs"
     assert config.remote_commands.enabled is False
     assert config.failure.retries == 2 and config.failure.skip is True
+    assert config.failure.ack_timeout_s == 2.0 and config.failure.ack_timeout_wall_s == 0.5
+    assert config.failure.max_resends == 3
     assert config.revisit.deadline_factor == 1.5
     options = config.plan_options()
     assert options.robot.v_lin_mps == 0.3 and options.strategy == "lattice"
@@ -38,6 +40,11 @@ def test_minimal_config_gets_the_documented_defaults(tmp_path: Path) -> None:
         ("robot_id: r1\nmap: m.yaml\nsensor:\n  fov_deg: 0\n", "sensor.fov_deg", "greater than"),
         ("robot_id: r1\nmap: m.yaml\nfailure:\n  retires: 2\n", "failure.retires", "Extra"),
         ("robot_id: r1\nmap: m.yaml\nzenoh:\n  mode: mesh\n", "zenoh.mode", "peer"),
+        (
+            "robot_id: r1\nmap: m.yaml\nfailure:\n  max_resends: -1\n",
+            "failure.max_resends",
+            "greater than",
+        ),
         ("robot_id: r1\nmap: m.pgm\n", "map", "not a map_server YAML"),
         ("robot_id: r1\nmap: m.yaml\nplanner:\n  strategy: best\n", "planner.strategy", "lattice"),
         (

@@ -217,3 +217,122 @@ def test_map_uploads_are_validated_and_confined_to_the_state_dir(tmp_path: Path)
     finally:
         service.stop()
     assert not (tmp_path / "etc").exists()
+
+
+# --- the plan cache is JSON; resume keeps plan id, loops and last-seen times ---------------
+class _Trap:
+    """Unpickling this creates a file: proof that a pickle was loaded."""
+
+    def __init__(self, path: str) -> None:
+        self.path = path
+
+    def __reduce__(self) -> tuple[object, tuple[str, str]]:
+        return (open, (self.path, "w"))
+
+
+def test_the_plan_cache_is_json_and_no_pickle_is_ever_loaded(tmp_path: Path) -> None:
+    import pickle
+
+    from daemon.service import LEGACY_PLAN_CACHE, PLAN_CACHE
+
+    hub = InMemoryHub()
+    clock = ManualClock()
+    service = PatrolService(make_config(tmp_path), bus=InMemoryBus(hub), clock=clock)
+    bridge = FakeBridge(hub)
+    service.start()
+    bridge.pose(0.5, 0.5, 0.0)
+    service.pump()
+    for _ in range(len(service.active.plan.waypoints) + 2):
+        clock.advance(5.0)
+        bridge.reach(clock.now_s())
+        service.pump()
+    before = service.monitor.snapshot()
+    plan_id = service.active.plan_id
+    service.stop()
+    cache = json.loads((tmp_path / "state" / PLAN_CACHE).read_text())
+    assert cache["daemon"]["plan_id"] == plan_id and cache["waypoints"]
+    trap = tmp_path / "pickle-was-loaded"
+    (tmp_path / "state" / LEGACY_PLAN_CACHE).write_bytes(pickle.dumps(_Trap(str(trap))))
+    again = PatrolService(make_config(tmp_path), bus=InMemoryBus(hub), clock=clock)
+    again.start()
+    try:
+        assert not trap.exists() and not (tmp_path / "state" / LEGACY_PLAN_CACHE).exists()
+        assert again.active.plan_id == plan_id and again.stats["plans"] == 0  # not replanned
+        assert again.patrol.loop_count == 1
+        after = again.monitor.snapshot()
+        assert after["waypoint_last_seen_s"] == before["waypoint_last_seen_s"]
+        assert len(again.active.plan.waypoints) == len(service.active.plan.waypoints)
+    finally:
+        again.stop()
+
+
+def test_a_cache_of_another_map_content_is_not_used(tmp_path: Path) -> None:
+    hub = InMemoryHub()
+    first = PatrolService(make_config(tmp_path), bus=InMemoryBus(hub), clock=ManualClock())
+    first.start()
+    plan_id = first.active.plan_id
+    first.stop()
+    save_map(room_grid(pillar=False), tmp_path / "maps" / "room.yaml")  # same file, new content
+    again = PatrolService(make_config(tmp_path), bus=InMemoryBus(hub), clock=ManualClock())
+    again.start()
+    try:
+        assert again.active.plan_id != plan_id and again.stats["plans"] == 1
+    finally:
+        again.stop()
+
+
+def test_the_nearest_waypoint_is_nearest_by_path_not_straight_line(rig: Any) -> None:
+    from dataclasses import replace
+
+    import numpy as np
+
+    from daemon.service import GeodesicNearest
+    from planner.grid import OccupancyGrid, Pose
+    from planner.types import Waypoint
+
+    service = rig[0]
+    occupancy = np.zeros((40, 40), np.int8)
+    occupancy[0, :] = occupancy[-1, :] = occupancy[:, 0] = occupancy[:, -1] = 100
+    occupancy[20, 0:34] = 100  # a wall across the room, open at its right end
+    grid = OccupancyGrid(occupancy, 0.1)
+    plan = replace(
+        service.active.plan,
+        grid=grid,
+        start=Pose(0.5, 1.5, 0.0),
+        # waypoint 0 is 0.6 m away through the wall, waypoint 1 1.5 m away on this side
+        waypoints=(Waypoint(0.5, 2.4, 0.0), Waypoint(2.0, 1.5, 0.0)),
+    )
+    nearest = GeodesicNearest(plan)
+    assert nearest(0.5, 1.8) == 1
+    assert nearest(0.5, 2.6) == 0  # from the other side of the wall it is the other way round
+    assert nearest(-5.0, -5.0) is None  # off the map: the caller falls back to Euclidean
+
+
+def test_events_are_stamped_on_the_bridge_clock_and_idleness_starts_there(
+    tmp_path: Path,
+) -> None:
+    from daemon.clock import BridgeClock
+    from daemon.protocol import Clock, PatrolEvent
+
+    hub = InMemoryHub()
+    wall = ManualClock()
+    service = PatrolService(
+        make_config(tmp_path, bridge={"lost_after_s": 5.0, "use_bridge_clock": True}),
+        bus=InMemoryBus(hub),
+        clock=BridgeClock(wall=wall),
+    )
+    events: list[PatrolEvent] = []
+    service.add_listener(lambda _k, m: events.append(m) if isinstance(m, PatrolEvent) else None)
+    bridge = FakeBridge(hub)
+    service.start()
+    try:
+        assert service.status().stamp_s == 0.0  # bridge time not known yet
+        bridge.bus.publish(KEYS.clock, Clock(sim_time_s=500.0, time_scale=1.0).to_bytes())
+        bridge.pose(0.5, 0.5, 500.0)
+        service.pump()
+        stamps = {e.kind: e.stamp_s for e in reversed(events)}
+        assert stamps["started"] <= stamps["goal_sent"] == pytest.approx(500.0)
+        # the monitor counts from when the daemon first heard the bridge, not from 0
+        assert service.monitor.report().worst_idleness_s < 1.0
+    finally:
+        service.stop()

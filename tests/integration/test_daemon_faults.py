@@ -69,3 +69,18 @@ def test_a_silent_bridge_pauses_and_resumes_when_poses_return(tmp_path: Path) ->
         assert rig.wait(lambda: bool(rig.observed.kinds("bridge_back")), 60.0)
         assert rig.wait(lambda: service.patrol.state.value == "patrolling", 10.0)
         assert rig.wait(lambda: "bridge_lost" not in service.status().active_alerts, 5.0)
+
+
+def test_lost_goals_and_statuses_are_resent_with_the_same_id_and_the_patrol_goes_on(
+    tmp_path: Path,
+) -> None:
+    faults = SimFaults(seed=3, drop_incoming=0.2, drop_outgoing=0.05)
+    with make_rig(tmp_path, faults=faults) as rig:
+        service = rig.service
+        assert rig.wait(lambda: len(rig.observed.kinds("loop_completed")) >= 1, 120.0)
+        resent = rig.observed.kinds("goal_resent")
+        assert resent, "a dropped goal must be re-sent, not left to its timeout"
+        sent_ids = {e.data["goal_id"] for e in rig.observed.kinds("goal_sent")}
+        assert {e.data["goal_id"] for e in resent} <= sent_ids  # the same ids, no new goals
+        assert rig.wait(lambda: service.status().goals_resent >= len(resent), 10.0)
+        assert rig.wait(lambda: service.patrol.state.value == "patrolling", 10.0)

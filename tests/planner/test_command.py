@@ -68,3 +68,15 @@ def test_missing_map(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None
     code = main(["plan", str(tmp_path / "nope.yaml"), "--out", str(tmp_path / "p.json")])
     err = capsys.readouterr().err
     assert code == 2 and "nope.yaml" in err and len(err.strip().splitlines()) == 1
+
+
+def test_report_writes_the_picture_and_a_metrics_table(
+    map_yaml: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    report = tmp_path / "report"
+    args = ["plan", str(map_yaml), "--range-m", "3", "--out", str(tmp_path / "p.json")]
+    assert main([*args, "--report", str(report)]) == 0
+    assert "plan.md" in capsys.readouterr().out
+    assert (report / "plan.png").stat().st_size > 0
+    text = (report / "plan.md").read_text()
+    assert "| revisit time |" in text and "![plan](plan.png)" in text and str(map_yaml.name) in text

@@ -48,11 +48,19 @@ def test_every_candidate_move_delta_is_exact(n: int, k: int, k_max: int) -> None
         kinds = [ordering._two_opt_moves(search, active)]
         for seg_len in (1, 2, 3):
             kinds.append(ordering._or_opt_moves(search, active, seg_len))
+        segments = ordering._segment_moves(search, active, 40)
+        if segments is not None:  # only the improving ones are kept: a random loop has many
+            kinds.append(segments)
         for moves in kinds:
             picks = rng.choice(moves.delta.shape[0], min(25, moves.delta.shape[0]), replace=False)
             for m in picks:
                 s = int(search.pos[moves.first[m]])
-                if moves.seg_len == 0:
+                if moves.lengths is not None:
+                    length = int(moves.lengths[m])
+                    assert int(tour[(s + length - 1) % n]) == int(moves.last[m])
+                    q = int(search.pos[moves.after[m]])
+                    moved = ordering._apply_or_opt(tour, s, length, q, False)
+                elif moves.seg_len == 0:
                     length = (int(search.pos[moves.last[m]]) - s) % n + 1
                     moved = ordering._apply_two_opt(tour, s, length)
                 else:
@@ -65,6 +73,80 @@ def test_every_candidate_move_delta_is_exact(n: int, k: int, k_max: int) -> None
                 assert after - base == pytest.approx(float(moves.delta[m]), abs=1e-9)
                 checked += 1
     assert checked > 50
+
+
+def test_segment_insertion_delta_is_exact_for_every_length() -> None:
+    n = 70
+    cost = random_instance(n, seed=21, k_max=4)
+    turns = ordering._Turns(cost)
+    rng = np.random.default_rng(4)
+    tour = rng.permutation(n)
+    search = search_on(cost, tour, 8)
+    base = ordering._tour_time(cost.leg_s, turns, tour)
+    for _ in range(300):
+        s, length = int(rng.integers(n)), int(rng.integers(2, 41))
+        q = (s + int(rng.integers(length + 1, n - 2))) % n
+        delta = float(search.segment_delta(np.array([s]), np.array([length]), np.array([q]))[0])
+        moved = ordering._apply_or_opt(tour, s, length, q, False)
+        after = ordering._tour_time(cost.leg_s, turns, moved)
+        assert after - base == pytest.approx(delta, abs=1e-9)
+
+
+def test_segment_insertion_moves_a_whole_lane() -> None:
+    # lanes of stops 1 m apart on x = 0, 1, 2, 3, each driven north or south; the camera
+    # looks along the lane. Visiting them as 0, 2, 1, 3 costs long shifts that 1-3 stop
+    # Or-opt cannot undo without turning stops around; moving lane 2 whole does it.
+    lanes, stops = 4, 8
+    pts, yaws = [], []
+    for lane in range(lanes):
+        up = lane % 2 == 0
+        for k in range(stops):
+            pts.append((float(lane), float(k if up else stops - 1 - k)))
+            yaws.append(math.pi / 2 if up else -math.pi / 2)
+    xy = np.array(pts)
+    diff = xy[None] - xy[:, None]
+    dist = np.hypot(diff[..., 0], diff[..., 1])
+    bearing = np.arctan2(diff[..., 1], diff[..., 0])
+    np.fill_diagonal(bearing, np.nan)
+    cost = tour_cost(dist, bearing, bearing, [(y,) for y in yaws], v_lin_mps=0.3, v_ang_radps=0.52)
+    lane_of = [list(range(k * stops, (k + 1) * stops)) for k in range(lanes)]
+    bad = np.array(lane_of[0] + lane_of[2] + lane_of[1] + lane_of[3])
+    search = search_on(cost, bad, 12)
+    before = search.cost
+    ordering._local_search(search, None, math.inf, None)
+    good = np.concatenate(lane_of)
+    assert search.cost < before
+    assert search.cost <= tour_time_s(cost, good.tolist()) + 1e-9
+
+
+def test_initial_order_is_a_construction_never_made_worse() -> None:
+    for n, seed in ((30, 1), (90, 2)):
+        cost = random_instance(n, seed=seed, k_max=3)
+        initial = np.random.default_rng(seed).permutation(n)
+        # a good loop to start from: a local optimum from another start
+        search = search_on(cost, initial, 12)
+        ordering._local_search(search, None, math.inf, None)
+        hint = [int(v) for v in search.tour]
+        quick = {"iterations": 4, "kicks": 20}
+        tour = order_tour(
+            cost, rng=np.random.default_rng(0), initial=hint, time_budget_s=60, **quick
+        )
+        assert tour.time_s <= tour_time_s(cost, hint) + 1e-9
+        assert sorted(tour.order) == list(range(n))
+        # even with no time at all the hint is still taken to its local optimum
+        rushed = order_tour(cost, rng=np.random.default_rng(0), initial=hint, time_budget_s=0)
+        assert rushed.time_s <= tour_time_s(cost, hint) + 1e-9
+        again = order_tour(
+            cost, rng=np.random.default_rng(0), initial=hint, time_budget_s=60, **quick
+        )
+        assert again == tour
+
+
+def test_initial_order_must_be_a_permutation() -> None:
+    cost = random_instance(10, seed=3)
+    for bad in ([0, 1, 2], [0] * 10, list(range(1, 11))):
+        with pytest.raises(ValueError, match="permutation"):
+            order_tour(cost, rng=np.random.default_rng(0), initial=bad)
 
 
 def test_turn_tables_agree_with_direct_trigonometry() -> None:
@@ -96,6 +178,8 @@ def test_local_search_reaches_a_local_optimum_and_keeps_the_cost_exact() -> None
     deltas = [ordering._two_opt_moves(search, active).delta]
     for seg_len in (1, 2, 3):
         deltas.append(ordering._or_opt_moves(search, active, seg_len).delta)
+    segments = ordering._segment_moves(search, active, ordering._SEGMENT_MAX)
+    assert segments is not None and segments.delta.shape[0] == 0  # none improving is left
     assert np.concatenate(deltas).min() >= -1e-9
 
 

@@ -154,3 +154,39 @@ def test_yaw_repair_gives_back_only_the_selected_yaws_the_target_needs() -> None
     assert pipeline._repair_yaws(free, cells, list(chosen), selected, sightings, rotation, easy)[
         0
     ] == list(chosen)
+
+
+def test_initial_order_is_validated_and_used() -> None:
+    from planner.free_space import compute_free_space
+    from planner.pipeline import plan_from_viewpoints
+    from planner.selection import select_viewpoints
+
+    grid = two_rooms()
+    free = compute_free_space(grid, OPTIONS.robot.radius_m, OPTIONS.start)
+    sel = select_viewpoints(free, OPTIONS)
+    assert sel.initial_order is not None
+    with pytest.raises(ValueError, match="permutation"):
+        plan_from_viewpoints(free, sel.viewpoints, OPTIONS, initial_order=[0, 0])
+    hinted = plan_from_viewpoints(free, sel.viewpoints, OPTIONS, initial_order=sel.initial_order)
+    plain = plan_from_viewpoints(free, sel.viewpoints, OPTIONS)
+    assert len(hinted.waypoints) == len(plain.waypoints)
+    # one more construction can only help the ordering's own estimate of the loop
+    assert hinted.metrics.revisit_time_s <= plain.metrics.revisit_time_s * 1.02
+
+
+def test_plan_patrol_hands_the_selection_loop_to_the_ordering(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from planner import ordering
+
+    seen: list[object] = []
+    real = ordering.order_tour
+
+    def spy(*args: object, **kwargs: object) -> ordering.Tour:
+        seen.append(kwargs.get("initial"))
+        return real(*args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(ordering, "order_tour", spy)
+    plan = plan_patrol(two_rooms(), OPTIONS)
+    assert len(seen) == 1 and seen[0] is not None
+    assert sorted(seen[0]) == list(range(len(plan.waypoints)))  # type: ignore[call-overload]

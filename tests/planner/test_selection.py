@@ -142,6 +142,27 @@ def test_short_narrow_sensor_sweeps_lanes_looking_along_them() -> None:
     assert len(along) >= 0.7 * len(sel.viewpoints)
 
 
+def test_lane_sweep_hands_its_loop_to_the_ordering() -> None:
+    """The insertion loop (lanes in their chain, fills where cheapest) survives pruning."""
+    free = compute_free_space(OccupancyGrid(_box(42, 122), 0.05), 0.15)
+    sel = select_viewpoints(free, _options(58.4, 1.3, coverage_target=0.9))
+    order = sel.initial_order
+    assert order is not None
+    assert sorted(order) == list(range(len(sel.viewpoints)))
+    # consecutive stops on the loop are mostly one lane step apart (about 0.5 m)
+    cells = np.array([sel.viewpoints[k].cell for k in order], dtype=float)
+    steps = np.hypot(*(np.roll(cells, -1, axis=0) - cells).T) * 0.05
+    assert np.median(steps) < 0.8
+
+
+def test_frontier_suggests_no_order_and_lattice_always_does() -> None:
+    lattice = select_viewpoints(two_rooms(), _options(90.0, 2.0))
+    assert lattice.initial_order is not None
+    assert sorted(lattice.initial_order) == list(range(len(lattice.viewpoints)))
+    frontier = select_viewpoints(two_rooms(), _options(90.0, 2.0, strategy="frontier"))
+    assert frontier.initial_order is None
+
+
 def test_long_range_sensor_does_not_sweep_lanes() -> None:
     sel = select_viewpoints(two_rooms(), _options(90.0, 5.0))
     assert "lane sweep" not in sel.stop_reason

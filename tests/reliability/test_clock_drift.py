@@ -4,9 +4,9 @@
 message that arrives a little late (a busy machine, Zenoh batching) is *behind* that
 extrapolation; treating every such message as "the bridge restarted its clock" adds the lag
 to a permanent offset, so at 60x a few milliseconds of jitter per message add up to seconds
-of sim time ahead within a minute (measured 7-8.5 s with the rig on this machine), which
-inflates idleness and shortens goal timeouts. A real restart (the clock going back to ~0)
-must still keep the time line monotonic.
+of sim time ahead within a minute (measured 7-8.5 s with the rig on this machine before the
+fix; 58 s in this model), which inflates idleness and shortens goal timeouts. A real restart
+(the clock going back to ~0) must still keep the time line monotonic.
 """
 
 from __future__ import annotations
@@ -41,11 +41,6 @@ def test_without_jitter_the_clock_follows_the_bridge() -> None:
     assert clock.now_s() == pytest.approx(sim_s, abs=0.01)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="daemon/clock.py BridgeClock.update treats any message > 1 s (sim) behind its "
-    "extrapolation as a bridge restart and adds the lag to a permanent offset",
-)
 def test_delivery_jitter_does_not_push_the_clock_ahead() -> None:
     # up to 50 ms of wall jitter = 3 s of sim time at 60x; 10 minutes of sim time
     jitter_wall_s = 0.050

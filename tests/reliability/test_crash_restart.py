@@ -169,17 +169,13 @@ def test_sigkill_loses_at_most_the_last_flush_and_restart_resumes_persisted_stat
     assert wait_until(lambda: watch.count("goal_reached") >= reached + 4, 60.0)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="daemon/service.py start() builds the RevisitMonitor before the bridge clock is "
-    "synced, so its baseline is ~0 s: a daemon (re)started while the bridge clock reads T "
-    "reports every waypoint idle for T and raises false waypoint_overdue alerts",
-)
 def test_a_daemon_started_after_the_bridge_raises_no_false_overdue_alerts(
     tmp_path: Path, processes: Processes, hub: tuple[str, ZenohBus, SimBridge, Watch, Path]
 ) -> None:
     """On a robot the bridge runs long before the daemon starts (or restarts): idleness must
-    count from when the daemon started watching, not from bridge time 0."""
+    count from when the daemon started watching, not from bridge time 0. Fails when the
+    revisit monitor's baseline is taken before the bridge clock is synced (every waypoint
+    then looks idle for the bridge's whole uptime)."""
     endpoint, _bus, bridge, watch, map_path = hub
     assert wait_until(lambda: bridge.time_s > 200.0, 30.0)  # > 1 deadline (73 s) of sim time
     zenoh = {"mode": "peer", "listen": [], "connect": [endpoint], "lease_ms": 1000}
