@@ -11,8 +11,9 @@ Lifecycle (uvicorn-style: signal handlers only set a flag):
   APScheduler jobs, then ``READY=1`` + ``STATUS=`` to systemd.
 * ``run()``: one thread owns the state machine (``daemon.patrol.step``) and the revisit
   monitor. Bus callbacks only decode (``protocol.Decoder``: bad input is counted, never
-  raised) and queue; the loop takes queue items as they come (so a reached goal is followed by
-  the next goal at once) and ticks every ``tick_interval_s``; it carries out the commands
+  raised) and queue (goal statuses and liveliness on a queue served before the poses); the loop
+  takes queue items as they come (so a reached goal is followed by the next goal at once) and
+  ticks every ``tick_interval_s`` (timeouts, at-least-once re-sends); it carries out the commands
   ``step`` returns. Periodic jobs (revisit check, status publish, map-file check, state save,
   watchdog) run on a ``BackgroundScheduler`` and hand their work to the loop through the same
   queue, except the map check (stat + hash) and the watchdog, which run in the job thread.
