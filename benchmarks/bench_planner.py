@@ -217,29 +217,36 @@ def verdict(row: dict[str, Any]) -> str:
 
 #: Hand-written reading of the last run (kept in the script so the file is reproducible).
 ANALYSIS = """
-Where the targets stand (run of 2026-12-12, load average 5-7 on the 2 cores, so compare the
-wall times with each other: the same house 120 deg command took 1.08 s in a quieter run):
+Where the targets stand (run of 2026-12-12, load average 3.3-3.7 on the 2 cores; compare
+wall times within the run):
 
-- house 90 / 120, warehouse 90: coverage and revisit met with margin (218 / 220 / 316 s
-  against 270 / 280 / 330 s). Wall: house 90 1.5 s, warehouse 2.3 s met; house 120 2.6 s
-  misses 2 s by 0.6 s under this load (1.1 s in the previous run).
-- house 58.4 deg / 1.3 m: coverage 92.3 % met; revisit 975.7 s misses 850 s by 125.7 s
-  (+15 %); wall 7.6 s misses 5 s by 2.6 s under this load (in-process, quieter: selection
-  1.8 s, geodesics 0.5 s, ordering 1.0 s = its budget, legs 0.14 s, metrics < 0.1 s, plus
-  about 0.7 s of imports). Why the revisit misses: `order s / bound s` shows that no
-  visiting order of these 316 viewpoints can be faster than 876 s (assignment lower bound;
-  the found loop is within 11 % of it, and the bound itself is loose), so the remaining gap
-  is in the viewpoints, not the order: 205 m of legs alone cost 684 s at 0.3 m/s, and most
-  viewpoints have only one or two admissible yaws (the turn into and out of a fixed yaw
-  cannot be ordered away). Fewer, better-placed viewpoints or more yaw freedom per
-  viewpoint (selection) are what is left. Before this work the same case took 37 s and
-  revisited in 2138 s (784 rad of rotation); on identical viewpoints the new ordering
-  alone takes a loop from 1715 s to 1353 s.
-- warehouse_large: 3.5 s, 294 MB (targets 20 s, 2 GB). 100 m site: 28 s, 1.6 GB (targets
-  60 s, 4 GB), 831 waypoints; was 293 s. Its loop is 24 % above the assignment bound, which
-  is weak on such geometric instances; a longer ordering budget still helps there (on a
-  693-waypoint selection of the site: 10125 s after 1 s, 9840 s when the kicks run until
-  they stall, 13 s).
+- house 90 / 120, warehouse 90: coverage and revisit met with margin (judged 220.9 /
+  222.0 / 316.7 s against 270 / 280 / 330 s; unchanged to the digit by the segment
+  insertion and the selection's loop, which the GRASP optimum already matched). Wall 1.7 /
+  1.8 / 2.0 s against 2 / 2 / 3 s: met, but house 120 has only 0.2 s to spare under load.
+- house 58.4 deg / 1.3 m: coverage 92.2 % met (judge 92.4 %); wall 4.4 s met (5 s). Revisit
+  judged 961.2 s misses 850 s by 111 s (+13 %); the paper's 1188 s is beaten by 19 %. It
+  was 1009.5 s before this round (lane sweep, ordering from a greedy start only): the
+  ordering now starts also from the selection's own loop (lanes in their chain, fills
+  where their insertion was cheapest: 1004.6 s as it stands) and its local search moves
+  whole stretches of 4-30 stops (segment insertion), so both starts reach ~962-965 s
+  (before: ~997-1001 s). Why it still misses: the loop is 207.6 m (692 s at 0.3 m/s)
+  before any turning, and 140 rad of turns (269 s) remain -- the U-turns at the ends of
+  the 30 lanes and the 32 fill stops, most of which have one or two admissible yaws. No
+  order of these 316 stops beats 839.5 s (assignment bound, loose), and more ordering
+  time buys little: 20 s of iterated local search reach 943 s (-2 %). The rest is in the
+  selection: fewer fill stops, and lanes that pair up into out-and-back sweeps per room
+  instead of boustrophedons ending on the far side of a room (the loop then drives ~8 m
+  back from the east room's last lane to the next lane in the middle).
+- warehouse_large: 2.8 s, 295 MB (targets 20 s, 2 GB). 100 m site: 27.1 s, 1.3 GB (targets
+  60 s, 4 GB), 831 waypoints, revisit 9345 s (was 10179 s, -8.2 %: the selection's
+  cheapest-insertion loop is a far better start than the greedy, 9825 s against 11323 s,
+  and segment insertion takes it to 9306 s on the geodesic estimate). The ordering
+  budget stays 1 s: on this site neither 15 s (the kicks stall after 150 tries) nor 20 s of
+  kicks with the stall rule off shortened the loop at all.
+- frontier (the paper's Steps 1-3, beside lattice): house 90 deg 20 waypoints, 94.8 %,
+  319.6 s (lattice: 27, 95.1 %, 220.9 s); warehouse 90 deg 24 waypoints, 95.0 %, 349.5 s
+  (lattice: 30, 95.4 %, 316.7 s). Frontier stops on dA/A < eps just under 95 %.
 """
 
 

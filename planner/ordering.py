@@ -14,8 +14,10 @@ re-chooses the headings of the waypoints it touches.
 Because headings depend on the travel direction, the cost is not symmetric under reversing
 a stretch of the loop: the 2-opt delta re-prices every turn inside the reversed segment
 (prefix sums of the forward and backward turn costs make that O(1) per move), Or-opt
-re-prices the moved segment (1-3 waypoints) in both orientations, and reversing the whole
-loop is a move of its own. All deltas are exact (tested against full recomputation).
+re-prices the moved segment (1-3 waypoints) in both orientations, segment insertion
+(or-3opt: a stretch of 4-30 waypoints moved elsewhere in its own direction, e.g. a whole
+lane of a sweep) re-prices only its two ends, and reversing the whole loop is a move of its
+own. All deltas are exact (tested against full recomputation).
 
 Scaling to hundreds of waypoints (the local search of Bentley's "fast algorithms for
 geometric TSP", adapted to the turn costs):
@@ -26,8 +28,10 @@ geometric TSP", adapted to the turn costs):
   first all; then those whose loop neighbours changed), vectorised with numpy;
 * **batched application** -- the improving moves of a round are applied best first, each one
   re-evaluated exactly on the current loop just before it is applied;
-* the **construction** is a greedy nearest neighbour on the revisit-time cost (travel plus
-  the turn at the current waypoint), then GRASP restarts (randomised greedy with a
+* the **constructions** are a greedy nearest neighbour on the revisit-time cost (travel
+  plus the turn at the current waypoint) and, when given, the caller's ``initial`` loop
+  (the selection's lane sweep with its fills); each is taken to a local optimum and the
+  better seeds the rest: GRASP restarts (randomised greedy with a
   restricted candidate list, ``alpha``, after Feo & Resende) while ``N`` is small, and
   **iterated local search** (a segment-exchange "double bridge" kick near a random
   waypoint, local search around the kick, keep it when the loop got shorter) for the rest
@@ -232,6 +236,9 @@ def _tour_time(leg_s: NDArray[np.float64], turns: _Turns, tour: NDArray[np.intp]
 @dataclass(frozen=True, slots=True)
 class Tour:
     """The chosen loop: ``order`` (waypoint indices) and ``yaw_rad[k]`` for ``order[k]``.
+
+    ``iterations``: how many constructions (greedy, the ``initial`` loop, GRASP) were taken
+    to a local optimum.
 
     ``lower_bound_s``: no loop over these waypoints is faster (the assignment bound, or the
     loop's own time when it was found by enumeration); ``nan`` when not computed.

@@ -199,7 +199,7 @@ def plan_from_viewpoints(
     report("metrics", 1.0)
     all_notes = (
         *notes,
-        f"ordering: {tour.iterations} GRASP iterations, {tour.stop_reason}; "
+        f"ordering: {tour.iterations} constructions, {tour.stop_reason}; "
         f"{tour.time_s:.1f} s on the geodesic estimate"
         + (
             f", no order below {tour.lower_bound_s:.1f} s (assignment bound)"
