@@ -21,9 +21,9 @@ Each figure is the median of ``--runs`` runs. Run:
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import os
-import platform
 import socket
 import statistics
 import subprocess
@@ -34,30 +34,23 @@ from pathlib import Path
 import psutil
 
 ROOT = Path(__file__).resolve().parent.parent
-RESULTS = ROOT / "benchmarks" / "results" / "bridge.md"
 HOUSE = ROOT.parent / "shared" / "maps" / "house" / "map.yaml"
 sys.path.insert(0, str(ROOT))
 
+from benchmarks._common import machine, percentile, write_section  # noqa: E402
 from daemon.bus import ZenohBus  # noqa: E402
 from daemon.protocol import Decoder, Goal, GoalStatus, Keys, RobotPose  # noqa: E402
 from daemon.zenoh_config import ZenohSettings  # noqa: E402
+from tests.zenoh_util import wait_until as _wait_until  # noqa: E402
 
 KEYS = Keys("r1")
+wait_until = functools.partial(_wait_until, interval_s=0.002)
 
 
 def free_port() -> int:
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))
         return int(sock.getsockname()[1])
-
-
-def wait_until(cond: object, timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if cond():  # type: ignore[operator]
-            return True
-        time.sleep(0.002)
-    return False
 
 
 class SimProcess:
@@ -140,12 +133,6 @@ def goal_targets(map_yaml: Path, count: int) -> list[tuple[float, float]]:
     rng = np.random.default_rng(0)
     picks = rng.choice(rows.size, size=count)
     return [tuple(grid.cell_to_world(Cell(int(rows[i]), int(cols[i])))) for i in picks]  # type: ignore[misc]
-
-
-def percentile(values: list[float], q: float) -> float:
-    ordered = sorted(values)
-    index = min(len(ordered) - 1, max(0, math.ceil(q / 100.0 * len(ordered)) - 1))
-    return ordered[index]
 
 
 def bench_latency(map_yaml: Path, goals: int) -> tuple[float, float]:
@@ -325,8 +312,7 @@ def main() -> int:
     lines = [
         "## Motion bridge over Zenoh (`benchmarks/bench_bridge.py`)",
         "",
-        f"Machine: {platform.machine()}, {os.cpu_count()} cores, Python "
-        f"{platform.python_version()}; shared and noisy, medians of {args.runs} runs. "
+        f"Machine: {machine()}; shared and noisy, medians of {args.runs} runs. "
         f"Zenoh peers on tcp/127.0.0.1, multicast scouting off; map {rel_map}; "
         f"{args.goals} goals per latency run, {args.poses} poses per ingest run, "
         f"{args.cpu_seconds:g} s of wall time per CPU run; goal targets from seed 0. "
@@ -347,9 +333,7 @@ def main() -> int:
         f"| poses received per wall second at 50x | {pose_rate:,.0f} | (1,000 expected) |",
         "",
     ]
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text("\n".join(lines))
-    print("\n".join(lines))
+    write_section("bridge", lines)
     return 0
 
 

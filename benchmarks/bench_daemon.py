@@ -16,10 +16,7 @@ Writes benchmarks/results/daemon.md. Run: ``.venv/bin/python benchmarks/bench_da
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import statistics
-import subprocess
 import sys
 import threading
 import time
@@ -31,6 +28,7 @@ import yaml
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from benchmarks._common import machine, write_section  # noqa: E402
 from daemon.bus import InMemoryBus, InMemoryHub, ZenohBus  # noqa: E402
 from daemon.config import config_from_mapping, load_config  # noqa: E402
 from daemon.demo import sim_limits, socket_endpoint  # noqa: E402
@@ -38,23 +36,10 @@ from daemon.protocol import Keys, RobotPose  # noqa: E402
 from daemon.service import PatrolService  # noqa: E402
 from planner.map_io import load_map  # noqa: E402
 from sim.bridge import SimBridge, SimConfig  # noqa: E402
-from tests.integration.daemon_harness import write_room  # noqa: E402
+from tests.integration.daemon_harness import spawn_daemon, write_room  # noqa: E402
 from tests.zenoh_util import connector  # noqa: E402
 
-RESULTS = ROOT / "benchmarks" / "results" / "daemon.md"
 WAREHOUSE_LARGE = ROOT.parent / "shared" / "maps" / "warehouse_large" / "map.yaml"
-
-
-def machine() -> str:
-    cpu = platform.processor() or "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}"
 
 
 def _daemon_config(work: Path, map_path: Path) -> Path:
@@ -82,14 +67,7 @@ def run_subprocess_patrol(
     config_path = _daemon_config(work, map_path)
     config = load_config(config_path)
     log = (work / "daemon.log").open("wb")
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    process = subprocess.Popen(
-        [sys.executable, "-m", "daemon.cli", "daemon", "--config", str(config_path)],
-        cwd=ROOT,
-        env=env,
-        stdout=log,
-        stderr=subprocess.STDOUT,
-    )
+    process = spawn_daemon(config_path, log)
     bus = None
     bridge = None
     try:
@@ -268,9 +246,7 @@ def main() -> int:
         "with sim time. Single runs on a shared 2-core VM: orders of magnitude.",
         "",
     ]
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text("\n".join(lines))
-    print("\n".join(lines))
+    write_section("daemon", lines)
     return 0
 
 

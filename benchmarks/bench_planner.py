@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import re
 import statistics
 import subprocess
@@ -27,8 +26,9 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
 MAPS = ROOT.parent / "shared" / "maps"
-RESULTS = ROOT / "benchmarks" / "results" / "planner.md"
 sys.path.insert(0, str(ROOT))
+
+from benchmarks._common import load_average, machine, write_section  # noqa: E402
 
 
 @dataclass(frozen=True)
@@ -89,18 +89,6 @@ CASES = [
     Case("house_90_frontier", "house", 90, 5, strategy="frontier"),
     Case("warehouse_90_frontier", "warehouse", 90, 5, strategy="frontier"),
 ]
-
-
-def machine() -> str:
-    model = platform.processor() or "unknown cpu"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{model}, {os.cpu_count()} cores, Python {platform.python_version()}"
 
 
 def site_map(workdir: Path) -> Path:
@@ -310,13 +298,6 @@ def write_markdown(rows: list[dict[str, Any]], runs: int, load: tuple[str, str])
     return "\n".join(lines)
 
 
-def load_average() -> str:
-    try:
-        return " / ".join(f"{v:.1f}" for v in os.getloadavg())
-    except OSError:
-        return "unknown"
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=3)
@@ -341,8 +322,7 @@ def main(argv: list[str] | None = None) -> int:
     text = write_markdown(rows, args.runs, (load_before, load_average()))
     print(text)
     if not args.no_write:
-        RESULTS.parent.mkdir(parents=True, exist_ok=True)
-        RESULTS.write_text(text)
+        write_section("planner", [text], echo=False)
     return 0
 
 

@@ -18,8 +18,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
-import platform
 import statistics
 import sys
 import tempfile
@@ -29,10 +27,10 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-RESULTS = ROOT / "benchmarks" / "results" / "recorder.md"
 HOUSE = ROOT.parent / "shared" / "maps" / "house" / "map.yaml"
 sys.path.insert(0, str(ROOT))
 
+from benchmarks._common import load_average, machine, write_section  # noqa: E402
 from daemon.clock import ManualClock  # noqa: E402
 from daemon.protocol import (  # noqa: E402
     Goal,
@@ -289,15 +287,11 @@ def main() -> int:
     sizes = bytes_per_hour(grid, plan)
     revisit_us, computed_share = revisit_cost(grid, plan, max(1, args.runs // 2))
     large = large_map_costs()
-    load = ", ".join(f"{value:.1f}" for value in os.getloadavg())
-    machine = (
-        f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
-        f"load average at the end {load}"
-    )
     lines = [
         "## MCAP recorder and revisit monitor (`benchmarks/bench_recorder.py`)",
         "",
-        f"Machine: {machine}; shared and noisy, medians of {args.runs} runs. zstd chunks, "
+        f"Machine: {machine()}, load average at the end {load_average()}; shared and noisy, "
+        f"medians of {args.runs} runs. zstd chunks, "
         "flush every 1 s, JSON messages. Map: "
         f"{'../shared/maps/house' if HOUSE.exists() else 'synthetic 500 x 500'}, "
         "a 30-waypoint loop (seed 0), sensor 90 deg / 5 m.",
@@ -331,9 +325,7 @@ def main() -> int:
             f"| snapshot() | {large['snapshot_ms']:.0f} ms, {large['snapshot_kib']:.0f} KiB JSON |",
         ]
     lines.append("")
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text("\n".join(lines))
-    print("\n".join(lines))
+    write_section("recorder", lines)
     return 0
 
 

@@ -17,10 +17,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import platform
-import statistics
 import sys
-import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -29,6 +26,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from benchmarks._common import machine, median_s, write_section  # noqa: E402
 from planner.grid import OccupancyGrid  # noqa: E402
 from planner.map_io import load_map  # noqa: E402
 from planner.render import render_plan  # noqa: E402
@@ -57,15 +55,6 @@ def synthetic_plan(grid: OccupancyGrid, count: int, seed: int) -> tuple[list[Way
         Waypoint(float(x), float(y), float(t)) for (x, y), t in zip(points, yaws, strict=True)
     ]
     return waypoints, np.vstack([points, points[:1]])
-
-
-def median_s(work: Callable[[], object], runs: int) -> tuple[float, list[float]]:
-    times = []
-    for _ in range(runs):
-        started = time.perf_counter()
-        work()
-        times.append(time.perf_counter() - started)
-    return statistics.median(times), times
 
 
 def main() -> int:
@@ -140,8 +129,7 @@ def main() -> int:
     lines = [
         "## Pictures (benchmarks/bench_render.py)",
         "",
-        f"Machine: {platform.machine()}, {os.cpu_count()} cores, Python "
-        f"{platform.python_version()}; load average {os.getloadavg()[0]:.1f} at the start. "
+        f"Machine: {machine()}; load average {os.getloadavg()[0]:.1f} at the start. "
         f"Median of {args.runs} runs of `render_plan` (in-memory image, no PNG encoding), "
         f"seed {args.seed}; random reachable waypoints, nearest-neighbour loop.",
         "",
@@ -158,9 +146,7 @@ def main() -> int:
         "Almost all of the `visible` time is one exact `seen_from_pose` per waypoint (the",
         "planner's kernel, see visibility.md); the drawing itself is the `sector` row.",
     ]
-    out = ROOT / "benchmarks" / "results" / "render.md"
-    out.write_text("\n".join(lines) + "\n", encoding="utf-8")
-    print(f"wrote {out}")
+    print(f"wrote {write_section('render', lines, echo=False)}")
     return 0
 
 

@@ -18,8 +18,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
-import platform
 import resource
 import statistics
 import subprocess
@@ -33,6 +31,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from benchmarks._common import machine, write_section  # noqa: E402
 from daemon.protocol import (  # noqa: E402
     Clock,
     Goal,
@@ -218,8 +217,7 @@ def main() -> int:
     lines = [
         "## Report on a long log (benchmarks/bench_report.py)",
         "",
-        f"- machine: {platform.machine()}, {os.cpu_count()} cores, "
-        f"Python {platform.python_version()}",
+        f"- machine: {machine()}",
         f"- log: {args.hours:g} h of sim-time patrol recorded with `Recorder` at daemon rates "
         f"(poses 20 Hz + /robot/pose + /tf, clock 10 Hz, status 2 Hz, revisit 1 Hz, "
         f"goals/events per waypoint); 400 x 320 cells at 0.05 m; sensor 90 deg / 5 m; "
@@ -232,11 +230,7 @@ def main() -> int:
         "- targets: < 30 s and < 1 GB",
         "",
     ]
-    text = "\n".join(lines)
-    results = ROOT / "benchmarks" / "results"
-    results.mkdir(parents=True, exist_ok=True)
-    (results / "report.md").write_text(text, encoding="utf-8")
-    print(text)
+    write_section("report", lines)
     return 0
 
 

@@ -11,47 +11,28 @@ Run: ``.venv/bin/python benchmarks/bench_visibility.py [--poses 200 --repeats 5 
 from __future__ import annotations
 
 import argparse
-import os
-import platform
-import statistics
-import time
+import sys
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
-from planner.free_space import compute_free_space
-from planner.grid import Cell, OccupancyGrid, Pose
-from planner.map_io import load_map
-from planner.sitegen import generate_site
-from planner.types import SensorModel
-from planner.visibility import seen_from_pose, visible_disk
+ROOT = Path(__file__).resolve().parent.parent
+SHARED = ROOT.parent / "shared" / "maps"
+sys.path.insert(0, str(ROOT))
 
-HERE = Path(__file__).resolve().parent
-SHARED = HERE.parent.parent / "shared" / "maps"
-
-
-def _machine() -> str:
-    cpu = "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return (
-        f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}"
-    )
+from benchmarks._common import machine, median_s, write_section  # noqa: E402
+from planner.free_space import compute_free_space  # noqa: E402
+from planner.grid import Cell, OccupancyGrid, Pose  # noqa: E402
+from planner.map_io import load_map  # noqa: E402
+from planner.sitegen import generate_site  # noqa: E402
+from planner.types import SensorModel  # noqa: E402
+from planner.visibility import seen_from_pose, visible_disk  # noqa: E402
 
 
 def _median_ms(run: Callable[[], None], count: int, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        run()
-        times.append((time.perf_counter() - start) / count * 1e3)
-    return statistics.median(times)
+    """Median over ``repeats`` runs of the mean time of one of ``count`` calls [ms]."""
+    return median_s(run, repeats)[0] / count * 1e3
 
 
 def _bench(name: str, grid: OccupancyGrid, poses: int, repeats: int, seed: int) -> str:
@@ -109,11 +90,13 @@ def main() -> None:
             rows.append(f"| {name} | (absent: {path}) | | | | |")
     site = generate_site(100.0, 100.0, 0.05, seed=3)
     rows.append(_bench("sitegen 100 m, seed 3", site, args.poses, args.repeats, args.seed))
-    text = "\n".join(
+    write_section(
+        "visibility",
         [
             "## Visibility kernel",
             "",
-            f"Machine: {_machine()}. `benchmarks/bench_visibility.py --poses {args.poses} "
+            f"Machine: {machine(f'numpy {np.__version__}')}. "
+            f"`benchmarks/bench_visibility.py --poses {args.poses} "
             f"--repeats {args.repeats} --seed {args.seed}`: median over {args.repeats} runs of the "
             f"mean time per call over {args.poses} random reachable positions "
             "(robot radius 0.15 m), range 5 m, exact rule (planner/visibility.py).",
@@ -126,12 +109,8 @@ def main() -> None:
             "Cell-centre calls reuse the cached target geometry (sorted directions) of their "
             "sub-cell offset; arbitrary points pay for the sort each time.",
             "",
-        ]
+        ],
     )
-    out = HERE / "results" / "visibility.md"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(text, encoding="utf-8")
-    print(text)
 
 
 if __name__ == "__main__":

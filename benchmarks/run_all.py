@@ -14,27 +14,17 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))
+
+from benchmarks._common import RESULTS_DIR, machine  # noqa: E402
+
 ORDER = ["planner", "visibility", "bridge", "daemon", "recorder", "report", "soak"]
 
 
-def machine() -> str:
-    cpu = "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    import os
-
-    return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, {platform.system()}"
-
-
 def assemble() -> Path:
-    results = HERE / "results"
     sections = sorted(
-        results.glob("*.md"), key=lambda p: (ORDER.index(p.stem) if p.stem in ORDER else 99, p.stem)
+        RESULTS_DIR.glob("*.md"),
+        key=lambda p: (ORDER.index(p.stem) if p.stem in ORDER else 99, p.stem),
     )
     lines = [
         "# Benchmark results",
@@ -43,7 +33,8 @@ def assemble() -> Path:
         "into `benchmarks/results/`. The machine is a shared, noisy 2-core VM: figures are medians",
         "of several runs, and comparisons are ratios measured in the same run.",
         "",
-        f"Assembled {datetime.now(UTC).strftime('%Y-%m-%d %H:%M UTC')} on: {machine()}",
+        f"Assembled {datetime.now(UTC).strftime('%Y-%m-%d %H:%M UTC')} "
+        f"on: {machine(platform.system())}",
         "",
     ]
     for section in sections:

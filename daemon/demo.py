@@ -19,7 +19,6 @@ import contextlib
 import logging
 import shutil
 import sys
-import tempfile
 import threading
 import time
 from collections.abc import Callable
@@ -33,7 +32,7 @@ from daemon.bus import ZenohBus
 from daemon.config import ConfigError, DaemonConfig, config_from_mapping, load_config
 from daemon.protocol import Alert, PatrolEvent, RevisitReport, RobotPose
 from daemon.service import PatrolService, ServiceError
-from daemon.zenoh_config import ZenohSettings
+from daemon.zenoh_config import ZenohSettings, socket_endpoint
 from planner.errors import PlanningError
 from planner.grid import Pose
 from planner.map_io import load_map
@@ -44,18 +43,9 @@ from sim.kinematics import Limits
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_CONFIG = ROOT / "configs" / "default.yaml"
 DEFAULT_MAP = ROOT / "configs" / "maps" / "recycling_yard.yaml"
-_MAX_SOCKET_PATH = 100
 DEMO_TIME_SCALE = 40.0
 """``make demo``'s speed-up: two loops of the bundled map (~1250 s of sim time each) take
 about 65 s of wall time, plus ~10 s of planning."""
-
-
-def socket_endpoint(directory: Path, name: str = "daemon") -> str:
-    """A ``unixsock-stream/...`` endpoint in ``directory`` (or a short temp dir if too long)."""
-    path = Path(directory) / f"{name}.sock"
-    if len(str(path)) > _MAX_SOCKET_PATH:
-        path = Path(tempfile.mkdtemp(prefix="fp-")) / f"{name}.sock"
-    return f"unixsock-stream/{path}"
 
 
 def sim_limits(config: DaemonConfig) -> Limits:

@@ -374,27 +374,6 @@ class _Scanner:
             )
         self.channels[channel.id] = (topic, name, self.wanted(topic))
 
-    def _message(self, view: memoryview, start: int, end: int) -> LogRecord | None:
-        channel_id, _sequence, log_ns, publish_ns = _MESSAGE_HEAD.unpack_from(view, start)
-        info = self.info
-        info.messages += 1
-        if info.first_log_ns is None:
-            info.first_log_ns = log_ns
-        info.last_log_ns = log_ns
-        if publish_ns > 0:
-            if info.first_publish_ns is None or publish_ns < info.first_publish_ns:
-                info.first_publish_ns = publish_ns
-            if info.last_publish_ns is None or publish_ns > info.last_publish_ns:
-                info.last_publish_ns = publish_ns
-        channel = self.channels.get(channel_id)
-        if channel is None:
-            raise LogFormatError(info.path, f"message on unknown channel id {channel_id}")
-        topic, schema_name, wanted = channel
-        if not wanted:
-            return None
-        data = bytes(view[start + _MESSAGE_HEAD.size : end])
-        return LogRecord(topic, schema_name, log_ns, publish_ns, data)
-
     def _chunk_payload(self, body: bytes) -> bytes | None:
         chunk = Chunk.read(ReadDataStream(io.BytesIO(body)))
         try:
@@ -420,7 +399,8 @@ class _Scanner:
         return data
 
     def _inner(self, data: bytes) -> Iterator[LogRecord]:
-        """Records of one decompressed chunk: the hot loop of a long log (kept flat and local)."""
+        """Records of one decompressed chunk (or one framed top-level message): the hot loop
+        of a long log (kept flat and local)."""
         view = memoryview(data)
         position = 0
         total = len(data)
@@ -478,9 +458,8 @@ class _Scanner:
                     return
                 yield from self._inner(data)
             elif opcode == Opcode.MESSAGE:
-                record = self._message(memoryview(body), 0, len(body))
-                if record is not None:
-                    yield record
+                # a message outside any chunk (rare): framed again for the one message loop
+                yield from self._inner(_RECORD_HEAD.pack(opcode, len(body)) + body)
             elif opcode == Opcode.SCHEMA:
                 self._schema(body)
             elif opcode == Opcode.CHANNEL:

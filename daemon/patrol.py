@@ -354,6 +354,33 @@ EVENT_KINDS = (
 
 
 # --- helpers --------------------------------------------------------------------------------
+def _goal_command(
+    p: Patrol,
+    plan: PlanRef,
+    goal_id: str,
+    index: int,
+    attempt: int,
+    timeout_s: float,
+    resend: int = 0,
+) -> SendGoal:
+    """The ``SendGoal`` to waypoint ``index`` of ``plan`` with the policy's tolerances."""
+    x_m, y_m, yaw_rad = plan.waypoints[index]
+    policy = p.policy
+    return SendGoal(
+        goal_id,
+        index,
+        plan.plan_id,
+        x_m,
+        y_m,
+        yaw_rad,
+        policy.xy_tolerance_m,
+        policy.yaw_tolerance_rad,
+        attempt,
+        timeout_s,
+        resend,
+    )
+
+
 def _send(p: Patrol, now_s: float, index: int, *, in_order: bool, attempt: int = 0) -> Outcome:
     """Send the goal for waypoint ``index`` of the current plan; state becomes patrolling."""
     assert p.plan is not None
@@ -361,19 +388,7 @@ def _send(p: Patrol, now_s: float, index: int, *, in_order: bool, attempt: int =
     counter = p.goal_counter + 1
     goal_id = f"{p.session}-{counter}"
     timeout_s = p.policy.goal_timeout_s(plan.arrival_leg_s(index, in_order=in_order))
-    x_m, y_m, yaw_rad = plan.waypoints[index]
-    command = SendGoal(
-        goal_id,
-        index,
-        plan.plan_id,
-        x_m,
-        y_m,
-        yaw_rad,
-        p.policy.xy_tolerance_m,
-        p.policy.yaw_tolerance_rad,
-        attempt,
-        timeout_s,
-    )
+    command = _goal_command(p, plan, goal_id, index, attempt, timeout_s)
     p = replace(
         p,
         state=PatrolState.PATROLLING,
@@ -400,21 +415,9 @@ def _send(p: Patrol, now_s: float, index: int, *, in_order: bool, attempt: int =
 def _resend(p: Patrol, now_s: float, wall_s: float, why: str) -> Outcome:
     """Send the outstanding goal again with the same id (the deadline stays)."""
     assert p.plan is not None
-    x_m, y_m, yaw_rad = p.plan.waypoints[p.index]
     resend = p.resends + 1
-    command = SendGoal(
-        p.goal_id,
-        p.index,
-        p.plan.plan_id,
-        x_m,
-        y_m,
-        yaw_rad,
-        p.policy.xy_tolerance_m,
-        p.policy.yaw_tolerance_rad,
-        p.attempt,
-        max(0.0, p.goal_deadline_s - now_s),
-        resend,
-    )
+    timeout_s = max(0.0, p.goal_deadline_s - now_s)
+    command = _goal_command(p, p.plan, p.goal_id, p.index, p.attempt, timeout_s, resend)
     p = replace(
         p,
         resends=resend,

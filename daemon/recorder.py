@@ -227,18 +227,20 @@ class Recorder:
             origin_y_m=grid.origin.y_m,
             origin_yaw_rad=grid.origin.yaw_rad,
         )
-        grid_data = foxglove.grid_json(grid, now)
+        publish = _ns(stamp_s)
         info_name = self._model_schema_name(foxglove.MapInfo)
+        items = [
+            _Sticky(TOPIC_MAP, "foxglove.Grid", foxglove.grid_json(grid, now), publish),
+            _Sticky(TOPIC_MAP_INFO, info_name, info.model_dump_json().encode(), publish),
+        ]
         with self._lock:
             self._meta["map_sha256"] = grid.sha256
-            self._sticky[TOPIC_MAP] = _Sticky(TOPIC_MAP, "foxglove.Grid", grid_data, _ns(stamp_s))
-            self._sticky[TOPIC_MAP_INFO] = _Sticky(
-                TOPIC_MAP_INFO, info_name, info.model_dump_json().encode(), _ns(stamp_s)
-            )
-            self._write_locked(TOPIC_MAP, "foxglove.Grid", grid_data, _ns(stamp_s), now)
-            self._write_locked(
-                TOPIC_MAP_INFO, info_name, info.model_dump_json().encode(), _ns(stamp_s), now
-            )
+            for item in items:  # both repeated by a file opened while writing either
+                self._sticky[item.topic] = item
+            for item in items:
+                self._write_locked(
+                    item.topic, item.schema_name, item.data, item.publish_time_ns, now
+                )
         self._drain()
 
     def record_plan(self, plan: PatrolPlan, plan_id: str, *, stamp_s: float) -> None:

@@ -1,11 +1,11 @@
-"""Pictures of a patrol report, drawn with OpenCV only: trajectory, idleness heat map, timeline.
+"""Pictures of a patrol report (OpenCV): trajectory, idleness heat map, timeline.
 
 * ``trajectory.png``: the map, the plan's loop, the driven trajectory and the waypoints
   coloured by their worst idleness relative to the planned revisit time (green = as
-  planned, red = twice or more). Drawn by ``planner.render.render_plan`` when it is there, so
-  a planned loop (``fare-patrol plan --report``) and a driven one look the same.
-* ``idleness.png``: per floor cell the longest time it went unseen (a colour scale in
-  seconds with a legend); cells never seen in magenta.
+  planned, red = twice or more). Drawn by ``planner.render.render_plan``, so a planned loop
+  (``fare-patrol plan --report``) and a driven one look the same.
+* ``idleness.png``: per floor cell the longest time it went unseen (``render_plan``'s heat
+  map with a colour bar in seconds); a cell never seen counts as unseen for the whole run.
 * ``timeline.png``: two panels over run time: worst waypoint idleness (with the planned
   revisit time) and measured loop times (with planned); alerts (red), replans (blue), failed
   goals (orange), stalls and pose gaps (shaded) are marked; axes, ticks, labels, legends.
@@ -14,7 +14,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -23,6 +23,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from planner.grid import OccupancyGrid
+from planner.render import render_plan
+from planner.types import Waypoint
 
 if TYPE_CHECKING:
     from daemon.report import LogData, PlanInfo, Report, _Arrays
@@ -46,9 +48,7 @@ BLUE = (200, 110, 30)
 ORANGE = (0, 140, 255)
 GREEN = (60, 170, 60)
 PURPLE = (160, 60, 140)
-MAGENTA = (200, 0, 200)
 TRAJECTORY = (200, 120, 0)
-PLANNED = (120, 120, 120)
 
 
 def write_png(path: Path, image: Image) -> Path:
@@ -67,99 +67,63 @@ def idleness_color_bgr(worst_s: float, planned_s: float) -> tuple[int, int, int]
     return (40, int(190 - 300 * (level - 0.5)), 240)  # yellow -> red
 
 
-# --- map pictures --------------------------------------------------------------------------
-def _scale_for(grid: OccupancyGrid, target_px: int = 900) -> int:
-    return max(1, min(8, target_px // max(grid.rows, grid.cols)))
-
-
-def _base_map(grid: OccupancyGrid, scale: int) -> Image:
-    grey = np.full(grid.shape, 175, dtype=np.uint8)  # unknown
-    grey[grid.free] = 248
-    grey[grid.occupied] = 45
-    image = cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR)
-    resized = cv2.resize(image, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
-    return np.asarray(resized, dtype=np.uint8)
-
-
-def _px(grid: OccupancyGrid, scale: int, points: NDArray[np.float64]) -> NDArray[np.int32]:
-    """World points ``(N, 2)`` to pixel coordinates ``(N, 2)`` of a map image at ``scale``."""
-    points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    out = np.empty((len(points), 2), dtype=np.int32)
-    for index, (x_m, y_m) in enumerate(points.tolist()):
-        row, col = grid.world_to_rc((x_m, y_m))
-        out[index] = (round(col * scale), round(row * scale))
-    return out
-
-
-def _title_bar(image: Image, title: str, lines: Sequence[str] = ()) -> Image:
-    height = 34 + 22 * len(lines)
-    bar = np.full((height, image.shape[1], 3), 255, dtype=np.uint8)
-    cv2.putText(bar, title, (10, 24), FONT, 0.7, INK, 2, cv2.LINE_AA)
-    for index, line in enumerate(lines):
-        cv2.putText(bar, line, (10, 50 + 22 * index), FONT, 0.5, INK, 1, cv2.LINE_AA)
-    return np.vstack([bar, image])
-
-
-def _draw_waypoints(
-    image: Image,
+# --- map pictures (drawn by planner.render, the planner's own style) ------------------------
+def render_trajectory(
     grid: OccupancyGrid,
-    scale: int,
-    waypoints: Sequence[tuple[float, float, float]],
-    colors: Sequence[tuple[int, int, int]],
-) -> None:
-    radius = max(4, min(8, 2 * scale))
-    for index, ((x_m, y_m, yaw_rad), color) in enumerate(zip(waypoints, colors, strict=True)):
-        ((cx, cy),) = _px(grid, scale, np.array([[x_m, y_m]]))
-        tip_x = cx + round(2.4 * radius * math.cos(yaw_rad - grid.origin.yaw_rad))
-        tip_y = cy - round(2.4 * radius * math.sin(yaw_rad - grid.origin.yaw_rad))
-        cv2.arrowedLine(image, (cx, cy), (tip_x, tip_y), INK, 2, cv2.LINE_AA, tipLength=0.4)
-        cv2.circle(image, (cx, cy), radius, color, -1, cv2.LINE_AA)
-        cv2.circle(image, (cx, cy), radius, INK, 1, cv2.LINE_AA)
-        cv2.putText(
-            image, str(index), (cx + radius + 2, cy - radius), FONT, 0.45, INK, 1, cv2.LINE_AA
-        )
+    plan: PlanInfo | None,
+    trajectory_m: NDArray[np.float64] | None,
+    waypoint_worst_s: Sequence[float],
+    *,
+    title: str,
+    lines: Sequence[str] = (),
+) -> Image:
+    """Map, the plan's loop, the driven trajectory, waypoints coloured by worst idleness."""
+    waypoints = plan.waypoints if plan else ()
+    planned = plan.revisit_time_s if plan else 0.0
+    colors = [idleness_color_bgr(worst, planned) for worst in waypoint_worst_s]
+    colors += [GREEN] * (len(waypoints) - len(colors))
+    trajectory = np.zeros((0, 2)) if trajectory_m is None else np.asarray(trajectory_m)
+    legend = [
+        ("worst idleness <= planned", idleness_color_bgr(1.0, 1.0)),
+        ("1.5 x planned", idleness_color_bgr(1.5, 1.0)),
+        (">= 2 x planned", idleness_color_bgr(2.0, 1.0)),
+    ]
+    return render_plan(
+        grid,
+        waypoints=[Waypoint(*w) for w in waypoints],
+        path_m=np.asarray(plan.path_m, dtype=np.float64).reshape(-1, 2) if plan else None,
+        trajectory_m=trajectory,
+        waypoint_colors_bgr=colors[: len(waypoints)],
+        sensor=plan.sensor if plan else None,
+        title=title,
+        figures="; ".join(lines),
+        legend=legend if waypoints else (),
+    )
 
 
-def _fov_wedges(
-    image: Image,
+def render_idleness(
     grid: OccupancyGrid,
-    scale: int,
+    worst_s: NDArray[np.float64],
+    floor: NDArray[np.bool_],
+    never_seen: NDArray[np.bool_],
     waypoints: Sequence[tuple[float, float, float]],
-    fov_rad: float,
-    range_m: float,
-) -> None:
-    overlay = image.copy()
-    for x_m, y_m, yaw_rad in waypoints:
-        angles = np.linspace(yaw_rad - fov_rad / 2, yaw_rad + fov_rad / 2, 16)
-        arc = np.stack([x_m + range_m * np.cos(angles), y_m + range_m * np.sin(angles)], axis=1)
-        polygon = _px(grid, scale, np.vstack([[x_m, y_m], arc]))
-        cv2.fillPoly(overlay, [polygon], (250, 215, 170), cv2.LINE_AA)
-    cv2.addWeighted(overlay, 0.35, image, 0.65, 0.0, dst=image)
+    *,
+    title: str,
+) -> Image:
+    """Heat map of the longest time each floor cell went unseen (seconds scale at the side).
+
+    Cells never seen went unseen for the whole run and get that value (the top of the scale).
+    """
+    return render_plan(
+        grid,
+        waypoints=[Waypoint(*w) for w in waypoints],
+        heat=np.where(floor, worst_s, np.nan),
+        heat_label="longest time unseen [s]",
+        title=f"{title}; {int(never_seen.sum())} floor cells never seen",
+    )
 
 
-def _legend(
-    image: Image, items: Sequence[tuple[str, tuple[int, int, int], str]], origin: tuple[int, int]
-) -> None:
-    """A boxed legend; each item is ``(label, colour, style)`` with style line/dash/dot/box."""
-    x0, y0 = origin
-    width = 24 + max(cv2.getTextSize(label, FONT, 0.45, 1)[0][0] for label, _, _ in items) + 36
-    height = 10 + 20 * len(items)
-    cv2.rectangle(image, (x0, y0), (x0 + width, y0 + height), WHITE, -1)
-    cv2.rectangle(image, (x0, y0), (x0 + width, y0 + height), (180, 180, 180), 1)
-    for index, (label, color, style) in enumerate(items):
-        y = y0 + 15 + 20 * index
-        if style == "line":
-            cv2.line(image, (x0 + 8, y), (x0 + 36, y), color, 2, cv2.LINE_AA)
-        elif style == "dash":
-            for start in range(x0 + 8, x0 + 36, 8):
-                cv2.line(image, (start, y), (start + 4, y), color, 2, cv2.LINE_AA)
-        elif style == "dot":
-            cv2.circle(image, (x0 + 22, y), 5, color, -1, cv2.LINE_AA)
-        else:
-            cv2.rectangle(image, (x0 + 10, y - 6), (x0 + 34, y + 6), color, -1)
-        cv2.putText(image, label, (x0 + 44, y + 5), FONT, 0.45, INK, 1, cv2.LINE_AA)
-
-
+# --- timeline ------------------------------------------------------------------------------
 def _legend_row(
     image: Image, items: Sequence[tuple[str, tuple[int, int, int], str]], origin: tuple[int, int]
 ) -> None:
@@ -185,146 +149,6 @@ def _legend_row(
         x += 32 + cv2.getTextSize(label, FONT, 0.48, 1)[0][0] + 22
 
 
-def _plan_renderer() -> Callable[..., Image] | None:
-    """``planner.render.render_plan`` when that module exists (the shared planner style)."""
-    try:
-        from planner.render import render_plan
-    except ImportError:
-        return None
-    return render_plan  # type: ignore[no-any-return]
-
-
-def render_trajectory(
-    grid: OccupancyGrid,
-    plan: PlanInfo | None,
-    trajectory_m: NDArray[np.float64] | None,
-    waypoint_worst_s: Sequence[float],
-    *,
-    title: str,
-    lines: Sequence[str] = (),
-) -> Image:
-    """Map, the plan's loop, the driven trajectory, waypoints coloured by worst idleness."""
-    waypoints = plan.waypoints if plan else ()
-    planned = plan.revisit_time_s if plan else 0.0
-    colors = [idleness_color_bgr(worst, planned) for worst in waypoint_worst_s]
-    colors += [GREEN] * (len(waypoints) - len(colors))
-    render_plan = _plan_renderer()
-    path = np.asarray(plan.path_m if plan else np.zeros((0, 2)), dtype=np.float64).reshape(-1, 2)
-    trajectory = np.zeros((0, 2)) if trajectory_m is None else np.asarray(trajectory_m)
-    if render_plan is not None and plan is not None:
-        try:
-            from planner.types import Waypoint
-
-            image = render_plan(
-                grid,
-                seen=None,
-                waypoints=[Waypoint(*w) for w in waypoints],
-                path_m=path,
-                trajectory_m=trajectory,
-                waypoint_colors_bgr=colors[: len(waypoints)],
-                sensor=plan.sensor,
-                heat=None,
-                title=title,
-                figures="; ".join(lines),
-                legend=[
-                    ("worst idleness <= planned", idleness_color_bgr(1.0, 1.0)),
-                    ("1.5 x planned", idleness_color_bgr(1.5, 1.0)),
-                    (">= 2 x planned", idleness_color_bgr(2.0, 1.0)),
-                ],
-            )
-            return image
-        except TypeError:
-            pass  # a renderer of another signature: fall back to ours
-    scale = _scale_for(grid)
-    image = _base_map(grid, scale)
-    if plan is not None:
-        _fov_wedges(image, grid, scale, waypoints, plan.sensor.fov_rad, plan.sensor.range_m)
-    if len(path) > 1:
-        cv2.polylines(image, [_px(grid, scale, path)], False, PLANNED, 2, cv2.LINE_AA)
-    if len(trajectory) > 1:
-        cv2.polylines(image, [_px(grid, scale, trajectory)], False, TRAJECTORY, 1, cv2.LINE_AA)
-    _draw_waypoints(image, grid, scale, waypoints, colors[: len(waypoints)])
-    _legend(
-        image,
-        [
-            ("planned loop", PLANNED, "line"),
-            ("driven trajectory", TRAJECTORY, "line"),
-            ("worst idleness <= planned", idleness_color_bgr(1.0, 1.0), "dot"),
-            ("1.5 x planned", idleness_color_bgr(1.5, 1.0), "dot"),
-            (">= 2 x planned", idleness_color_bgr(2.0, 1.0), "dot"),
-        ],
-        (8, 8),
-    )
-    return _title_bar(image, title, lines)
-
-
-def _colorbar(height: int, vmax_s: float) -> Image:
-    width = 110
-    bar = np.full((height, width, 3), 255, dtype=np.uint8)
-    top, bottom = 20, height - 40
-    ramp = np.linspace(255, 0, bottom - top).astype(np.uint8).reshape(-1, 1)
-    colors = cv2.applyColorMap(np.repeat(ramp, 20, axis=1), cv2.COLORMAP_TURBO)
-    bar[top:bottom, 10:30] = colors
-    for fraction in np.linspace(0.0, 1.0, 6):
-        y = int(bottom - fraction * (bottom - top - 1))
-        cv2.line(bar, (30, y), (35, y), INK, 1)
-        cv2.putText(bar, _fmt_time(fraction * vmax_s), (38, y + 4), FONT, 0.4, INK, 1, cv2.LINE_AA)
-    cv2.rectangle(bar, (10, bottom + 10), (30, bottom + 24), MAGENTA, -1)
-    cv2.putText(bar, "never", (38, bottom + 22), FONT, 0.4, INK, 1, cv2.LINE_AA)
-    return bar
-
-
-def render_idleness(
-    grid: OccupancyGrid,
-    worst_s: NDArray[np.float64],
-    floor: NDArray[np.bool_],
-    never_seen: NDArray[np.bool_],
-    waypoints: Sequence[tuple[float, float, float]],
-    *,
-    title: str,
-) -> Image:
-    """Heat map of the longest time each floor cell went unseen (seconds scale at the side).
-
-    Cells never seen went unseen for the whole run and get that value (the top of the scale).
-    """
-    render_plan = _plan_renderer()
-    if render_plan is not None:
-        from planner.types import Waypoint
-
-        heat = np.where(floor, worst_s, np.nan)
-        try:
-            return render_plan(
-                grid,
-                waypoints=[Waypoint(*w) for w in waypoints],
-                heat=heat,
-                heat_label="longest time unseen [s]",
-                title=f"{title}; {int(never_seen.sum())} floor cells never seen",
-            )
-        except TypeError:
-            pass  # a renderer of another signature: fall back to ours
-    scale = _scale_for(grid)
-    image = _base_map(grid, scale)
-    seen = floor & ~never_seen
-    vmax = float(np.percentile(worst_s[seen], 99.5)) if seen.any() else 1.0
-    vmax = max(vmax, 1e-6)
-    level = np.clip(worst_s / vmax, 0.0, 1.0)
-    colors = cv2.applyColorMap((level * 255).astype(np.uint8), cv2.COLORMAP_TURBO)
-    heat = np.where(seen[..., None], colors, 0).astype(np.uint8)
-    heat[never_seen] = MAGENTA
-    heat = cv2.resize(heat, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
-    mask = cv2.resize(
-        floor.astype(np.uint8), None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST
-    )
-    blended = cv2.addWeighted(heat, 0.85, image, 0.15, 0.0)
-    image[mask > 0] = blended[mask > 0]
-    _draw_waypoints(image, grid, scale, waypoints, [WHITE] * len(waypoints))
-    image = np.hstack([image, _colorbar(image.shape[0], vmax)])
-    return _title_bar(
-        image, title, [f"colour: longest time unseen (99.5th percentile = {_fmt_time(vmax)})"]
-    )
-
-
-# --- timeline ------------------------------------------------------------------------------
 def _fmt_time(value_s: float) -> str:
     if value_s >= 7200:
         return f"{value_s / 3600:.1f} h"

@@ -350,11 +350,6 @@ class RevisitMonitor:
         self._integral_from[indices] = now
 
     # --- figures ------------------------------------------------------------------------
-    def waypoint_idleness(self, now: float | None = None) -> FloatArray:
-        with self._lock:
-            now = self._clock.now_s() if now is None else now
-            return np.maximum(now - self._wp_last, 0.0)
-
     def report(self) -> RevisitReport:
         """The current idleness figures as the wire ``RevisitReport``."""
         with self._lock:

@@ -209,37 +209,7 @@ def _atomic_write(path: Path, data: bytes) -> None:
     os.replace(tmp, path)
 
 
-# --- optional collaborators (recorder, revisit monitor, systemd): real or inert ------------
-class _InertRecorder:
-    """Records nothing (logging disabled)."""
-
-    degraded = False
-    files: list[Path] = []
-
-    def record(self, topic: str, message: BaseModel, *, stamp_s: float | None = None) -> None:
-        pass
-
-    def record_map(self, grid: OccupancyGrid, *, stamp_s: float) -> None:
-        pass
-
-    def record_plan(self, plan: PatrolPlan, plan_id: str, *, stamp_s: float) -> None:
-        pass
-
-    def record_pose(self, pose: RobotPose) -> None:
-        pass
-
-    def record_log(
-        self, level: str, message: str, *, stamp_s: float, name: str = "fare-patrol"
-    ) -> None:
-        pass
-
-    def flush(self) -> None:
-        pass
-
-    def close(self) -> None:
-        pass
-
-
+# --- systemd notification: best effort ----------------------------------------------------
 def _notify(*lines: str) -> bool:
     try:
         return bool(notify(*lines))
@@ -435,9 +405,10 @@ class PatrolService:
             ) from None
 
     def _open_recorder(self) -> Any:
+        from daemon.recorder import NullRecorder, Recorder
+
         if not self.config.logging.enabled:
-            return _InertRecorder()
-        from daemon.recorder import Recorder
+            return NullRecorder()
 
         logging_config = self.config.logging
         try:
@@ -802,31 +773,24 @@ class PatrolService:
         log.info("%s: %s", kind, message)
 
     def _raise(self, kind: str, alert_id: str, message: str, index: int | None = None) -> None:
-        self._publish_alert(
-            Alert(
-                robot_id=self.config.robot_id,
-                alert_id=alert_id,
-                kind=kind,  # type: ignore[arg-type]
-                active=True,
-                stamp_s=self.stamp_s(),
-                message=message[:2048],
-                waypoint_index=index,
-            )
-        )
+        self._publish_alert(self._alert(kind, alert_id, message, index, active=True))
 
     def _clear(self, kind: str, alert_id: str, message: str, index: int | None = None) -> None:
         if alert_id not in self.active_alerts:
             return
-        self._publish_alert(
-            Alert(
-                robot_id=self.config.robot_id,
-                alert_id=alert_id,
-                kind=kind,  # type: ignore[arg-type]
-                active=False,
-                stamp_s=self.stamp_s(),
-                message=message[:2048],
-                waypoint_index=index,
-            )
+        self._publish_alert(self._alert(kind, alert_id, message, index, active=False))
+
+    def _alert(
+        self, kind: str, alert_id: str, message: str, index: int | None, *, active: bool
+    ) -> Alert:
+        return Alert(
+            robot_id=self.config.robot_id,
+            alert_id=alert_id,
+            kind=kind,  # type: ignore[arg-type]
+            active=active,
+            stamp_s=self.stamp_s(),
+            message=message[:2048],
+            waypoint_index=index,
         )
 
     def _publish_alert(self, alert: Alert) -> None:
@@ -899,10 +863,7 @@ class PatrolService:
         if previous is None or previous.grid is not active.grid:
             self.recorder.record_map(active.grid, stamp_s=now)
         self.recorder.record_plan(active.plan, active.plan_id, stamp_s=now)
-        try:
-            self.monitor.swap_plan(active.plan, active.plan_id, active.grid)
-        except TypeError:  # a monitor without grid swapping: start it afresh
-            self.monitor = self._make_monitor(active)
+        self.monitor.swap_plan(active.plan, active.plan_id, active.grid)
         self._save_plan_cache(active)
         self._save_state()
         self._publish_plan()
@@ -988,7 +949,6 @@ class PatrolService:
         p = self.patrol
         active = self.active
         worst = 0.0
-        deadline = 0.0
         planned = float(active.plan.metrics.revisit_time_s) if active else 0.0
         deadline = planned * self.config.revisit.deadline_factor
         with contextlib.suppress(Exception):

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import ipaddress
 import json
+import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -38,6 +39,7 @@ MODES: tuple[str, ...] = ("peer", "client", "router")
 ZENOH_DEFAULT_LEASE_MS = 10_000
 DEFAULT_LEASE_MS = 2_000
 PEER_CONNECT_DELAY_MS = 200
+_MAX_SOCKET_PATH = 100
 _INLINE_KEYS = {
     "file",
     "mode",
@@ -148,6 +150,16 @@ def _endpoint_list(value: object, source: str, name: str) -> tuple[str, ...] | N
     if not isinstance(value, list | tuple) or not all(isinstance(item, str) for item in value):
         raise ZenohConfigError(source, name, "must be a list of endpoint strings")
     return tuple(value)
+
+
+def socket_endpoint(directory: str | Path, name: str = "daemon") -> str:
+    """``unixsock-stream/<directory>/<name>.sock``, or the same name in a short temp dir when
+    that path is too long for a socket address (``sun_path`` holds 108 bytes; a margin is
+    kept for Zenoh's own bookkeeping)."""
+    path = Path(directory) / f"{name}.sock"
+    if len(str(path)) > _MAX_SOCKET_PATH:
+        path = Path(tempfile.mkdtemp(prefix="fp-")) / f"{name}.sock"
+    return f"unixsock-stream/{path}"
 
 
 def is_loopback_endpoint(endpoint: str) -> bool:

@@ -361,10 +361,6 @@ class ScoringGrid:
         cols = cells[:, 1].astype(np.int64) // self.factor + self.pad
         return rows * self.width + cols
 
-    def pooled_weights(self, floor_cells: NDArray[np.bool_]) -> NDArray[np.int32]:
-        """``weight`` recomputed for another fine mask (e.g. the floor not yet seen)."""
-        return _pool_sum(floor_cells, self.factor, self.pad)
-
 
 def _pool_sum(mask: NDArray[np.bool_], factor: int, pad: int) -> NDArray[np.int32]:
     rows, cols = mask.shape

@@ -5,7 +5,7 @@
     free_space.compute_free_space   inflate by the robot radius, keep the start's component
     selection.select_viewpoints     camera poses covering the floor (lattice or frontier)
     paths.geodesic_matrix           geodesic distances + path headings between the poses
-    ordering.order_tour             GRASP + 2-opt + Or-opt on the revisit time, picks yaws
+    ordering.order_tour             local search + GRASP / ILS on the revisit time, picks yaws
     paths.loop_legs                 8-connected shortest legs, smoothed for driving
     metrics.compute_metrics         the evaluator's figures of the loop
 

@@ -241,30 +241,33 @@ def _halo_text(
 
 def _wrap(text: str, size: float, width_px: int) -> list[str]:
     """Break ``text`` into lines no wider than ``width_px``: at "; " first, then at spaces."""
+    lines = [
+        line
+        for paragraph in text.split("\n")
+        for line in _pack(paragraph.split("; "), "; ", size, width_px)
+    ]
+    return [
+        word_line
+        for line in lines
+        for word_line in _pack(line.split(" "), " ", size, width_px)
+        if word_line
+    ]
+
+
+def _pack(parts: list[str], separator: str, size: float, width_px: int) -> list[str]:
+    """Greedy line filling: ``parts`` joined by ``separator`` while the line fits
+    ``width_px``; a part that does not fit alone gets a line of its own."""
     lines: list[str] = []
-    for paragraph in text.split("\n"):
-        current = ""
-        for part in paragraph.split("; "):
-            candidate = f"{current}; {part}" if current else part
-            if _text_size(candidate, size)[0] <= width_px or not current:
-                current = candidate
-            else:
-                lines.append(current)
-                current = part
-        lines.append(current)
-    result: list[str] = []
-    for line in lines:
-        words = line.split(" ")
-        current = ""
-        for word in words:
-            candidate = f"{current} {word}" if current else word
-            if _text_size(candidate, size)[0] <= width_px or not current:
-                current = candidate
-            else:
-                result.append(current)
-                current = word
-        result.append(current)
-    return [line for line in result if line]
+    current = ""
+    for part in parts:
+        candidate = f"{current}{separator}{part}" if current else part
+        if _text_size(candidate, size)[0] <= width_px or not current:
+            current = candidate
+        else:
+            lines.append(current)
+            current = part
+    lines.append(current)
+    return lines
 
 
 def _nice_step(span: float, count: int) -> float:

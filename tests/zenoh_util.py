@@ -13,25 +13,19 @@
 
 from __future__ import annotations
 
-import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 from daemon.bus import ZenohBus
-from daemon.zenoh_config import ZenohSettings
+from daemon.zenoh_config import ZenohSettings, socket_endpoint
 
-# sun_path holds 108 bytes; keep a margin for Zenoh's own bookkeeping
-_MAX_SOCKET_PATH = 100
 TEST_LEASE_MS = 1000
 
 
 def unix_endpoint(tmp_path: Path, name: str = "zenoh") -> str:
     """``unixsock-stream/<tmp_path>/<name>.sock`` (a short temp dir when that path is too long)."""
-    path = Path(tmp_path) / f"{name}.sock"
-    if len(str(path)) > _MAX_SOCKET_PATH:
-        path = Path(tempfile.mkdtemp(prefix="fz-")) / f"{name}.sock"
-    return f"unixsock-stream/{path}"
+    return socket_endpoint(tmp_path, name)
 
 
 def listener(endpoint: str, mode: str = "peer") -> ZenohSettings:

@@ -21,6 +21,7 @@ import pytest
 from mcap.reader import NonSeekingReader, make_reader
 
 from daemon import foxglove
+from daemon.logread import expected_schema
 from daemon.protocol import Alert, Cancel, Clock, Goal, Keys, RobotPose
 from daemon.recorder import NullRecorder, Recorder
 from planner.grid import OccupancyGrid, Pose
@@ -172,18 +173,10 @@ def test_every_topic_has_its_schema_and_the_json_matches_it(tmp_path: Path) -> N
     assert path.name == "r1-20231114T221320-0.mcap"
     records = read_all(path)
     topics = {topic: schema for topic, schema, *_ in records}
-    assert topics == {
-        "/map": "foxglove.Grid",
-        "/map/info": "fare.MapInfo",
-        "/plan": "fare.Plan",
-        "/plan/path": "foxglove.PosesInFrame",
-        "/plan/waypoints": "foxglove.SceneUpdate",
-        "/robot/pose": "foxglove.PoseInFrame",
-        "/tf": "foxglove.FrameTransform",
-        "fare/r1/bridge/goal": "fare.Goal",
-        "fare/r1/patrol/alert": "fare.Alert",
-        "/log": "foxglove.Log",
-    }
+    written = ("/map", "/map/info", "/plan", "/plan/path", "/plan/waypoints", "/robot/pose")
+    written += ("/tf", keys.goal, keys.patrol_alert, "/log")
+    # each with the schema the reader requires of it (the one table: daemon.logread)
+    assert topics == {topic: expected_schema(topic) for topic in written}
     with open(path, "rb") as stream:
         summary = make_reader(stream).get_summary()
     assert summary is not None

@@ -67,6 +67,28 @@ class FakeBridge:
         self.bus.publish(KEYS.status, status.to_bytes())
 
 
+def reach_goals(service: PatrolService, bridge: FakeBridge, clock: ManualClock, count: int) -> None:
+    """``count`` goals reached one after another, 5 s of clock apart, each handled at once."""
+    for _ in range(count):
+        clock.advance(5.0)
+        bridge.reach(clock.now_s())
+        service.pump()
+
+
+def patrolled(
+    tmp_path: Path, hub: InMemoryHub, clock: ManualClock, *, extra_goals: int
+) -> tuple[PatrolService, FakeBridge]:
+    """A started service on ``hub`` whose fake bridge reached a goal per waypoint (one loop)
+    and ``extra_goals`` more."""
+    service = PatrolService(make_config(tmp_path), bus=InMemoryBus(hub), clock=clock)
+    bridge = FakeBridge(hub)
+    service.start()
+    bridge.pose(0.5, 0.5, 0.0)
+    service.pump()
+    reach_goals(service, bridge, clock, len(service.active.plan.waypoints) + extra_goals)
+    return service, bridge
+
+
 @pytest.fixture
 def rig(tmp_path: Path) -> Iterator[tuple[PatrolService, FakeBridge, InMemoryBus, ManualClock]]:
     hub = InMemoryHub()
@@ -86,10 +108,7 @@ def test_goals_flow_on_reached_and_loops_are_counted(rig: Any) -> None:
     service.pump()
     assert service.patrol.state.value == "patrolling" and len(bridge.goals) == 1
     count = len(service.active.plan.waypoints)
-    for _ in range(2 * count + 1):
-        clock.advance(5.0)
-        bridge.reach(clock.now_s())
-        service.pump()
+    reach_goals(service, bridge, clock, 2 * count + 1)
     assert service.patrol.loop_count == 2
     seqs = [goal.seq for goal in bridge.goals]
     assert seqs[1:] == [(seqs[0] + 1 + i) % count for i in range(len(seqs) - 1)]
@@ -136,15 +155,7 @@ def test_bad_messages_are_counted_never_raised_and_alerted(rig: Any) -> None:
 def test_a_restarted_daemon_resumes_its_persisted_plan_and_loop_count(tmp_path: Path) -> None:
     hub = InMemoryHub()
     clock = ManualClock()
-    service = PatrolService(make_config(tmp_path), bus=InMemoryBus(hub), clock=clock)
-    bridge = FakeBridge(hub)
-    service.start()
-    bridge.pose(0.5, 0.5, 0.0)
-    service.pump()
-    for _ in range(len(service.active.plan.waypoints) + 1):
-        clock.advance(5.0)
-        bridge.reach(clock.now_s())
-        service.pump()
+    service, _bridge = patrolled(tmp_path, hub, clock, extra_goals=1)
     plan_id, loops = service.active.plan_id, service.patrol.loop_count
     assert loops == 1
     service.stop()
@@ -237,15 +248,7 @@ def test_the_plan_cache_is_json_and_no_pickle_is_ever_loaded(tmp_path: Path) -> 
 
     hub = InMemoryHub()
     clock = ManualClock()
-    service = PatrolService(make_config(tmp_path), bus=InMemoryBus(hub), clock=clock)
-    bridge = FakeBridge(hub)
-    service.start()
-    bridge.pose(0.5, 0.5, 0.0)
-    service.pump()
-    for _ in range(len(service.active.plan.waypoints) + 2):
-        clock.advance(5.0)
-        bridge.reach(clock.now_s())
-        service.pump()
+    service, _bridge = patrolled(tmp_path, hub, clock, extra_goals=2)
     before = service.monitor.snapshot()
     plan_id = service.active.plan_id
     service.stop()

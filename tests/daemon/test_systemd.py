@@ -6,7 +6,6 @@ import os
 import shutil
 import socket
 import subprocess
-import threading
 import time
 import uuid
 from collections.abc import Iterator
@@ -15,52 +14,17 @@ from pathlib import Path
 import pytest
 
 from daemon.systemd import Watchdog, notify, watchdog_interval_s
+from tests.systemd_util import NotifyServer
 
 ROOT = Path(__file__).resolve().parents[2]
 UNIT = ROOT / "systemd" / "fare-patrol.service"
 
 
-class NotifyServer:
-    """A fake systemd: a datagram socket drained by a thread into ``messages``."""
-
-    def __init__(self, address: str) -> None:
-        self.address = address
-        bind_to = "\0" + address[1:] if address.startswith("@") else address
-        self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-        self.sock.bind(bind_to)
-        self.sock.settimeout(0.05)
-        self.messages: list[str] = []
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._drain, daemon=True)
-        self._thread.start()
-
-    def _drain(self) -> None:
-        while not self._stop.is_set():
-            try:
-                self.messages.append(self.sock.recv(4096).decode())
-            except TimeoutError:
-                continue
-            except OSError:
-                return
-
-    def wait_for(self, count: int, timeout_s: float = 5.0) -> list[str]:
-        deadline = time.monotonic() + timeout_s
-        while len(self.messages) < count and time.monotonic() < deadline:
-            time.sleep(0.005)  # bounded poll for a real socket event, not a timing sleep
-        return self.messages
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=5)
-        self.sock.close()
-
-
 @pytest.fixture(params=["path", "abstract"])
 def server(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[NotifyServer]:
     address = str(tmp_path / "notify.sock") if request.param == "path" else f"@fare-{uuid.uuid4()}"
-    srv = NotifyServer(address)
-    yield srv
-    srv.close()
+    with NotifyServer(address) as srv:
+        yield srv
 
 
 def test_notify_sends_one_datagram_per_call(server: NotifyServer) -> None:

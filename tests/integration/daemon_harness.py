@@ -1,14 +1,18 @@
-"""Helpers for the daemon integration tests: small hand-drawn maps and a ready ``DemoRig``.
+"""Helpers for the daemon integration tests: small hand-drawn maps, a ``DemoRig``, a daemon process.
 
 Maps are drawn in code and saved with ``planner.map_io.save_map`` into the test's tmp_path,
-so planning takes well under a second. ``rig(...)`` returns a started ``DemoRig`` (daemon +
-simulator over real Zenoh on a unix socket in tmp_path) at a high time scale.
+so planning takes well under a second. ``make_rig(...)`` returns a configured ``DemoRig``
+(daemon + simulator over real Zenoh on a unix socket in tmp_path) at a high time scale;
+``spawn_daemon(config, log)`` starts ``python -m daemon.cli daemon`` as a child process.
 """
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
@@ -18,6 +22,7 @@ from planner.map_io import save_map
 from sim.faults import SimFaults
 
 TIME_SCALE = 20.0
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def room_grid(cols: int = 60, rows: int = 40, pillar: bool = True) -> OccupancyGrid:
@@ -55,3 +60,17 @@ def make_rig(
     merged = {**FAST_OVERRIDES, **(overrides or {})}
     config = DemoRig.config_for(tmp_path, map_path, merged)
     return DemoRig(config, time_scale=time_scale, faults=faults)
+
+
+def spawn_daemon(
+    config_path: Path, log: IO[bytes], env: dict[str, str] | None = None
+) -> subprocess.Popen[bytes]:
+    """``python -m daemon.cli daemon --config config_path`` run from the repository root
+    (``PYTHONPATH`` set to it) with stdout and stderr to ``log``; ``env`` defaults to ours."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "daemon.cli", "daemon", "--config", str(config_path)],
+        cwd=ROOT,
+        env={**(os.environ if env is None else env), "PYTHONPATH": str(ROOT)},
+        stdout=log,
+        stderr=subprocess.STDOUT,
+    )

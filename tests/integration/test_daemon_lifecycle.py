@@ -8,10 +8,8 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
 import sys
-import threading
 from pathlib import Path
 
 import pytest
@@ -24,42 +22,12 @@ from daemon.logread import read_all
 from daemon.protocol import Keys, PatrolStatus
 from planner.map_io import load_map
 from sim.bridge import SimBridge, SimConfig
-from tests.integration.daemon_harness import write_room
+from tests.integration.daemon_harness import spawn_daemon, write_room
+from tests.systemd_util import NotifyServer
 from tests.zenoh_util import connector, wait_until
 
 pytestmark = pytest.mark.integration
 ROOT = Path(__file__).resolve().parents[2]
-
-
-class NotifySocket:
-    """A datagram socket standing in for systemd's, drained by a thread."""
-
-    def __init__(self, path: Path) -> None:
-        self.path = path
-        self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-        self.sock.bind(str(path))
-        self.sock.settimeout(0.1)
-        self.messages: list[str] = []
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._drain, daemon=True)
-        self._thread.start()
-
-    def _drain(self) -> None:
-        while not self._stop.is_set():
-            try:
-                self.messages.append(self.sock.recv(4096).decode())
-            except TimeoutError:
-                continue
-            except OSError:
-                return
-
-    def lines(self) -> list[str]:
-        return [line for message in list(self.messages) for line in message.splitlines()]
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=2.0)
-        self.sock.close()
 
 
 def write_config(tmp_path: Path) -> Path:
@@ -83,23 +51,12 @@ def write_config(tmp_path: Path) -> Path:
 def test_sigterm_stops_cleanly_with_a_complete_mcap_and_sd_notify(tmp_path: Path) -> None:
     config_path = write_config(tmp_path)
     config = load_config(config_path)
-    notify = NotifySocket(tmp_path / "notify.sock")
-    env = {
-        **os.environ,
-        "NOTIFY_SOCKET": str(notify.path),
-        "WATCHDOG_USEC": "400000",
-        "PYTHONPATH": str(ROOT),
-    }
+    notify = NotifyServer(tmp_path / "notify.sock")
+    env = {**os.environ, "NOTIFY_SOCKET": notify.address, "WATCHDOG_USEC": "400000"}
     env.pop("WATCHDOG_PID", None)
     log_path = tmp_path / "daemon.log"
     log_file = log_path.open("wb")
-    process = subprocess.Popen(
-        [sys.executable, "-m", "daemon.cli", "daemon", "--config", str(config_path)],
-        cwd=ROOT,
-        env=env,
-        stdout=log_file,
-        stderr=subprocess.STDOUT,
-    )
+    process = spawn_daemon(config_path, log_file, env)
     bridge = None
     bus = None
     try:

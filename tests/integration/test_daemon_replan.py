@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from planner.map_io import save_map
-from tests.integration.daemon_harness import make_rig, room_grid
+from tests.integration.daemon_harness import make_rig, room_grid, write_room
 
 pytestmark = pytest.mark.integration
 
@@ -16,9 +16,7 @@ pytestmark = pytest.mark.integration
 def test_a_changed_map_file_swaps_in_a_new_plan_without_stopping_the_patrol(
     tmp_path: Path,
 ) -> None:
-    maps = tmp_path / "maps"
-    maps.mkdir()
-    map_path = save_map(room_grid(), maps / "room.yaml")
+    map_path = write_room(tmp_path / "maps")
     with make_rig(tmp_path, map_path) as rig:
         service = rig.service
         assert rig.wait(lambda: len(rig.observed.kinds("goal_reached")) >= 2, 60.0)
@@ -47,14 +45,12 @@ def test_a_changed_map_file_swaps_in_a_new_plan_without_stopping_the_patrol(
 
 
 def test_a_corrupt_map_keeps_the_old_plan_with_an_alert(tmp_path: Path) -> None:
-    maps = tmp_path / "maps"
-    maps.mkdir()
-    map_path = save_map(room_grid(), maps / "room.yaml")
+    map_path = write_room(tmp_path / "maps")
     with make_rig(tmp_path, map_path) as rig:
         service = rig.service
         assert rig.wait(lambda: len(rig.observed.kinds("goal_reached")) >= 2, 60.0)
         old_id = service.active.plan_id  # type: ignore[union-attr]
-        image = maps / "room.pgm"
+        image = map_path.with_suffix(".pgm")
         image.write_bytes(b"P5\n60 40\n255\n" + b"\x00" * 10)  # truncated image
         assert rig.wait(lambda: "replan_failed" in service.status().active_alerts, 60.0)
         alert = [a for a in rig.observed.alerts if a.kind == "replan_failed"][-1]
