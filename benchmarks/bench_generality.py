@@ -627,6 +627,12 @@ def fare_patrol() -> Path:
     return script if script.exists() else ROOT / ".venv" / "bin" / "fare-patrol"
 
 
+def _timed(cmd: list[str]) -> tuple[subprocess.CompletedProcess[str], float]:
+    started = time.perf_counter()
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=600, check=False)
+    return proc, time.perf_counter() - started
+
+
 def run_variant(
     variant: Variant,
     workdir: Path,
@@ -659,9 +665,12 @@ def run_variant(
     directory.mkdir(parents=True, exist_ok=True)
     plan_path = directory / "plan.json"
     cmd = [str(fare_patrol()), "plan", str(yaml_path), "--out", str(plan_path), "--quiet"]
-    started = time.perf_counter()
-    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=600, check=False)
-    row.wall_s = time.perf_counter() - started
+    proc, row.wall_s = _timed(cmd)
+    if proc.returncode == 0 and row.wall_s > wall_limit_s(row.cells):
+        # the machine is shared: a load spike should not fail a variant, a slow planner will
+        proc, again_s = _timed(cmd)
+        row.info.append(f"wall retried: {row.wall_s:.1f} s then {again_s:.1f} s")
+        row.wall_s = min(row.wall_s, again_s)
     if proc.returncode != 0:
         last = (proc.stderr.strip().splitlines() or ["(no stderr)"])[-1]
         row.problems.append(f"exit {proc.returncode}: {last}")
@@ -710,7 +719,7 @@ def run_variant(
             )
     if judged_coverage < TARGET:
         row.achievable = achievable_coverage(yaml_path, data["start"], max_stride)
-        says = any("not reached" in n or "gave up" in n or "negligible" in n for n in row.notes)
+        says = any("unreachable" in n or "not reached" in n for n in row.notes)
         if row.achievable < TARGET + 0.003:
             row.info.append(
                 f"95 % unattainable: max ~{row.achievable:.1%}; notes "

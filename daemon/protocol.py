@@ -12,7 +12,6 @@ are on the bridge clock (sim time when the simulator is the bridge).
 from __future__ import annotations
 
 import json
-import math
 import re
 import threading
 from collections import Counter
@@ -107,7 +106,6 @@ class Cancel(Message):
 
 # --- bridge -> daemon ------------------------------------------------------------------
 GoalState = Literal["accepted", "active", "reached", "failed", "canceled"]
-TERMINAL_GOAL_STATES: frozenset[str] = frozenset({"reached", "failed", "canceled"})
 
 
 class GoalStatus(Message):
@@ -275,9 +273,15 @@ class Decoder(Generic[M]):
 
     def decode(self, payload: bytes | bytearray | memoryview | str) -> M | None:
         try:
-            raw = payload.encode() if isinstance(payload, str) else bytes(payload)
+            if isinstance(payload, str):
+                raw = payload.encode()
+            elif isinstance(payload, bytes | bytearray | memoryview):
+                raw = bytes(payload)
+            else:  # e.g. an int: bytes(10**10) would allocate before any size check
+                self.reject("invalid", f"payload of type {type(payload).__name__}")
+                return None
             if len(raw) > self.max_bytes:
-                self._reject("oversized", f"{len(raw)} bytes > {self.max_bytes}")
+                self.reject("oversized", f"{len(raw)} bytes > {self.max_bytes}")
                 return None
             try:
                 message = self.model.model_validate_json(raw)
@@ -285,7 +289,7 @@ class Decoder(Generic[M]):
                 self._classify(raw, error)
                 return None
         except Exception as error:  # noqa: BLE001 - a decoder must never raise into a callback
-            self._reject("invalid", f"{type(error).__name__}: {error}")
+            self.reject("invalid", f"{type(error).__name__}: {error}")
             return None
         with self._lock:
             self.accepted += 1
@@ -294,25 +298,25 @@ class Decoder(Generic[M]):
     def _classify(self, raw: bytes, error: ValidationError) -> None:
         errors = error.errors()
         if not errors:
-            self._reject("invalid", "validation failed")
+            self.reject("invalid", "validation failed")
             return
         first = errors[0]
         if first["type"] == "json_invalid":
-            self._reject("not_json", str(first["msg"]))
+            self.reject("not_json", str(first["msg"]))
             return
         try:
             obj = json.loads(raw)
         except ValueError:
-            self._reject("not_json", "invalid JSON")
+            self.reject("not_json", "invalid JSON")
             return
         if isinstance(obj, dict) and obj.get("version", PROTOCOL_VERSION) != PROTOCOL_VERSION:
-            self._reject("wrong_version", f"version {obj.get('version')!r}")
+            self.reject("wrong_version", f"version {obj.get('version')!r}")
             return
         where = ".".join(str(part) for part in first["loc"]) or "message"
-        self._reject("invalid", f"{where}: {first['msg']}")
+        self.reject("invalid", f"{where}: {first['msg']}")
 
-    def _reject(self, reason: str, detail: str) -> None:
-        """Count a rejection; returns ``None`` so callers can ``self._reject(...)``."""
+    def reject(self, reason: str, detail: str) -> None:
+        """Count a rejection; returns ``None`` so callers can ``self.reject(...)``."""
         with self._lock:
             self.rejected[reason] += 1
             self.last_error = f"{self.model.__name__}: {reason}: {detail}"[:300]
@@ -324,7 +328,3 @@ class Decoder(Generic[M]):
                 "rejected": dict(self.rejected),
                 "last_error": self.last_error,
             }
-
-
-def is_finite_pose(x_m: float, y_m: float, yaw_rad: float) -> bool:
-    return all(math.isfinite(value) for value in (x_m, y_m, yaw_rad))

@@ -84,6 +84,26 @@ from planner.grid import Cell, OccupancyGrid, Point
 from planner.types import PatrolPlan
 
 log = logging.getLogger("fare-patrol")
+
+# MapUpload.image_format -> the magic bytes its image must start with (PGM: ASCII P2 or
+# binary P5; PNG: the signature), so a declared format never hides another decoder's input.
+_UPLOAD_MAGICS: dict[str, tuple[bytes, ...]] = {
+    "pgm": (b"P2", b"P5"),
+    "png": (b"\x89PNG\r\n\x1a\n",),
+}
+
+
+def _image_kind(image: bytes) -> str:
+    """A short name for what an uploaded image's first bytes look like (for the reply)."""
+    if image[:2] in (b"P2", b"P5"):
+        return "PGM"
+    if image[:2] in (b"P3", b"P6"):
+        return "PPM"
+    if image.startswith(b"\x89PNG"):
+        return "PNG"
+    return f"something else (starts with {image[:8]!r})"
+
+
 STATE_FILE = "state.json"
 PLAN_CACHE = "plan.json"
 """The cached plan: ``planner.plan_io`` JSON (never a pickle) plus the daemon's fields."""
@@ -915,10 +935,16 @@ class PatrolService:
         try:
             image = base64.b64decode(upload.image_b64, validate=True)
         except (binascii.Error, ValueError):
-            return False, "rejected: image_b64 is not base64"
+            return self._refuse_upload("invalid", "image_b64 is not base64")
         limit = self.config.remote_commands.max_map_bytes
         if len(image) > limit:
-            return False, f"rejected: image of {len(image)} bytes > {limit}"
+            return self._refuse_upload("oversized", f"image of {len(image)} bytes > {limit}")
+        if not image.startswith(_UPLOAD_MAGICS[upload.image_format]):
+            found = _image_kind(image)
+            return self._refuse_upload(
+                "invalid",
+                f"image_format {upload.image_format!r} but the image bytes are {found}",
+            )
         try:
             target = upload_path(self.state_dir, upload.name)
             target.parent.mkdir(parents=True, exist_ok=True)
@@ -936,6 +962,11 @@ class PatrolService:
         )
         self._event("map_uploaded", f"map {upload.name} ({len(image)} bytes) accepted for planning")
         return True, "accepted; planning"
+
+    def _refuse_upload(self, reason: str, detail: str) -> tuple[bool, str]:
+        """Count a refused upload with the map decoder's rejections (-> ``bad_input`` alert)."""
+        self.decoders["map"].reject(reason, f"upload: {detail}")
+        return False, f"rejected: {detail}"
 
     # --- status ---------------------------------------------------------------------------
     def _status_line(self) -> str:

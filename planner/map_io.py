@@ -15,11 +15,17 @@ Implements the map_server "Value Interpretation" of the ROS wiki
 * ``raw``: the pixel value is the nav_msgs occupancy itself (8-bit value, ``negate`` ignored):
   ``0..100`` is scaled to ``q = value / 100`` and thresholded like ``p``; ``>= 101`` is unknown.
 
-Images: PGM (P2 ASCII, P5 binary, 8 and 16 bit, any maxval), PPM (P3, P6), PNG (grey, grey +
-alpha, RGB, RGBA, palette; 8 and 16 bit) and, as a fallback, whatever ``cv2.imdecode`` reads.
+Images: PGM (P2 ASCII, P5 binary, 8 and 16 bit, any maxval), PPM (P3, P6) and PNG (grey, grey +
+alpha, RGB, RGBA, palette; 8 and 16 bit), recognised by their magic bytes; anything else (BMP,
+JPEG, TIFF ...) is refused, because those decoders allocate by a header nobody checked.
 Image row 0 is the top of the map and stays row 0 of ``OccupancyGrid.occupancy``. Width and
 height are read from the PGM/PPM header or the PNG IHDR chunk *before* any pixel is decoded, so
 an oversized image raises ``MapTooLarge`` without allocating it.
+
+Hostile input is bounded before work is done: YAML anchors and aliases are refused (an alias
+bomb expands 600 bytes into 10^9 nodes), files must be regular files no larger than
+``max_image_bytes(max_cells)`` (``image: /dev/zero`` would read forever), and any value quoted in
+an error is cut to one short line.
 
 Every failure is a ``MapFormatError`` (or subclass) naming the file and the field, or
 ``NoReachableFreeSpace`` when the map has no free cell.
@@ -29,7 +35,10 @@ from __future__ import annotations
 
 import hashlib
 import math
+import os
 import re
+import reprlib
+import stat
 import struct
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -46,17 +55,26 @@ from planner.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid, Pose
 
 __all__ = [
     "DEFAULT_MAX_CELLS",
+    "MAX_YAML_BYTES",
     "MapMetadata",
     "decode_image",
     "image_dimensions",
     "interpret_pixels",
     "load_map",
     "load_map_bytes",
+    "max_image_bytes",
     "parse_metadata",
     "save_map",
 ]
 
-DEFAULT_MAX_CELLS = 200_000_000
+# Loading peaks at ~14-18 bytes per cell (image, float lightness, raw values, occupancy), so
+# 50 M cells stay under ~1 GB; real sites are far smaller (the 100 m site at 5 cm is 4 M).
+DEFAULT_MAX_CELLS = 50_000_000
+MAX_YAML_BYTES = 1 << 20  # map_server YAMLs are a few hundred bytes
+# The largest image file of max_cells pixels: 8 bytes per pixel covers 16-bit RGB(A) PNG and
+# P5/P6 and 8-bit ASCII P2 ("254 " is 4 bytes); the slack covers headers and PNG chunks.
+_IMAGE_BYTES_PER_CELL = 8
+_IMAGE_SLACK_BYTES = 1 << 20
 Mode = Literal["trinary", "scale", "raw"]
 
 # map_saver's trinary encoding, used by save_map
@@ -91,13 +109,48 @@ class _Pixels:
 
 
 # --- YAML --------------------------------------------------------------------------------
+_SHOWN = reprlib.Repr()  # Python 3.11's Repr takes no keyword arguments
+_SHOWN.maxlevel = 2
+_SHOWN.maxstring = _SHOWN.maxother = 40
+_SHOWN.maxlist = _SHOWN.maxtuple = _SHOWN.maxdict = _SHOWN.maxset = 4
+_SHOWN_CHARS = 80
+
+
+def _show(value: object) -> str:
+    """A bounded one-line repr for error messages (a hostile value may be enormous)."""
+    text = " ".join(_SHOWN.repr(value).split())
+    return text if len(text) <= _SHOWN_CHARS else text[: _SHOWN_CHARS - 3] + "..."
+
+
+class _AliasRefused(yaml.YAMLError):
+    """A map YAML used an anchor (``&name``) or alias (``*name``)."""
+
+    def __init__(self, kind: str, mark: Any) -> None:
+        super().__init__(kind)
+        self.kind = kind
+        self.problem_mark = mark
+
+
+class _MapYamlLoader(yaml.SafeLoader):
+    """``SafeLoader`` that refuses anchors and aliases: map files never need them, and an
+    alias bomb ("billion laughs") expands a few hundred bytes into 10^9 nodes."""
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        event = self.peek_event()  # type: ignore[no-untyped-call]
+        if isinstance(event, yaml.AliasEvent):
+            raise _AliasRefused("alias (*name)", event.start_mark)
+        if getattr(event, "anchor", None) is not None:
+            raise _AliasRefused("anchor (&name)", event.start_mark)
+        return super().compose_node(parent, index)
+
+
 def _number(meta: Mapping[str, Any], key: str, path: str) -> float:
     value = meta[key]
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise MapFormatError(path, key, f"must be a number, got {value!r}")
+        raise MapFormatError(path, key, f"must be a number, got {_show(value)}")
     result = float(value)
     if not math.isfinite(result):
-        raise MapFormatError(path, key, f"must be finite, got {value!r}")
+        raise MapFormatError(path, key, f"must be finite, got {_show(value)}")
     return result
 
 
@@ -110,25 +163,25 @@ def parse_metadata(meta: object, path: str) -> MapMetadata:
             raise MapFormatError(path, key, "required key is missing")
     image = meta["image"]
     if not isinstance(image, str) or not image.strip():
-        raise MapFormatError(path, "image", f"must be a file name, got {image!r}")
+        raise MapFormatError(path, "image", f"must be a file name, got {_show(image)}")
     resolution = _number(meta, "resolution", path)
     if resolution <= 0.0:
         raise MapFormatError(path, "resolution", f"must be positive, got {resolution}")
     origin_raw = meta["origin"]
     if not isinstance(origin_raw, list | tuple) or len(origin_raw) != 3:
-        raise MapFormatError(path, "origin", f"must be a list [x, y, yaw], got {origin_raw!r}")
+        raise MapFormatError(path, "origin", f"must be a list [x, y, yaw], got {_show(origin_raw)}")
     origin_values: list[float] = []
     for value in origin_raw:
         if isinstance(value, bool) or not isinstance(value, int | float):
-            raise MapFormatError(path, "origin", f"entries must be numbers, got {value!r}")
+            raise MapFormatError(path, "origin", f"entries must be numbers, got {_show(value)}")
         if not math.isfinite(float(value)):
-            raise MapFormatError(path, "origin", f"entries must be finite, got {value!r}")
+            raise MapFormatError(path, "origin", f"entries must be finite, got {_show(value)}")
         origin_values.append(float(value))
     negate_raw = meta.get("negate", 0)
     if negate_raw in (0, 1) and not isinstance(negate_raw, float):
         negate = bool(negate_raw)
     else:
-        raise MapFormatError(path, "negate", f"must be 0 or 1, got {negate_raw!r}")
+        raise MapFormatError(path, "negate", f"must be 0 or 1, got {_show(negate_raw)}")
     thresholds: dict[str, float] = {}
     for key, default in (("occupied_thresh", 0.65), ("free_thresh", 0.196)):
         value = _number(meta, key, path) if key in meta else default
@@ -144,7 +197,7 @@ def parse_metadata(meta: object, path: str) -> MapMetadata:
         )
     mode = meta.get("mode", "trinary")
     if mode not in ("trinary", "scale", "raw"):
-        raise MapFormatError(path, "mode", f"must be trinary, scale or raw, got {mode!r}")
+        raise MapFormatError(path, "mode", f"must be trinary, scale or raw, got {_show(mode)}")
     return MapMetadata(
         image=image,
         resolution_m=resolution,
@@ -158,11 +211,22 @@ def parse_metadata(meta: object, path: str) -> MapMetadata:
 
 def _parse_yaml_text(text: str, path: str) -> MapMetadata:
     try:
-        document = yaml.safe_load(text)
+        document = yaml.load(text, Loader=_MapYamlLoader)  # _MapYamlLoader is a SafeLoader
+    except _AliasRefused as error:
+        at = f" at line {error.problem_mark.line + 1}" if error.problem_mark is not None else ""
+        raise MapFormatError(
+            path, "<yaml>", f"YAML {error.kind}{at} is not allowed in a map file"
+        ) from None
     except yaml.YAMLError as error:
         where = getattr(error, "problem_mark", None)
         at = f" at line {where.line + 1}" if where is not None else ""
         raise MapFormatError(path, "<yaml>", f"not valid YAML{at}") from None
+    except (ValueError, TypeError, OverflowError) as error:
+        # PyYAML's constructors raise these for e.g. the impossible date 2001-02-30
+        reason = _show(str(error)).strip("'\"")
+        raise MapFormatError(path, "<yaml>", f"not valid YAML ({reason})") from None
+    except RecursionError:
+        raise MapFormatError(path, "<yaml>", "not valid YAML (nested too deeply)") from None
     return parse_metadata(document, path)
 
 
@@ -277,10 +341,57 @@ def _decode_cv2(data: bytes, path: str) -> _Pixels:
     return _Pixels(lightness, alpha, raw)
 
 
+_OTHER_FORMATS = (
+    (b"BM", "BMP"),
+    (b"GIF8", "GIF"),
+    (b"\xff\xd8\xff", "JPEG"),
+    (b"II*\x00", "TIFF"),
+    (b"MM\x00*", "TIFF"),
+    (b"RIFF", "RIFF/WebP"),
+    (b"\x00\x00\x00\x0cjP  ", "JPEG 2000"),
+    (b"\xff\x4f\xff\x51", "JPEG 2000"),
+    (b"#?RADIANCE", "Radiance HDR"),
+    (b"\x76\x2f\x31\x01", "OpenEXR"),
+    (b"P1", "PBM"),
+    (b"P4", "PBM"),
+    (b"P7", "PAM"),
+)
+
+
+def _format_name(data: bytes) -> str:
+    """What an unsupported image looks like, for the error message."""
+    for magic, name in _OTHER_FORMATS:
+        if data.startswith(magic):
+            return name
+    return f"unknown, starts with {_show(data[:8])}"
+
+
+def max_image_bytes(max_cells: int = DEFAULT_MAX_CELLS) -> int:
+    """The largest image file accepted for ``max_cells``: 8 bytes per cell + 1 MiB slack."""
+    return max_cells * _IMAGE_BYTES_PER_CELL + _IMAGE_SLACK_BYTES
+
+
 def decode_image(data: bytes, path: str, *, max_cells: int = DEFAULT_MAX_CELLS) -> _Pixels:
-    """Check the header dimensions against ``max_cells``, then decode the pixels."""
+    """Check format and header dimensions against ``max_cells``, then decode the pixels.
+
+    Only PGM/PPM (P2, P3, P5, P6) and PNG are accepted, recognised by their magic bytes, so
+    every image's size is known from a header parsed here before a decoder allocates.
+    """
     if not data:
         raise MapFormatError(path, "pixels", "image file is empty")
+    if data[:2] not in _PNM_MAGICS and data[:8] != _PNG_SIGNATURE:
+        raise MapFormatError(
+            path,
+            "image",
+            f"unsupported image format ({_format_name(data)}); use PGM (P2/P5), PPM or PNG",
+        )
+    if len(data) > max_image_bytes(max_cells):
+        raise MapTooLarge(
+            path,
+            "image",
+            f"image of {len(data)} bytes exceeds {max_image_bytes(max_cells)} "
+            f"(max_cells {max_cells})",
+        )
     dims = image_dimensions(data, path)
     if dims is not None and dims[0] * dims[1] > max_cells:
         raise MapTooLarge(
@@ -290,7 +401,7 @@ def decode_image(data: bytes, path: str, *, max_cells: int = DEFAULT_MAX_CELLS) 
         )
     pixels = _decode_pnm(data, path) if data[:2] in _PNM_MAGICS else _decode_cv2(data, path)
     rows, cols = pixels.lightness.shape
-    if rows * cols > max_cells:  # formats without a header parser
+    if rows * cols > max_cells:  # defence in depth: the headers were checked above
         raise MapTooLarge(
             path, "pixels", f"{cols} x {rows} = {rows * cols} cells exceeds the limit {max_cells}"
         )
@@ -345,26 +456,62 @@ def load_map(yaml_path: str | Path, *, max_cells: int = DEFAULT_MAX_CELLS) -> Oc
     path = Path(yaml_path)
     label = str(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        raw = _read_regular_file(path, MAX_YAML_BYTES)
     except FileNotFoundError:
         raise MapFormatError(label, "<file>", "map YAML not found") from None
     except IsADirectoryError:
         raise MapFormatError(label, "<file>", "is a directory, not a map YAML") from None
-    except (OSError, UnicodeDecodeError) as error:
-        raise MapFormatError(label, "<file>", f"cannot read map YAML ({error})") from None
+    except _NotRegular as error:
+        raise MapFormatError(label, "<file>", f"map YAML {error}") from None
+    except OSError as error:
+        raise MapFormatError(label, "<file>", f"cannot read map YAML ({error.strerror})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise MapFormatError(label, "<file>", "map YAML is not UTF-8 text") from None
     meta = _parse_yaml_text(text, label)
     image_path = Path(meta.image).expanduser()
     if not image_path.is_absolute():
         image_path = path.parent / image_path
     try:
-        data = image_path.read_bytes()
+        data = _read_regular_file(image_path, max_image_bytes(max_cells))
     except FileNotFoundError:
         raise MapFormatError(label, "image", f"image file {image_path} not found") from None
+    except IsADirectoryError:
+        raise MapFormatError(label, "image", f"image {image_path} is a directory") from None
+    except _NotRegular as error:
+        raise MapFormatError(label, "image", f"image {image_path} {error}") from None
     except OSError as error:
         raise MapFormatError(
             label, "image", f"cannot read image file {image_path} ({error.strerror})"
         ) from None
     return _grid_from(meta, data, str(image_path), label, max_cells)
+
+
+class _NotRegular(Exception):
+    """The path is a device, FIFO or socket, or larger than allowed; the text says which."""
+
+
+def _read_regular_file(path: Path, max_bytes: int) -> bytes:
+    """Read a regular file of at most ``max_bytes``; never blocks on a FIFO or reads a device.
+
+    The type is checked on the opened descriptor (``O_NONBLOCK`` so opening a FIFO does not
+    wait for a writer) and the read stops after ``max_bytes + 1``, so a file swapped or grown
+    after the check still cannot make the read unbounded.
+    """
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
+    with os.fdopen(fd, "rb") as handle:
+        info = os.fstat(handle.fileno())
+        if stat.S_ISDIR(info.st_mode):
+            raise IsADirectoryError(21, "Is a directory", str(path))
+        if not stat.S_ISREG(info.st_mode):
+            raise _NotRegular("is not a regular file (a device, FIFO or socket)")
+        if info.st_size > max_bytes:
+            raise _NotRegular(f"is {info.st_size} bytes, more than the limit {max_bytes}")
+        data = handle.read(max_bytes + 1)
+    if len(data) > max_bytes:
+        raise _NotRegular(f"is more than the limit of {max_bytes} bytes")
+    return data
 
 
 def load_map_bytes(

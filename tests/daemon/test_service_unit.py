@@ -225,6 +225,11 @@ def test_map_uploads_are_validated_and_confined_to_the_state_dir(tmp_path: Path)
         huge = good.model_copy(update={"image_b64": base64.b64encode(b"\0" * 200_000).decode()})
         assert not ask(service, bus, KEYS.map_upload, huge.to_bytes()).ok
         assert not ask(service, bus, KEYS.map_upload, b'{"name": "../../etc"}').ok
+        rejected = service.decoders["map"].rejected_total
+        lying = good.model_copy(update={"image_format": "png"})  # PGM bytes declared as PNG
+        reply = ask(service, bus, KEYS.map_upload, lying.to_bytes())
+        assert not reply.ok and "image_format" in reply.message
+        assert service.decoders["map"].rejected_total == rejected + 1
     finally:
         service.stop()
     assert not (tmp_path / "etc").exists()

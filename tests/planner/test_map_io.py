@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import os
 import struct
 import zlib
 from pathlib import Path
@@ -14,7 +15,14 @@ import pytest
 
 from planner.errors import MapFormatError, MapTooLarge, NoReachableFreeSpace
 from planner.grid import FREE, OCCUPIED, UNKNOWN, Cell, OccupancyGrid, Pose
-from planner.map_io import image_dimensions, load_map, load_map_bytes, save_map
+from planner.map_io import (
+    DEFAULT_MAX_CELLS,
+    image_dimensions,
+    load_map,
+    load_map_bytes,
+    max_image_bytes,
+    save_map,
+)
 from tests.conftest import shared_map
 
 YAML = "image: {image}\nresolution: 0.05\norigin: [1.0, 2.0, 0.0]\n{extra}"
@@ -179,7 +187,7 @@ def test_bad_yaml_names_file_and_field(tmp_path: Path, text: str, field: str) ->
 
 BAD_IMAGES = [
     (b"", "pixels"),
-    (b"not an image at all", "pixels"),
+    (b"not an image at all", "image"),  # unknown format
     (b"P5\n3 2\n255\n\x00\x00", "pixels"),  # truncated data
     (b"P5\n3", "header"),  # truncated header
     (b"P5\n3 x\n255\n", "header"),
@@ -218,3 +226,82 @@ def test_real_maps_load(name: str) -> None:
     grid = load_map(shared_map(name))
     assert grid.free.sum() > 10_000
     assert grid.occupied.any()
+
+
+# --- hostile input: refused before any unbounded work ------------------------------------
+@pytest.mark.parametrize(("ext", "name"), [(".bmp", "BMP"), (".jpg", "JPEG"), (".tiff", "TIFF")])
+def test_formats_other_than_pgm_ppm_png_are_refused(tmp_path: Path, ext: str, name: str) -> None:
+    ok, encoded = cv2.imencode(ext, PIXELS)
+    assert ok
+    with pytest.raises(MapFormatError) as caught:
+        load_map(_write(tmp_path, encoded.tobytes(), "m" + ext))
+    assert caught.value.field == "image" and name in str(caught.value)
+    assert caught.value.path == str(tmp_path / ("m" + ext))
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "image: &i m.pgm\nresolution: 0.05\norigin: [0, 0, 0]\n",
+        "o: &o [0, 0, 0]\nimage: m.pgm\nresolution: 0.05\norigin: *o\n",
+        "image: m.pgm\nresolution: 0.05\norigin: *nowhere\n",
+    ],
+)
+def test_yaml_anchors_and_aliases_are_refused(text: str) -> None:
+    with pytest.raises(MapFormatError, match=r"not allowed|not valid YAML") as caught:
+        load_map_bytes(text, _pgm(PIXELS), "a.yaml")
+    assert caught.value.field == "<yaml>" and str(caught.value).startswith("a.yaml: ")
+
+
+def test_yaml_constructor_errors_and_deep_nesting_are_map_format_errors() -> None:
+    for text in (
+        "image: m.pgm\nresolution: 2001-02-30\norigin: [0, 0, 0]\n",
+        "image: m.pgm\nresolution: " + "[" * 3000 + "]" * 3000 + "\norigin: [0, 0, 0]\n",
+    ):
+        with pytest.raises(MapFormatError) as caught:
+            load_map_bytes(text, _pgm(PIXELS), "d.yaml")
+        assert caught.value.field == "<yaml>" and "d.yaml" in str(caught.value)
+
+
+def test_values_quoted_in_errors_are_short_one_liners() -> None:
+    huge = "[" + ", ".join(['"' + "x" * 500 + '"'] * 200) + "]"
+    for key, text in (
+        ("resolution", f"image: m.pgm\nresolution: {huge}\norigin: [0, 0, 0]\n"),
+        ("origin", f"image: m.pgm\nresolution: 0.05\norigin: {huge}\n"),
+        ("image", f"image: {{a: {huge}}}\nresolution: 0.05\norigin: [0, 0, 0]\n"),
+        ("mode", f"image: m.pgm\nresolution: 0.05\norigin: [0, 0, 0]\nmode: '{'y' * 900}'\n"),
+    ):
+        with pytest.raises(MapFormatError) as caught:
+            load_map_bytes(text, _pgm(PIXELS), "v.yaml")
+        assert caught.value.field == key
+        assert len(caught.value.problem) <= 120 and "\n" not in str(caught.value), key
+
+
+def test_image_and_yaml_must_be_regular_files(tmp_path: Path) -> None:
+    path = tmp_path / "m.yaml"
+    path.write_text(YAML.format(image=os.devnull, extra=""))
+    with pytest.raises(MapFormatError, match="not a regular file") as caught:
+        load_map(path)
+    assert caught.value.field == "image"
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)  # opening it must not wait for a writer
+    path.write_text(YAML.format(image="pipe", extra=""))
+    with pytest.raises(MapFormatError, match="not a regular file"):
+        load_map(path)
+    with pytest.raises(MapFormatError, match="map YAML is not a regular file"):
+        load_map(fifo)
+
+
+def test_image_file_size_is_bounded_by_max_cells(tmp_path: Path) -> None:
+    assert max_image_bytes(10) < 2 * 2**20
+    data = _pgm(PIXELS) + bytes(max_image_bytes(10))
+    with pytest.raises(MapFormatError, match="more than the limit") as caught:
+        load_map(_write(tmp_path, data), max_cells=10)
+    assert caught.value.field == "image"
+    with pytest.raises(MapTooLarge):
+        load_map_bytes(YAML.format(image="m.pgm", extra=""), data, "big", max_cells=10)
+
+
+def test_default_cell_limit_leaves_room_for_real_sites() -> None:
+    # ~14-18 bytes per cell while loading: 50 M cells stay under ~1 GB, 12x the 100 m site
+    assert 10 * 4_000_000 <= DEFAULT_MAX_CELLS <= 50_000_000

@@ -110,8 +110,8 @@ def test_huge_declared_dimensions_rejected_before_allocating(name: str, image: b
 
 
 def test_truncated_image_under_the_limit_is_refused_before_allocating() -> None:
-    # 14000 x 14000 = 196 M cells is under the default limit, but the data is missing
-    error, peak = _peak_bytes(lambda: load_map_bytes(YAML_OK, b"P5\n14000 14000\n255\n\0\0", "t"))
+    # 7000 x 7000 = 49 M cells is under the default limit, but the data is missing
+    error, peak = _peak_bytes(lambda: load_map_bytes(YAML_OK, b"P5\n7000 7000\n255\n\0\0", "t"))
     assert isinstance(error, MapFormatError) and error.field == "pixels", repr(error)
     assert "truncated" in str(error)
     assert peak < SMALL_PEAK_BYTES
@@ -160,11 +160,6 @@ def test_bad_yaml_values_give_one_line_naming_the_field(text: str, field: str) -
     _one_line_naming(caught.value, "bad.yaml")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="planner/map_io.py _parse_yaml_text catches only yaml.YAMLError: PyYAML raises a "
-    "plain ValueError for an impossible date such as 2001-02-30",
-)
 def test_impossible_yaml_date_is_a_map_format_error() -> None:
     with pytest.raises(MapFormatError):
         load_map_bytes("image: m.pgm\nresolution: 2001-02-30\norigin: [0, 0, 0]\n", PGM_OK)
@@ -252,11 +247,6 @@ def test_billion_laughs_yaml_fits_in_an_upload() -> None:
     assert yaml.safe_load(text)["l8"][0][0][0][0][0][0][0][0][0] == "xxxxxxxx"  # 10^9 leaves
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="planner/map_io.py parse_metadata/_number put the full repr() of a bad value in the "
-    "message: a 600-byte YAML with aliases (10^9 leaves) takes minutes and gigabytes",
-)
 @pytest.mark.parametrize("key", ["image", "origin"])
 def test_billion_laughs_yaml_is_rejected_quickly_with_a_short_message(key: str) -> None:
     result = _isolated(
@@ -268,12 +258,6 @@ def test_billion_laughs_yaml_is_rejected_quickly_with_a_short_message(key: str) 
     assert result["length"] < 400 and result["seconds"] < 1.0, result
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="planner/map_io.py decode_image falls back to cv2.imdecode for formats without a "
-    "header check: a 1 KiB RLE8 BMP declaring 15000 x 15000 allocates gigabytes before "
-    "max_cells is checked",
-)
 def test_bmp_decompression_bomb_refused_before_allocating() -> None:
     result = _isolated(
         "load_map_bytes(args['yaml'], bytes.fromhex(args['bmp']), 'bomb.bmp', max_cells=10**6)",
@@ -293,11 +277,6 @@ def test_small_rle8_bmp_still_loads_or_is_refused_cleanly() -> None:
     assert result["outcome"] in ("NoReachableFreeSpace", "MapFormatError", "loaded"), result
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="planner/map_io.py load_map reads the image with read_bytes() whatever it is: "
-    "'image: /dev/zero' reads until memory runs out (no regular-file / size check)",
-)
 def test_image_that_is_not_a_regular_file_is_refused(tmp_path: Path) -> None:
     path = tmp_path / "zero.yaml"
     path.write_text("image: /dev/zero\nresolution: 0.05\norigin: [0, 0, 0]\n")
@@ -385,7 +364,4 @@ def test_random_yaml_documents_are_refused_cleanly(replacements: dict[str, Any])
 @seed(14)
 @given(st.binary(max_size=200) | st.text(max_size=200).map(str.encode))
 def test_random_yaml_bytes_are_refused_cleanly(raw: bytes) -> None:
-    try:
-        _loads_or_refuses(raw, PGM_OK, "fuzz-yaml-bytes")
-    except ValueError as error:  # the known PyYAML date hole (see the xfail above)
-        assert "month" in str(error) or "day" in str(error) or "year" in str(error), error
+    _loads_or_refuses(raw, PGM_OK, "fuzz-yaml-bytes")
