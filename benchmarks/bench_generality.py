@@ -11,14 +11,15 @@ maps of ../shared/maps are only read):
   scaled to match, so walls get grey edges (unknown between the thresholds); plus a Gaussian
   blur at the original resolution.
 * ``slam``: speckle (isolated occupied pixels in free space), ragged free/unknown borders,
-  0.3 m gaps punched into walls, walls thinned to the 1-pixel layer facing free space,
+  0.3 m gaps punched into walls, 1-pixel free "window rays" through walls into the space
+  beyond (floor the robot cannot reach), walls thinned to the 1-pixel layer facing free space,
   the image content rotated by 17 deg (nearest neighbour), the origin yaw set to 17 deg, and
   all of speckle + ragged + gaps + rotation at once.
 * ``sitegen``: ``planner.sitegen.generate_site`` with other seeds, sizes and resolutions.
 * ``synthetic``: layouts drawn here: offices on a corridor (thick and 1-pixel walls, the
   latter also rotated), a long narrow corridor, a round room with a pillar, a ring corridor,
-  and an office whose one room has a 0.25 m door (the robot cannot enter; the room is only
-  seen through the slit, so 95 % may be unattainable).
+  an office whose one room has a 0.25 m door (the robot cannot enter; the room is only seen
+  through the doorway), and one whose room has a 0.1 m slit (95 % unattainable).
 
 Each map is planned by the real command (subprocess, default options: FoV 90 deg, range 5 m,
 radius 0.15 m, target 0.95, seed 0) and re-judged by ``benchmarks/judge.py``: coverage
@@ -31,8 +32,9 @@ verdict says whether the target was attainable and whether the plan's notes say 
 missed.
 
 Usage: ``python benchmarks/bench_generality.py [--only NAME,...] [--family F,...] [--fast]
-[--keep DIR] [--no-write]``; writes benchmarks/results/generality.md unless ``--only``,
-``--family`` or ``--fast`` select a subset (or ``--no-write``).
+[--keep DIR] [--rows-json FILE] [--no-write]``; writes benchmarks/results/generality.md when
+every variant has a row (all run now, or the rest kept in ``--rows-json`` from an earlier
+run, so a subset can be re-run and merged), unless ``--no-write``.
 """
 
 from __future__ import annotations
@@ -48,7 +50,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -207,6 +209,30 @@ def gapped(
         r, c = int(rows[k]), int(cols[k])
         block = out[max(0, r - half) : r - half + size_px, max(0, c - half) : c - half + size_px]
         block[block == OCCUPIED] = FREE
+    return out
+
+
+def window_rays(
+    occ: NDArray[np.int8], rng: np.random.Generator, count: int, length_px: int
+) -> NDArray[np.int8]:
+    """1-pixel free rays through walls into the space beyond (lidar beams through windows).
+
+    Each starts on a wall pixel facing free space and runs away from the free floor's
+    centroid; its cells join the floor (8-connected through the 1-pixel cut) but the robot
+    cannot follow them, and a camera sees along one only from in line with it.
+    """
+    facing = (occ == OCCUPIED) & ndimage.binary_dilation(occ == FREE)
+    rows, cols = np.nonzero(facing)
+    fr, fc = (float(v.mean()) for v in np.nonzero(occ == FREE))
+    layer = np.zeros(occ.shape, dtype=np.uint8)
+    for k in rng.choice(rows.size, size=min(count, rows.size), replace=False):
+        r, c = int(rows[k]), int(cols[k])
+        norm = math.hypot(r - fr, c - fc) or 1.0
+        dr, dc = (r - fr) / norm, (c - fc) / norm
+        end = (round(c + dc * length_px), round(r + dr * length_px))
+        cv2.line(layer, (c, r), end, 1, thickness=1, lineType=cv2.LINE_8)
+    out = occ.copy()
+    out[layer.astype(bool)] = FREE
     return out
 
 
@@ -415,6 +441,8 @@ def _slam_builder(name: str, kind: str, seed: int = 0) -> Builder:
             occ = ragged(occ, rng)
         elif kind == "gaps":
             occ = gapped(occ, rng, 40, round(0.3 / res))
+        elif kind == "rays":
+            occ = window_rays(occ, rng, 30, round(3.0 / res))
         elif kind == "thin":
             occ = thinned(occ)
         elif kind == "yaw17":
@@ -490,10 +518,10 @@ def variants() -> list[Variant]:
     out += _antialias_variants("warehouse", (1.37, 0.73))
     out += _antialias_variants("lab_ipa", (1.37, 0.73))
     out += _antialias_variants("warehouse_large", (0.73,))
-    slam_all = ("speckle", "ragged", "gaps", "thin", "rot17", "yaw17", "combo")
+    slam_all = ("speckle", "ragged", "gaps", "rays", "thin", "rot17", "yaw17", "combo")
     out += _slam_variants("house", slam_all)
     out += _slam_variants("warehouse", slam_all)
-    out += _slam_variants("lab_ipa", ("speckle", "gaps", "rot17", "combo"))
+    out += _slam_variants("lab_ipa", ("speckle", "gaps", "rays", "rot17", "combo"))
     out += [
         _sitegen(24, 20, 0.05, 3, fast=False),
         _sitegen(30, 24, 0.05, 1, fast=False),
@@ -509,6 +537,7 @@ def variants() -> list[Variant]:
         ("round_room", round_room, True),
         ("ring_corridor", ring_corridor, False),
         ("office_narrow_door", lambda: office(narrow_door_m=0.25), False),
+        ("office_slit_room", lambda: office(narrow_door_m=0.1, rooms=3), False),
     ]
     for name, make, fast in synthetic:
         out.append(Variant(name, "synthetic", _grid_builder(make), needs_shared=False, fast=fast))
@@ -722,8 +751,9 @@ def run_variant(
         says = any("unreachable" in n or "not reached" in n for n in row.notes)
         if row.achievable < TARGET + 0.003:
             row.info.append(
-                f"95 % unattainable: max ~{row.achievable:.1%}; notes "
-                + ("say so" if says else "do NOT say so")
+                f"95 % unattainable: ~{row.achievable:.1%} seen in 360 deg from every "
+                f"{max_stride}. reachable cell, plan {judged_coverage:.1%}; its notes "
+                + ("say the target is unreachable" if says else "do NOT say so")
             )
         else:
             row.problems.append(
@@ -802,6 +832,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--keep", type=Path, help="write the derived maps and plans here")
     parser.add_argument("--no-write", action="store_true", help="do not write the results file")
     parser.add_argument("--max-stride", type=int, default=3)
+    parser.add_argument(
+        "--rows-json",
+        type=Path,
+        help="keep every row here; with a subset, re-run it, take the rest from this file",
+    )
     args = parser.parse_args(argv)
     selected = variants()
     subset = bool(args.only or args.family or args.fast)
@@ -832,6 +867,16 @@ def main(argv: list[str] | None = None) -> int:
                 f"wall {row.wall_s:5.2f} s judge {row.judge_s:5.1f} s  {row.verdict()}",
                 flush=True,
             )
+    if args.rows_json is not None:
+        keep = {}
+        if args.rows_json.exists():
+            keep = {d["name"]: d for d in json.loads(args.rows_json.read_text())}
+        keep.update({r.name: {**asdict(r), "plan": None} for r in rows})
+        args.rows_json.write_text(json.dumps(list(keep.values()), indent=1))
+        known = {v.name for v in variants()}
+        fresh = {r.name: r for r in rows}
+        rows = [fresh.get(n) or Row(**keep[n]) for n in (v.name for v in variants()) if n in keep]
+        subset = not known <= set(keep)
     text = render(rows, load_before, _load())
     if not (subset or args.no_write):
         RESULTS.parent.mkdir(parents=True, exist_ok=True)

@@ -130,19 +130,23 @@ class FaultDice:
 
     def __init__(self, faults: SimFaults) -> None:
         self.faults = faults
-        self._rng = random.Random(faults.seed)
+        # one stream per decision kind: how many poses went out never changes which goals
+        # are dropped, so a seeded run drops the same goals however fast the machine is
+        self._rng_out = random.Random(f"{faults.seed}/out")
+        self._rng_in = random.Random(f"{faults.seed}/in")
+        self._rng_delay = random.Random(f"{faults.seed}/delay")
         self.dropped_outgoing = 0
         self.dropped_incoming = 0
         self.delayed = 0
 
     def drop_out(self) -> bool:
-        if self.faults.drop_outgoing > 0.0 and self._rng.random() < self.faults.drop_outgoing:
+        if self.faults.drop_outgoing > 0.0 and self._rng_out.random() < self.faults.drop_outgoing:
             self.dropped_outgoing += 1
             return True
         return False
 
     def drop_in(self) -> bool:
-        if self.faults.drop_incoming > 0.0 and self._rng.random() < self.faults.drop_incoming:
+        if self.faults.drop_incoming > 0.0 and self._rng_in.random() < self.faults.drop_incoming:
             self.dropped_incoming += 1
             return True
         return False
@@ -151,7 +155,7 @@ class FaultDice:
         """Sim-time delay for the next message (0 for most)."""
         if self.faults.delay_ms <= 0.0:
             return 0.0
-        if self.faults.delay_fraction >= 1.0 or self._rng.random() < self.faults.delay_fraction:
+        if self.faults.delay_fraction >= 1.0 or self._rng_delay.random() < self.faults.delay_fraction:
             self.delayed += 1
             return self.faults.delay_ms / 1000.0
         return 0.0

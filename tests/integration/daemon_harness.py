@@ -42,7 +42,7 @@ def write_room(directory: Path, name: str = "room", **kwargs: Any) -> Path:
 FAST_OVERRIDES: dict[str, Any] = {
     "sensor": {"range_m": 2.5, "fov_deg": 90.0},
     "planner": {"time_budget_s": 0.3, "heading_step_deg": 30.0},
-    "bridge": {"lost_after_s": 4.0, "lost_after_wall_s": 0.5},
+    "bridge": {"lost_after_s": 4.0, "lost_after_wall_s": 1.0},
 }
 
 

@@ -43,7 +43,9 @@ def test_killed_bridge_resumes_at_the_waypoint_nearest_the_robot(rigs: Rigs) -> 
     assert rig.wait(lambda: _reached(rig) >= 4, 60.0)
     rig.kill_bridge()
     assert rig.wait(lambda: service.patrol.state.value == "paused", 10.0)
-    assert any(a.kind == "bridge_lost" and a.active for a in rig.observed.alerts)
+    assert rig.wait(
+        lambda: any(a.kind == "bridge_lost" and a.active for a in rig.observed.alerts), 10.0
+    )
     sent_before = len(rig.observed.kinds("goal_sent"))
     robot = service.patrol.last_pose
     assert robot is not None
