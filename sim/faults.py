@@ -155,7 +155,10 @@ class FaultDice:
         """Sim-time delay for the next message (0 for most)."""
         if self.faults.delay_ms <= 0.0:
             return 0.0
-        if self.faults.delay_fraction >= 1.0 or self._rng_delay.random() < self.faults.delay_fraction:
+        if (
+            self.faults.delay_fraction >= 1.0
+            or self._rng_delay.random() < self.faults.delay_fraction
+        ):
             self.delayed += 1
             return self.faults.delay_ms / 1000.0
         return 0.0
