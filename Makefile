@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 PYTEST_ARGS ?=
 
-.PHONY: demo test check lint format typecheck layers test-fast test-slow bench map clean
+.PHONY: demo test test-all check lint format typecheck layers test-fast test-slow bench map clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -16,14 +16,18 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/fare-patrol demo --out out/demo
 
+# the whole suite, real-map (slow) runs included; only the benchmark-sized sweeps are left out
 test: $(STAMP) check
+	$(BIN)/python -m pytest -m "not extended" $(PYTEST_ARGS)
+
+test-all: $(STAMP) check
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -m "not slow" $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -m "not slow and not extended" $(PYTEST_ARGS)
 
 test-slow: $(STAMP)
-	$(BIN)/python -m pytest -m slow $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -m "slow and not extended" $(PYTEST_ARGS)
 
 check: lint typecheck layers
 

@@ -783,6 +783,29 @@ def _s(value: float | None) -> str:
     return "-" if value is None else f"{value:.1f}"
 
 
+OBSERVATIONS = """Observations (what the rows mean beyond pass/fail):
+
+- Formats: RGB (tinted channels), opaque RGBA, RGBA with transparent-white unknown, 16-bit
+  PGM and `negate: 1` all load to the original's exact cells and plan to the identical
+  waypoints on all four real maps.
+- Anti-aliasing lets sight through walls: the rules say only *occupied* cells block sight,
+  and a wall pixel greyed by blur or resampling lands between the thresholds (unknown). On
+  `house/blur1px` only 79 of the original's 3442 occupied cells stay occupied, so the plan
+  needs 16 waypoints instead of 27 and the judge agrees (95.48 %): correct by the rules,
+  optimistic for a real camera. Resampled maps (x0.73 / x1.37) keep their walls and plan
+  like the originals.
+- SLAM-like noise costs waypoints, not coverage: speckle (+10 to +22 waypoints), the combo
+  of speckle, ragged borders, gaps and rotation (+11 to +22) all still reach 95 % with every
+  waypoint, leg and path sample on the judge's reachable cells.
+- A room behind a 0.25 m doorway (`office_narrow_door`) is reached by looking through it:
+  54 waypoints instead of 40, revisit +16 %. Behind a 0.1 m slit (`office_slit_room`) 95 %
+  is unattainable; the planner stops at 88.6 % with the note "coverage target 95.0 %
+  unreachable: no candidate adds more than 35 floor cells any more". The estimated
+  attainable maximum (360 deg from every 3rd reachable cell) is ~92.3 %, but only from poses
+  aligned with the slit, each adding a few dozen cells: the planner's stop is a
+  cost/benefit one rather than a proof of unreachability."""
+
+
 def render(rows: list[Row], load_before: str, load_after: str) -> str:
     passed = sum(r.ok for r in rows)
     lines = [
@@ -812,7 +835,7 @@ def render(rows: list[Row], load_before: str, load_after: str) -> str:
             f"| {_pct(r.coverage)} / {_pct(r.judge_coverage)} "
             f"| {_s(r.revisit_s)} / {_s(r.judge_revisit_s)} | {r.wall_s:.2f} | {r.verdict()} |"
         )
-    lines.append("")
+    lines += ["", OBSERVATIONS, ""]
     return "\n".join(lines)
 
 

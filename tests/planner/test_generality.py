@@ -75,6 +75,7 @@ _REFERENCES: dict[str, Any] = {}  # real map name -> the row of its original (mo
 
 
 @pytest.mark.slow
+@pytest.mark.extended  # ~8 min: the full set runs in benchmarks/bench_generality.py
 @pytest.mark.parametrize("variant", SLOW, ids=[v.name for v in SLOW])
 def test_slow_variant_plans_fully(variant: Any, tmp_path: Path) -> None:
     name = variant.same_cells_as
