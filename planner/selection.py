@@ -640,8 +640,9 @@ def _negligible_cells(context: _Context) -> int:
 
 def _exhausted(context: _Context, target_cells: int) -> str:
     return (
-        f"coverage target {context.options.coverage_target:.1%} unreachable: no candidate "
-        f"adds more than {_negligible_cells(context)} floor cells any more"
+        f"coverage target {context.options.coverage_target:.1%} not reached (unreachable or "
+        f"not worth a stop): the best remaining pose adds at most "
+        f"{_negligible_cells(context)} floor cells"
     )
 
 

@@ -265,7 +265,14 @@ def test_bmp_decompression_bomb_refused_before_allocating() -> None:
         limit_mb=1536,
     )
     assert result["outcome"] in ("MapTooLarge", "MapFormatError"), result
-    assert result["rss_mb"] < 300, result
+    # compare with a child that loads a tiny valid map in the same run: the bomb (which
+    # would decode to 225 M pixels) may cost at most 100 MiB more than the imports do
+    baseline = _isolated(
+        "load_map_bytes(args['yaml'], bytes.fromhex(args['pgm']), 'ok.pgm')",
+        {"yaml": YAML_OK, "pgm": PGM_OK.hex()},
+    )
+    assert baseline["outcome"] == "loaded", baseline
+    assert result["rss_mb"] < baseline["rss_mb"] + 100, (result, baseline)
 
 
 def test_small_rle8_bmp_still_loads_or_is_refused_cleanly() -> None:
