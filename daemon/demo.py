@@ -298,7 +298,7 @@ def run(args: argparse.Namespace) -> int:
     if args.loops < 1 or not args.time_scale > 0:
         print("fare-patrol demo: --loops must be >= 1 and --time-scale > 0", file=sys.stderr)
         return 2
-    out = Path(args.out)
+    out = Path(args.out).resolve()  # config paths resolve against their own folder
     try:
         out.mkdir(parents=True, exist_ok=True)
         for stale in (out / "state",):
