@@ -1,4 +1,4 @@
-"""`fare-patrol demo` as other tools script it: a relative --out gets DIR/*.mcap and DIR/trajectory.png."""
+"""`fare-patrol demo` as scripts run it: a relative --out gets DIR/*.mcap and DIR/trajectory.png."""
 
 from __future__ import annotations
 
