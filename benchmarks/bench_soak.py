@@ -17,9 +17,10 @@ Checked (``SoakResult.failures`` lists what broke):
 * MCAP: after the clean stop every file reads back complete (indexed, nothing salvaged).
 
 Time scale: wall-clock latencies (the daemon's tick, goal hand-over, Zenoh) are multiplied by
-the time scale in sim time; above ~60x they lengthen every loop beyond the planned revisit
-period on this machine (measured: 100x gave 63 s loops for a 49 s plan and overdue alerts with
-no fault at all; 40x and 60x gave none), so the soak runs at 60x with a 10 ms tick.
+the time scale in sim time. With arrival by status only they lengthened every loop on this
+machine (100x: 63 s loops for a 49 s plan and overdue alerts with no fault at all; 60x: +20 %);
+with arrival from the pose stream the fastest loop at 60x matches the plan. The soak runs at
+60x with a 10 ms tick.
 
 Run: ``.venv/bin/python benchmarks/bench_soak.py [--sim-hours 24] [--time-scale 60]``;
 writes benchmarks/results/soak.md. tests/reliability/test_soak.py runs a short version.
@@ -87,7 +88,11 @@ class SoakResult:
     mcap_complete: bool = False
     mcap_mb: float = 0.0
     planned_revisit_s: float = 0.0
+    loop_times_s: list[float] = field(default_factory=list)
+    goals_resent: int = 0
+    goals_reached_by_pose: int = 0
     pose_rate_hz: float = 20.0
+    arrival_from_pose: bool = True
     failures: list[str] = field(default_factory=list)
 
     @property
@@ -134,13 +139,14 @@ def _spans(faults: SimFaults) -> list[tuple[float, float]]:
     return sorted(spans)
 
 
-def _config(work: Path, map_path: Path, endpoint: str) -> Path:
+def _config(work: Path, map_path: Path, endpoint: str, *, arrival_from_pose: bool = True) -> Path:
     data = {
         "robot_id": ROBOT,
         "map": str(map_path),
         "sensor": {"range_m": 2.5, "fov_deg": 90.0},
         "robot": {"v_lin_mps": V_LIN_MPS, "v_ang_radps": V_ANG_RADPS},
         "planner": {"time_budget_s": 0.5, "heading_step_deg": 30.0},
+        "patrol": {"arrival_from_pose": arrival_from_pose},
         "zenoh": {"mode": "peer", "listen": [], "connect": [endpoint], "lease_ms": 1000},
         "logging": {
             "mcap_dir": str(work / "logs"),
@@ -176,6 +182,7 @@ def run_soak(
     seed: int = 1,
     pose_rate_hz: float = 20.0,
     drop: float = 0.02,
+    arrival_from_pose: bool = True,
 ) -> SoakResult:
     """One soak run in ``work`` (see the module docstring); never raises on a failed check."""
     work.mkdir(parents=True, exist_ok=True)
@@ -186,13 +193,23 @@ def run_soak(
         import tempfile
 
         endpoint = f"unixsock-stream/{tempfile.mkdtemp(prefix='soak-')}/hub.sock"
-    config_path = _config(work, map_path, endpoint)
-    result = SoakResult(sim_hours, time_scale, seed, 0.0, faults, [], pose_rate_hz=pose_rate_hz)
+    config_path = _config(work, map_path, endpoint, arrival_from_pose=arrival_from_pose)
+    result = SoakResult(
+        sim_hours,
+        time_scale,
+        seed,
+        0.0,
+        faults,
+        [],
+        pose_rate_hz=pose_rate_hz,
+        arrival_from_pose=arrival_from_pose,
+    )
     keys = Keys(ROBOT)
     lock = threading.Lock()
     alerts: list[Alert] = []
     counts = {"loop_completed": 0, "goal_reached": 0, "goal_skipped": 0}
     statuses: list[PatrolStatus] = []
+    loop_times: list[float] = []
 
     bus = ZenohBus.open(listener(endpoint))
 
@@ -201,6 +218,8 @@ def run_soak(
         with lock:
             if event.kind in counts:
                 counts[event.kind] += 1
+            if event.kind == "loop_completed":
+                loop_times.append(float(event.data.get("loop_time_s", 0.0)))
 
     def on_alert(_key: str, payload: bytes) -> None:
         with lock:
@@ -267,8 +286,11 @@ def run_soak(
         result.loops = counts["loop_completed"]
         result.goals_reached = counts["goal_reached"]
         result.goals_skipped = counts["goal_skipped"]
+        result.loop_times_s = list(loop_times)
         if statuses:
             result.planned_revisit_s = statuses[-1].planned_revisit_s
+            result.goals_resent = statuses[-1].goals_resent
+            result.goals_reached_by_pose = statuses[-1].goals_reached_by_pose
         deadline_s = statuses[-1].deadline_s if statuses else 0.0
         raised = [a for a in alerts if a.active]
     margin_s = LOST_AFTER_S + deadline_s + result.planned_revisit_s
@@ -309,6 +331,17 @@ def run_soak(
     return result
 
 
+def _loop_figures(result: SoakResult) -> str:
+    times = sorted(result.loop_times_s)
+    if not times:
+        return "-"
+
+    def at(q: float) -> float:
+        return times[min(len(times) - 1, int(q * len(times)))]
+
+    return f"{times[0]:.1f} / {at(0.5):.1f} / {at(0.9):.1f} / {times[-1]:.1f} s"
+
+
 def report(result: SoakResult) -> str:
     faults = result.faults
     lines = [
@@ -324,7 +357,9 @@ def report(result: SoakResult) -> str:
         "",
         f"Faults injected: {len(faults.deaths)} bridge deaths, {len(faults.silences)} silences, "
         f"{len(faults.stalls)} stalls, {100 * faults.drop_outgoing:g} % drops each way, "
-        "10 % of messages delayed 200 ms.",
+        "10 % of messages delayed 200 ms. Goal arrival: "
+        + ("status or pose, whichever first" if result.arrival_from_pose else "status only")
+        + ".",
         "",
         "| figure | value | target |",
         "|---|---|---|",
@@ -332,6 +367,9 @@ def report(result: SoakResult) -> str:
         f"| loops / goals reached / skipped | {result.loops} / {result.goals_reached} / "
         f"{result.goals_skipped} | |",
         f"| planned revisit period | {result.planned_revisit_s:.1f} s | |",
+        f"| loop time min / median / p90 / max | {_loop_figures(result)} | |",
+        f"| goals re-sent / reached by pose first | {result.goals_resent} / "
+        f"{result.goals_reached_by_pose} | |",
         f"| overdue alerts outside outages | {len(result.overdue_outside)} | 0 |",
         f"| overdue alerts inside outage windows | {result.overdue_in_outage} | (expected) |",
         f"| daemon RSS after warm-up -> end (max) | {result.rss_mb_warm:.0f} -> "
@@ -356,6 +394,11 @@ def main() -> int:
     parser.add_argument("--drop", type=float, default=0.02, help="message drop fraction")
     parser.add_argument("--append", action="store_true", help="append to soak.md")
     parser.add_argument("--work", type=Path, default=Path("/tmp/fare-soak"))
+    parser.add_argument(
+        "--status-only",
+        action="store_true",
+        help="patrol.arrival_from_pose off: a goal counts as reached only by its status",
+    )
     parser.add_argument("--no-write", action="store_true", help="print, do not write soak.md")
     args = parser.parse_args()
     result = run_soak(
@@ -364,6 +407,7 @@ def main() -> int:
         time_scale=args.time_scale,
         seed=args.seed,
         drop=args.drop,
+        arrival_from_pose=not args.status_only,
     )
     text = report(result)
     print(text)

@@ -84,10 +84,12 @@ class ZenohConfig(_Section):
 
 
 class PatrolConfig(_Section):
-    """How goals are sent: the tolerances the bridge must reach."""
+    """How goals are sent: the tolerances the bridge must reach. ``arrival_from_pose``: a pose
+    within both tolerances of the goal counts as reached before (or without) its status."""
 
     xy_tolerance_m: Positive = 0.10
     yaw_tolerance_rad: Positive = 0.10
+    arrival_from_pose: bool = True
 
 
 class RevisitConfig(_Section):
@@ -112,7 +114,7 @@ class FailureConfig(_Section):
     retries: Annotated[int, Field(ge=0, le=100)] = 2
     skip: bool = True
     ack_timeout_s: Positive = 2.0
-    ack_timeout_wall_s: NonNegative = 0.5
+    ack_timeout_wall_s: NonNegative = 0.1
     max_resends: Annotated[int, Field(ge=0, le=100)] = 3
 
 

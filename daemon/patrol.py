@@ -17,11 +17,16 @@ not listed for a state changes nothing but the bookkeeping of the last pose and 
     paused ──bridge back / Resume──▶ patrolling, at the waypoint nearest the robot
     any ──Stop──▶ stopped (terminal; the outstanding goal is cancelled)
 
+Arrival: a goal is reached when its ``reached`` status arrives or (``arrival_from_pose``, the
+default) when a pose puts the robot within the goal's own tolerances of the waypoint, whichever
+comes first: a lost ``reached`` status then costs nothing, and the bridge's late status for it
+is ignored as stale.
+
 Goal delivery is at-least-once: a goal with no status for it after the ack timeout (in bridge
-time *and* wall time), or whose robot stands at the goal without a final status for that
-long, is re-sent with the same ``goal_id`` (the bridge treats a goal id it already has
-idempotently and re-announces its state), at most ``max_resends`` times per goal; the goal
-deadline is not extended by a re-send.
+time *and* wall time), or whose robot stands near the goal (2x the tolerances) without a final
+status for that long, is re-sent with the same ``goal_id`` (the bridge treats a goal id it
+already has idempotently and re-announces its state), at most ``max_resends`` times per goal;
+the goal deadline is not extended by a re-send.
 
 A ``NewPlan`` while a goal is outstanding is held and swapped in at the next goal boundary
 (reached or skipped), starting at the new plan's waypoint nearest the robot; when no goal is
@@ -138,8 +143,9 @@ class Policy:
     xy_tolerance_m: float = 0.10
     yaw_tolerance_rad: float = 0.10
     ack_timeout_s: float = 2.0
-    ack_timeout_wall_s: float = 0.5
+    ack_timeout_wall_s: float = 0.1
     max_resends: int = 3
+    arrival_from_pose: bool = True
 
     @classmethod
     def from_config(cls, config: Any) -> Policy:
@@ -156,6 +162,7 @@ class Policy:
             ack_timeout_s=config.failure.ack_timeout_s,
             ack_timeout_wall_s=config.failure.ack_timeout_wall_s,
             max_resends=config.failure.max_resends,
+            arrival_from_pose=config.patrol.arrival_from_pose,
         )
 
     def goal_timeout_s(self, planned_leg_s: float) -> float:
@@ -202,6 +209,8 @@ class Patrol:
     resends: int = 0
     """Re-sends of the outstanding goal (same goal_id)."""
     goals_resent: int = 0
+    goals_reached_by_pose: int = 0
+    """Of ``goals_reached``, those the pose stream showed before their status arrived."""
     at_goal_since_s: float | None = None
     at_goal_since_wall_s: float = 0.0
     """Since when the robot stands at the outstanding goal (None: it does not)."""
@@ -676,19 +685,43 @@ def _patrolling_goal(p: Patrol, e: GoalUpdate) -> Outcome:
     if not p.goal_acked:
         p = replace(p, goal_acked=True)
     if e.state == "reached":
-        commands: tuple[Command, ...] = (
-            Emit("goal_reached", f"waypoint {p.index}", _goal_data(p, e.reason)),
-        )
-        if p.index in p.skipped:
-            commands += (
-                ClearAlert("goal_skipped", f"goal_skipped/{p.index}", "reached again", p.index),
-            )
-        p = replace(p, skipped=p.skipped - {p.index}, goals_reached=p.goals_reached + 1)
-        p, more = _boundary(p, e.now_s, reached=True)
-        return p, commands + more
+        return _reached(p, e.now_s, e.reason, "status")
     if e.state in ("failed", "canceled"):
         return _goal_failed(p, e.now_s, "goal_failed", e.reason or e.state)
     return p, ()  # accepted / active
+
+
+def _reached(p: Patrol, now_s: float, reason: str, by: str) -> Outcome:
+    """The outstanding goal is reached (``by`` its status or the pose stream)."""
+    data = {**_goal_data(p, reason), "by": by}
+    commands: tuple[Command, ...] = (Emit("goal_reached", f"waypoint {p.index}", data),)
+    if p.index in p.skipped:
+        commands += (
+            ClearAlert("goal_skipped", f"goal_skipped/{p.index}", "reached again", p.index),
+        )
+    p = replace(p, skipped=p.skipped - {p.index}, goals_reached=p.goals_reached + 1)
+    if by == "pose":
+        p = replace(p, goals_reached_by_pose=p.goals_reached_by_pose + 1)
+    p, more = _boundary(p, now_s, reached=True)
+    return p, commands + more
+
+
+def _arrived(p: Patrol, x_m: float, y_m: float, yaw_rad: float) -> bool:
+    """The robot stands within the outstanding goal's own tolerances of its waypoint."""
+    if not p.goal_id or p.plan is None or not 0 <= p.index < p.plan.count:
+        return False
+    gx, gy, gyaw = p.plan.waypoints[p.index]
+    yaw_error = abs(math.remainder(yaw_rad - gyaw, math.tau))
+    return (
+        math.hypot(x_m - gx, y_m - gy) <= p.policy.xy_tolerance_m
+        and yaw_error <= p.policy.yaw_tolerance_rad
+    )
+
+
+def _patrolling_pose(p: Patrol, e: Pose) -> Outcome:
+    if p.policy.arrival_from_pose and _arrived(p, e.x_m, e.y_m, e.yaw_rad):
+        return _reached(p, e.now_s, "robot at the goal (pose)", "pose")
+    return p, ()
 
 
 def _patrolling_tick(p: Patrol, e: Tick) -> Outcome:
@@ -753,6 +786,7 @@ TRANSITIONS: dict[tuple[PatrolState, type], Handler] = {
     (S.WAITING_FOR_BRIDGE, Pause): _pause_operator,
     (S.WAITING_FOR_BRIDGE, Stop): _stop,
     (S.PATROLLING, GoalUpdate): _patrolling_goal,
+    (S.PATROLLING, Pose): _patrolling_pose,
     (S.PATROLLING, Tick): _patrolling_tick,
     (S.PATROLLING, BridgeLiveliness): _liveliness,
     (S.PATROLLING, Pause): _pause_operator,

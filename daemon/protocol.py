@@ -153,6 +153,7 @@ class PatrolStatus(Message):
     detail: str = ""
     goals_sent: int = 0
     goals_resent: int = 0
+    goals_reached_by_pose: int = 0
 
 
 class PlanWaypoint(BaseModel):

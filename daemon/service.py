@@ -295,8 +295,10 @@ class PatrolService:
         self._persisted: dict[str, Any] = {}
         self._bad_input_seen = 0
         self.active_alerts: dict[str, Alert] = {}
-        self.alerts: deque[Alert] = deque(maxlen=2000)
-        self.events: deque[PatrolEvent] = deque(maxlen=5000)
+        # the last few, for an in-process user or a debugger (the record is the MCAP log);
+        # short, so that they fill up within minutes and never read as memory growth
+        self.alerts: deque[Alert] = deque(maxlen=100)
+        self.events: deque[PatrolEvent] = deque(maxlen=100)
         self.decoders: dict[str, Decoder[Any]] = {
             "pose": Decoder(RobotPose),
             "status": Decoder(GoalStatus),
@@ -1003,6 +1005,7 @@ class PatrolService:
             detail=", ".join(sorted(p.pause_reasons)),
             goals_sent=p.goals_sent,
             goals_resent=p.goals_resent,
+            goals_reached_by_pose=p.goals_reached_by_pose,
         )
 
     def _publish_status(self) -> None:

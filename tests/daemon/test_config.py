@@ -24,7 +24,7 @@ def test_minimal_config_gets_the_documented_defaults(tmp_path: Path) -> None:
     assert config.logging.mcap_dir == tmp_path / "logs"
     assert config.remote_commands.enabled is False
     assert config.failure.retries == 2 and config.failure.skip is True
-    assert config.failure.ack_timeout_s == 2.0 and config.failure.ack_timeout_wall_s == 0.5
+    assert config.failure.ack_timeout_s == 2.0 and config.failure.ack_timeout_wall_s == 0.1
     assert config.failure.max_resends == 3
     assert config.revisit.deadline_factor == 1.5
     options = config.plan_options()

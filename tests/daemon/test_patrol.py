@@ -367,6 +367,7 @@ def test_any_status_of_the_goal_stops_the_resends() -> None:
 
 def test_standing_at_the_goal_without_a_final_status_probes_with_a_resend() -> None:
     p, first = started_resending()
+    p = replace(p, policy=replace(p.policy, arrival_from_pose=False))
     p, _ = step(p, GoalUpdate(1.2, first.goal_id, "active"))
     p, _ = step(p, Pose(8.0, 8.0, first.x_m + 0.05, first.y_m, first.yaw_rad))
     p, commands = step(p, Tick(9.0, 9.0))
@@ -389,3 +390,40 @@ def test_geodesic_nearest_is_used_when_given_and_falls_back_to_euclidean() -> No
     p, _ = step(Patrol(policy=POLICY), Start(0.0, 0.0, plan, session="t"))
     p, commands = step(p, Pose(1.0, 1.0, 3.9, 0.2, 0.0))
     assert goal(commands).seq == 3
+
+
+# --- arrival from the pose stream ---------------------------------------------------------
+def test_a_pose_within_the_goal_tolerances_counts_as_reached_and_the_late_status_is_stale() -> None:
+    p, first = started_resending()
+    x_m, y_m, yaw_rad = first.x_m, first.y_m, first.yaw_rad
+    # within 2x but not 1x the tolerance: not there yet
+    p, commands = step(p, Pose(5.0, 5.0, x_m + 0.15, y_m, yaw_rad))
+    assert commands == ()
+    p, commands = step(p, Pose(5.1, 5.1, x_m, y_m, yaw_rad + 0.15))
+    assert commands == ()
+    p, commands = step(p, Pose(5.2, 5.2, x_m + 0.08, y_m - 0.05, yaw_rad - 0.09))
+    reached = [c for c in commands if isinstance(c, Emit) and c.kind == "goal_reached"]
+    assert len(reached) == 1 and reached[0].data["by"] == "pose"
+    assert goal(commands).seq == 2 and goal(commands).goal_id != first.goal_id
+    assert p.goals_reached == 1 and p.goals_reached_by_pose == 1
+    # the bridge's status of the goal arrives afterwards: stale, nothing happens
+    p, commands = step(p, GoalUpdate(5.3, first.goal_id, "reached"))
+    assert commands == () and p.goals_reached == 1
+
+
+def test_arrival_from_pose_off_waits_for_the_status() -> None:
+    p, first = started_resending()
+    p = replace(p, policy=replace(p.policy, arrival_from_pose=False))
+    p, commands = step(p, Pose(5.0, 5.0, first.x_m, first.y_m, first.yaw_rad))
+    assert commands == ()
+    p, commands = step(p, GoalUpdate(5.3, first.goal_id, "reached"))
+    assert "goal_reached" in events(commands) and p.goals_reached_by_pose == 0
+    reached = [c for c in commands if isinstance(c, Emit) and c.kind == "goal_reached"]
+    assert reached[0].data["by"] == "status"
+
+
+def test_a_pose_at_the_goal_while_paused_does_not_count() -> None:
+    p, first = started_resending()
+    p, _ = step(p, Pause(2.0))
+    p, commands = step(p, Pose(5.0, 5.0, first.x_m, first.y_m, first.yaw_rad))
+    assert commands == () and p.goals_reached == 0

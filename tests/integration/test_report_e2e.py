@@ -10,6 +10,7 @@ report against that; then it cuts copies of the file at several byte offsets.
 from __future__ import annotations
 
 import json
+import struct
 from collections import Counter
 from pathlib import Path
 
@@ -121,10 +122,12 @@ def test_truncated_copies_still_report_and_say_how_much_was_lost(
     assert isinstance(files, list)
     whole = Path(files[-1]).read_bytes()
     full, _, _ = build_report(files)
+    # cut inside the data section: a cut in the summary (index) section keeps every message
+    data_end = _summary_start(whole) or len(whole)
     previous = -1
     for fraction in (0.3, 0.6, 0.9):
         cut = tmp_path / f"cut-{fraction}.mcap"
-        size = int(len(whole) * fraction)
+        size = int(data_end * fraction)
         cut.write_bytes(whole[:size])
         report, _, _ = build_report([*files[:-1], cut])
         assert report.salvaged and 0 < report.lost_bytes < size
@@ -134,3 +137,12 @@ def test_truncated_copies_still_report_and_say_how_much_was_lost(
         text = markdown(report)
         assert "Salvaged log" in text and "lost" in text
         previous = report.messages
+
+
+def _summary_start(mcap: bytes) -> int:
+    """The footer's ``summary_start`` offset (0: no summary section); MCAP spec: a file ends
+    with the footer record (opcode 0x02, u64 length, u64 summary_start, u64
+    summary_offset_start, u32 crc) and the 8-byte magic."""
+    footer = mcap[-8 - 29 :]
+    assert footer[0] == 0x02, "not an MCAP footer"
+    return int(struct.unpack_from("<Q", footer, 9)[0])

@@ -1,10 +1,10 @@
 """The soak benchmark (benchmarks/bench_soak.py) shortened to one sim hour at 40x (~100 s).
 
-Random bridge deaths, silences and stalls and 10 % of messages delayed 200 ms (no drops: a
-dropped "reached" status costs a whole goal timeout, which legitimately misses a deadline, see
-docs/reliability.md): no crash, daemon RSS growth < 10 % after warm-up, no overdue alert
-outside the injected outages, complete MCAP files after a clean stop. The full 24 h runs
-write benchmarks/results/soak.md.
+Random bridge deaths, silences and stalls, 2 % of messages dropped each way and 10 % delayed
+200 ms: no crash, daemon RSS growth < 10 % after warm-up, no overdue alert outside the
+injected outages, complete MCAP files after a clean stop. Without arrival from the pose
+stream (``patrol.arrival_from_pose``) a dropped "reached" status costs a re-send round trip
+and the loop misses its deadline; the full 24 h runs write benchmarks/results/soak.md.
 """
 
 from __future__ import annotations
@@ -34,9 +34,9 @@ def _bench() -> ModuleType:
 
 def test_short_soak_with_random_faults(tmp_path: Path) -> None:
     bench = _bench()
-    faults = bench.random_faults(1.0, 3, 0.0)
+    faults = bench.random_faults(1.0, 3, 0.02)
     assert faults.deaths and faults.silences and faults.stalls  # seed 3 injects one of each
-    result = bench.run_soak(tmp_path, sim_hours=1.0, time_scale=40.0, seed=3, drop=0.0)
+    result = bench.run_soak(tmp_path, sim_hours=1.0, time_scale=40.0, seed=3, drop=0.02)
     assert result.failures == [], bench.report(result)
     assert result.loops >= 30
     assert result.mcap_complete and result.mcap_records > 0
