@@ -151,9 +151,9 @@ def _dilate4(mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
 #: ``lanes_pay_off``).
 LANE_RANGE_TURN_RATIO = 1.0
 #: Lane spacing as a multiple of the sector's half-width ``range * sin(fov / 2)``.
-LANE_SPACING_HALF_WIDTHS = 1.6
+LANE_SPACING_HALF_WIDTHS = 1.8
 #: Stop spacing along a lane as a fraction of the range.
-LANE_STEP_RANGE_FRACTION = 0.4
+LANE_STEP_RANGE_FRACTION = 0.2
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -212,7 +212,9 @@ def lane_geometry(sensor: SensorModel, resolution_m: float) -> tuple[int, int]:
 _RowLanes = list[tuple[int, NDArray[np.int64], NDArray[np.int64]]]
 
 
-def _row_lanes(reach: NDArray[np.bool_], spacing: int, jump: int, min_cells: int) -> _RowLanes:
+def _row_lanes(
+    reach: NDArray[np.bool_], spacing: int, jump: int, min_cells: int, shift: int = 0
+) -> _RowLanes:
     """Lanes along the rows of ``reach``: ``(band, rows, cols)`` from west to east.
 
     The rows are cut into bands of ``spacing`` rows from the first reachable row; in every
@@ -226,12 +228,13 @@ def _row_lanes(reach: NDArray[np.bool_], spacing: int, jump: int, min_cells: int
         return []
     first, last = int(any_row[0]), int(any_row[-1])
     result: list[tuple[int, NDArray[np.int64], NDArray[np.int64]]] = []
-    for band, top in enumerate(range(first, last + 1, spacing)):
-        block = reach[top : top + spacing]
-        middle = (block.shape[0] - 1) / 2.0
-        offset = np.abs(np.arange(block.shape[0], dtype=np.float64) - middle)
+    for band, top in enumerate(range(first - shift, last + 1, spacing)):
+        low = max(0, top)
+        block = reach[low : top + spacing]
+        middle = top + (spacing - 1) / 2.0
+        offset = np.abs(np.arange(low, low + block.shape[0], dtype=np.float64) - middle)
         dist = np.where(block, offset[:, None], np.inf)
-        best = np.argmin(dist, axis=0).astype(np.int64) + top
+        best = np.argmin(dist, axis=0).astype(np.int64) + low
         has: NDArray[np.bool_] = np.asarray(block.any(axis=0))
         # a lane breaks where a column has no cell or the chosen row jumps too far
         cut = ~has[1:] | ~has[:-1] | (np.abs(np.diff(best)) > jump)
@@ -263,16 +266,21 @@ def lane_stops(free: FreeSpace, sensor: SensorModel, v_lin_mps: float, v_ang_rad
     # tried: on open-plan floors it cuts the lanes into more, shorter pieces)
     best: tuple[float, bool, _RowLanes] | None = None
     for axis_vertical in (False, True):
-        found = _row_lanes(reach.T if axis_vertical else reach, spacing, jump, step)
-        cells = sum(int(cols.size) for _, _, cols in found)
-        cost = cells * res / v_lin_mps + len(found) * math.pi / v_ang_radps
-        if best is None or cost < best[0]:
-            best = (cost, axis_vertical, found)
+        for shift in ([_FORCE_SHIFT] if _FORCE_SHIFT >= 0 else _band_shifts(spacing)):
+            found = _row_lanes(reach.T if axis_vertical else reach, spacing, jump, step, shift)
+            cells = sum(int(cols.size) for _, _, cols in found)
+            cost = cells * res / v_lin_mps + len(found) * math.pi / v_ang_radps
+            if best is None or cost < best[0] - 1e-9:
+                best = (cost, axis_vertical, found)
     assert best is not None
     _, vertical, lanes = best
+    if _LANE_TOUR:
+        tour = _lane_tour(reach, lanes, vertical, res, v_lin_mps, v_ang_radps)
+    else:
+        tour = [(k, band % 2 == 0) for k, (band, _, _) in enumerate(lanes)]
     pieces: list[tuple[NDArray[np.int64], NDArray[np.int64], float]] = []
-    for band, rows, cols in lanes:
-        forward = band % 2 == 0
+    for k, forward in tour:
+        band, rows, cols = lanes[k]
         take = _lane_take(cols, step, (band % 2) * (step // 2), forward)
         r, c = rows[take], cols[take]
         if vertical:
@@ -282,21 +290,34 @@ def lane_stops(free: FreeSpace, sensor: SensorModel, v_lin_mps: float, v_ang_rad
         else:
             yaw = 0.0 if forward else math.pi
         pieces.append((r, c, yaw))
-    order = _chain(pieces)
+    order = list(range(len(pieces))) if _LANE_TOUR else _chain(pieces)
     cells_parts = [np.stack((pieces[i][0], pieces[i][1]), axis=1) for i in order]
     if not cells_parts:
         empty = np.zeros((0, 2), dtype=np.int32)
         return Lanes(empty, np.zeros(0), np.zeros(0, np.int32), spacing, step, vertical)
+    cells = np.concatenate(cells_parts).astype(np.int32)
+    yaw = np.concatenate([np.full(pieces[i][0].size, pieces[i][2]) for i in order])
+    lane = np.concatenate(
+        [np.full(pieces[i][0].size, k, dtype=np.int32) for k, i in enumerate(order)]
+    )
     return Lanes(
-        cells=np.concatenate(cells_parts).astype(np.int32),
-        yaw_rad=np.concatenate([np.full(pieces[i][0].size, pieces[i][2]) for i in order]),
-        lane=np.concatenate(
-            [np.full(pieces[i][0].size, k, dtype=np.int32) for k, i in enumerate(order)]
-        ),
+        cells=cells,
+        yaw_rad=yaw,
+        lane=lane,
         spacing_cells=spacing,
         step_cells=step,
         vertical=vertical,
     )
+
+
+_FORCE_SHIFT = -1  # EXPERIMENT
+#: How many placements of the band grid (shifted by a fraction of the spacing) are tried.
+LANE_BAND_SHIFTS = 4
+
+
+def _band_shifts(spacing: int) -> list[int]:
+    count = max(1, min(LANE_BAND_SHIFTS, spacing))
+    return sorted({round(k * spacing / count) for k in range(count)})
 
 
 def _lane_take(cols: NDArray[np.int64], step: int, phase: int, forward: bool) -> NDArray[np.int64]:
@@ -315,6 +336,136 @@ def _lane_take(cols: NDArray[np.int64], step: int, phase: int, forward: bool) ->
     keep[0] = True
     result: NDArray[np.int64] = order[keep]
     return result
+
+
+_LANE_TOUR = True  # EXPERIMENT
+_LAST_TOUR_S = 0.0
+
+
+def _lane_tour(
+    reach: NDArray[np.bool_],
+    lanes: _RowLanes,
+    vertical: bool,
+    resolution_m: float,
+    v_lin_mps: float,
+    v_ang_radps: float,
+) -> list[tuple[int, bool]]:
+    """The order and direction of the lanes: a short closed tour through all of them.
+
+    Each lane is driven whole, in either direction (``True``: from its first cell to its
+    last). Between two lanes the robot drives the geodesic from the end of one to the start
+    of the next and turns from the lane direction to the path heading and on into the next
+    lane (the evaluator's headings 0.5 m along the path, ``paths.geodesic_matrix``). That
+    transit cost is symmetric under driving the two lanes the other way round in reverse
+    order, so this is a symmetric TSP over the lane ends with every lane a fixed edge:
+    greedy nearest neighbour, then 2-opt (reversing a stretch of lanes flips each of them)
+    and moves of single lanes, both orientations, to a local optimum.
+    """
+    from planner.paths import geodesic_matrix
+
+    count = len(lanes)
+    if count <= 1:
+        return [(k, True) for k in range(count)]
+    ends = np.zeros((2 * count, 2), dtype=np.int64)
+    for k, (_, rows, cols) in enumerate(lanes):
+        ends[2 * k] = (rows[0], cols[0])
+        ends[2 * k + 1] = (rows[-1], cols[-1])
+    if vertical:
+        ends = ends[:, ::-1].copy()
+    geo = geodesic_matrix(reach, ends, resolution_m=resolution_m)
+    forward_yaw = -math.pi / 2.0 if vertical else 0.0
+    # travel direction arriving at end p (toward it), and leaving end q (away from it)
+    into = np.where(np.arange(2 * count) % 2 == 1, forward_yaw, forward_yaw + math.pi)
+    away = into + math.pi
+    depart = np.nan_to_num(geo.depart_rad, nan=0.0)
+    arrive = np.nan_to_num(geo.arrive_rad, nan=0.0)
+    turn_out = np.abs((depart - into[:, None] + math.pi) % _TWO_PI - math.pi)
+    turn_in = np.abs((away[None, :] - arrive + math.pi) % _TWO_PI - math.pi)
+    turn_out = np.where(np.isnan(geo.depart_rad), 0.0, turn_out)
+    turn_in = np.where(np.isnan(geo.arrive_rad), 0.0, turn_in)
+    dist = np.where(np.isfinite(geo.dist_m), geo.dist_m, 1e6)
+    cost = dist / v_lin_mps + (turn_out + turn_in) / v_ang_radps
+    cost = 0.5 * (cost + cost.T)  # symmetric by construction; remove rounding noise
+    head, tail = _greedy_lane_tour(cost, count)
+    head, tail = _improve_lane_tour(cost, head, tail)
+    global _LAST_TOUR_S
+    _LAST_TOUR_S = float(cost[tail, np.roll(head, -1)].sum())
+    return [(int(h) // 2, int(h) % 2 == 0) for h in head]
+
+
+def _greedy_lane_tour(
+    cost: NDArray[np.float64], count: int
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Nearest neighbour from lane 0 driven forward: ``(head end, tail end)`` per position."""
+    left = np.ones(count, dtype=bool)
+    left[0] = False
+    head, tail = [0], [1]
+    for _ in range(count - 1):
+        row = np.where(np.repeat(left, 2), cost[tail[-1]], np.inf)
+        nxt = int(np.argmin(row))
+        head.append(nxt)
+        tail.append(nxt ^ 1)
+        left[nxt // 2] = False
+    return np.asarray(head, dtype=np.int64), np.asarray(tail, dtype=np.int64)
+
+
+def _improve_lane_tour(
+    cost: NDArray[np.float64], head: NDArray[np.int64], tail: NDArray[np.int64]
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """2-opt with flips and single-lane moves (either way round) until neither improves."""
+    count = head.size
+    for _ in range(50 * count):
+        improved = False
+        # 2-opt: transits a -> a+1 and b -> b+1 become tail[a] -> tail[b] and
+        # head[a+1] -> head[b+1]; the lanes a+1 .. b are driven backwards in reverse order
+        nxt = np.roll(np.arange(count), -1)
+        old = cost[tail, head[nxt]]
+        delta = (
+            cost[tail[:, None], tail[None, :]]
+            + cost[head[nxt][:, None], head[nxt][None, :]]
+            - old[:, None]
+            - old[None, :]
+        )
+        delta = np.triu(delta, 1)
+        a, b = np.unravel_index(int(np.argmin(delta)), delta.shape)
+        if delta[a, b] < -1e-9:
+            seg = np.arange(a + 1, b + 1)
+            head[seg], tail[seg] = tail[seg[::-1]].copy(), head[seg[::-1]].copy()
+            improved = True
+        elif count > 3:
+            move = _best_lane_move(cost, head, tail)
+            if move is not None:
+                head, tail = move
+                improved = True
+        if not improved:
+            break
+    return head, tail
+
+
+def _best_lane_move(
+    cost: NDArray[np.float64], head: NDArray[np.int64], tail: NDArray[np.int64]
+) -> tuple[NDArray[np.int64], NDArray[np.int64]] | None:
+    """The best improving move of one lane to another place, either way round, or ``None``."""
+    count = head.size
+    best, best_delta = None, -1e-9
+    for k in range(count):
+        prev, after = (k - 1) % count, (k + 1) % count
+        saved = cost[tail[prev], head[k]] + cost[tail[k], head[after]]
+        saved -= cost[tail[prev], head[after]]
+        rest_head = np.delete(head, k)
+        rest_tail = np.delete(tail, k)
+        nxt = np.roll(np.arange(count - 1), -1)
+        span = cost[rest_tail, rest_head[nxt]]
+        for h, t in ((head[k], tail[k]), (tail[k], head[k])):
+            added = cost[rest_tail, h] + cost[t, rest_head[nxt]] - span
+            slot = int(np.argmin(added))
+            delta = float(added[slot]) - float(saved)
+            if delta < best_delta:
+                best_delta = delta
+                new_head = np.insert(rest_head, slot + 1, h)
+                new_tail = np.insert(rest_tail, slot + 1, t)
+                best = (new_head, new_tail)
+    return best
 
 
 def _chain(pieces: list[tuple[NDArray[np.int64], NDArray[np.int64], float]]) -> list[int]:

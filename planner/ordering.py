@@ -816,6 +816,24 @@ def order_tour(
     if n <= 7:
         best = _brute_force(leg_s, turns, first)
         done, stop_reason = 1, "exact"
+    elif start_tour is not None and n > _GRASP_MAX_N:
+        # a large instance with a loop of its own (a lane sweep, a cheapest-insertion loop):
+        # that loop's local optimum is the first one, always reached; the greedy loop is
+        # taken to its local optimum within the budget (it rarely wins on such instances and
+        # its local search costs as much as the budget)
+        search.set_tour(start_tour)
+        cut = _local_search(search, None, math.inf, should_stop)
+        best, best_t = search.tour.copy(), search.cost
+        done = 1
+        reason = "should_stop" if cut else None
+        if not cut:
+            search.set_tour(_grasp_construct(leg_s, turns, first, rng, 0.0))
+            cut = _local_search(search, None, deadline, should_stop)
+            done += 1
+            if search.cost < best_t - _EPS:
+                best, best_t = search.tour.copy(), search.cost
+            if cut:
+                reason = stopped() or "time_budget"
     else:
         # the first local optimum is always reached (only should_stop cuts it): a greedy
         # loop alone can be far from it, and the local search is fast (< 1 s for N = 850)
@@ -831,6 +849,7 @@ def order_tour(
             if search.cost < best_t - _EPS:
                 best, best_t = search.tour.copy(), search.cost
         reason = "should_stop" if cut else None
+    if n > 7:
         grasp_runs = iterations - 1 if n <= _GRASP_MAX_N else 0
         stale = 0
         for _ in range(max(0, grasp_runs)):

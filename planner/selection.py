@@ -321,6 +321,9 @@ def _lattice(context: _Context) -> tuple[list[_Pick], str, tuple[int, ...] | Non
     if use_lanes:
         lanes = lane_stops(free, options.sensor, options.robot.v_lin_mps, options.robot.v_ang_radps)
         if lanes.count:
+            # the fill needs no finer lattice than the stops along a lane
+            spacing = max(spacing, lanes.step_cells)
+            cells = lattice_candidates(free, spacing)
             # lane stops first (in their chained order), then the lattice cells not on them
             width = free.grid.cols
             taken = set((lanes.cells[:, 0].astype(np.int64) * width + lanes.cells[:, 1]).tolist())
