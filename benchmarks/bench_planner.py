@@ -205,33 +205,37 @@ def verdict(row: dict[str, Any]) -> str:
 
 #: Hand-written reading of the last run (kept in the script so the file is reproducible).
 ANALYSIS = """
-Where the targets stand (run of 2026-12-12, load average 3.3-3.7 on the 2 cores; compare
-wall times within the run):
+Where the targets stand (run of 2026-12-12, load average 0.7-1.0 on the 2 cores, i.e.
+lighter than the previous run's 3.3-3.7: compare wall times within one run; the before /
+after walls below come from interleaved runs under the same load):
 
-- house 90 / 120, warehouse 90: coverage and revisit met with margin (judged 220.9 /
-  222.0 / 316.7 s against 270 / 280 / 330 s; unchanged to the digit by the segment
-  insertion and the selection's loop, which the GRASP optimum already matched). Wall 1.7 /
-  1.8 / 2.0 s against 2 / 2 / 3 s: met, but house 120 has only 0.2 s to spare under load.
-- house 58.4 deg / 1.3 m: coverage 92.2 % met (judge 92.4 %); wall 4.4 s met (5 s). Revisit
-  judged 961.2 s misses 850 s by 111 s (+13 %); the paper's 1188 s is beaten by 19 %. It
-  was 1009.5 s before this round (lane sweep, ordering from a greedy start only): the
-  ordering now starts also from the selection's own loop (lanes in their chain, fills
-  where their insertion was cheapest: 1004.6 s as it stands) and its local search moves
-  whole stretches of 4-30 stops (segment insertion), so both starts reach ~962-965 s
-  (before: ~997-1001 s). Why it still misses: the loop is 207.6 m (692 s at 0.3 m/s)
-  before any turning, and 140 rad of turns (269 s) remain -- the U-turns at the ends of
-  the 30 lanes and the 32 fill stops, most of which have one or two admissible yaws. No
-  order of these 316 stops beats 839.5 s (assignment bound, loose), and more ordering
-  time buys little: 20 s of iterated local search reach 943 s (-2 %). The rest is in the
-  selection: fewer fill stops, and lanes that pair up into out-and-back sweeps per room
-  instead of boustrophedons ending on the far side of a room (the loop then drives ~8 m
-  back from the east room's last lane to the next lane in the middle).
-- warehouse_large: 2.8 s, 295 MB (targets 20 s, 2 GB). 100 m site: 27.1 s, 1.3 GB (targets
-  60 s, 4 GB), 831 waypoints, revisit 9345 s (was 10179 s, -8.2 %: the selection's
-  cheapest-insertion loop is a far better start than the greedy, 9825 s against 11323 s,
-  and segment insertion takes it to 9306 s on the geodesic estimate). The ordering
-  budget stays 1 s: on this site neither 15 s (the kicks stall after 150 tries) nor 20 s of
-  kicks with the stall rule off shortened the loop at all.
+- house 90 / 120, warehouse 90: coverage and revisit met with margin, unchanged to the
+  digit by this round (judged 220.9 / 222.0 / 316.7 s against 270 / 280 / 330 s; the lane
+  sweep never runs for a 5 m range and the ordering change applies above 60 waypoints).
+  Wall 1.30 / 1.15 / 1.44 s against 2 / 2 / 3 s; interleaved with the code before this
+  round, medians of 3: house 90 1.28 -> 1.25 s, house 120 1.26 -> 1.21 s, warehouse 90
+  1.60 -> 1.52 s.
+- house 58.4 deg / 1.3 m: all targets met. Judged 829.5 s (target 850 s; was 961.2 s,
+  -13.7 %; the paper's 1188 s is beaten by 30 %), coverage 92.5 % (judge 92.53 %, was
+  92.37 %), wall 4.06 s (interleaved medians: 4.09 s before, 3.96 s now), 475 waypoints
+  (was 316), loop 172.3 m and 132.7 rad (was 207.6 m and 140.0 rad). What changed, all in
+  the selection's lane sweep (docs/selection.md, *Lane sweep*): (1) the lanes' order and
+  direction come from a lane tour -- a symmetric TSP over the lane ends in which each lane
+  can be driven either way (geodesic transits plus the evaluator's turns) -- instead of a
+  fixed east/west alternation chained greedily, so a room no longer ends on its far side
+  with a drive back across the house; (2) the stops along a lane are dense (0.2 ranges,
+  0.26 m: a stop on a straight lane costs nothing) and the lanes wider apart (1.8
+  half-widths, 1.14 m instead of 1.01 m), which a periodic tiling still sees to 98-100 %;
+  (3) the fill lattice is no finer than the stop step, and the seed loop's distances are
+  searched two ranges out, and above 60 waypoints the ordering's greedy construction runs
+  within the 1 s budget after the selection's loop (which wins here: 820 s against 872 s
+  on the geodesic estimate) -- together they pay for the 50 % more waypoints. Order bound
+  731 s against the loop's 823 s (geodesic estimate). Sensitivity: the result moves by tens
+  of seconds with the band grid's placement against the walls (826-935 s over shifts of 0-16
+  cells), so the margin to 850 s is real but not wide.
+- warehouse_large: 2.6 s, 297 MB (targets 20 s, 2 GB). 100 m site: 21.9 s, 1.3 GB (targets
+  60 s, 4 GB), 831 waypoints, revisit 9345.3 s -- unchanged to the digit by the ordering
+  change (the selection's cheapest-insertion loop was already the better start).
 - frontier (the paper's Steps 1-3, beside lattice): house 90 deg 20 waypoints, 94.8 %,
   319.6 s (lattice: 27, 95.1 %, 220.9 s); warehouse 90 deg 24 waypoints, 95.0 %, 349.5 s
   (lattice: 30, 95.4 %, 316.7 s). Frontier stops on dA/A < eps just under 95 %.

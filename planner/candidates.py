@@ -9,6 +9,9 @@ Two ways to propose candidate *positions* (cells of ``FreeSpace.reachable``):
 * ``frontier_candidates``: the paper's waypoint candidates -- reachable cells on the boundary
   between seen and unseen floor -- thinned to one per block the same way.
 
+For short-range sensors ``lane_stops`` adds forward-looking stops along parallel lanes,
+visited in the order and direction of ``lane_tour`` (a small TSP over the lane ends).
+
 Scoring candidates with the exact visibility rule would dominate the planning time, so
 ``compute_footprints`` uses a fast *polar ray* kernel on a ``ScoringGrid`` (the map pooled by
 an integer factor so that the range spans about ``SCORING_RANGE_CELLS`` cells): ``A`` rays of
@@ -43,6 +46,8 @@ __all__ = [
     "heading_angles",
     "lane_geometry",
     "lane_stops",
+    "lane_tour",
+    "lane_transit_costs",
     "lanes_pay_off",
     "lattice_candidates",
     "lattice_spacing_cells",
@@ -154,6 +159,8 @@ LANE_RANGE_TURN_RATIO = 1.0
 LANE_SPACING_HALF_WIDTHS = 1.8
 #: Stop spacing along a lane as a fraction of the range.
 LANE_STEP_RANGE_FRACTION = 0.2
+_UNREACHED_M = 1e6  # a lane end no path reaches (not on one component): never a transit
+_LANE_SEARCH_MAX = 400  # lanes; above, the lane tour stays the greedy one
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -198,10 +205,12 @@ def lane_geometry(sensor: SensorModel, resolution_m: float) -> tuple[int, int]:
     """``(lane spacing, stop step)`` [cells] for forward-looking stops of ``sensor``.
 
     Consecutive forward-looking sectors of stops ``step`` apart sweep a strip about two
-    half-widths ``range * sin(fov / 2)`` wide; lanes that run in alternating directions fill
-    each other's gaps near the stops (where a sector is narrow) with the wide far end of
-    theirs, so lanes ``1.6`` half-widths apart with stops ``0.4`` ranges apart leave only a
-    few percent of open floor unseen (measured on a periodic tiling; see docs/selection.md).
+    half-widths ``range * sin(fov / 2)`` wide; neighbouring lanes fill each other's gaps
+    near the stops (where a sector is narrow) with the wide far end of theirs, whichever
+    way each is driven. A stop costs nothing on a straight lane, so the stops are dense
+    (``0.2`` ranges apart) and the lanes wide (``1.8`` half-widths): a periodic tiling of
+    the plane sees 98-100 % of it (by the phase between lanes), where stops ``0.4`` ranges
+    apart needed lanes ``1.6`` half-widths apart for that (docs/selection.md).
     """
     half_width_m = sensor.range_m * math.sin(min(sensor.fov_rad, math.pi) / 2.0)
     spacing = max(2, round(LANE_SPACING_HALF_WIDTHS * half_width_m / resolution_m))
@@ -212,9 +221,7 @@ def lane_geometry(sensor: SensorModel, resolution_m: float) -> tuple[int, int]:
 _RowLanes = list[tuple[int, NDArray[np.int64], NDArray[np.int64]]]
 
 
-def _row_lanes(
-    reach: NDArray[np.bool_], spacing: int, jump: int, min_cells: int, shift: int = 0
-) -> _RowLanes:
+def _row_lanes(reach: NDArray[np.bool_], spacing: int, jump: int, min_cells: int) -> _RowLanes:
     """Lanes along the rows of ``reach``: ``(band, rows, cols)`` from west to east.
 
     The rows are cut into bands of ``spacing`` rows from the first reachable row; in every
@@ -228,13 +235,12 @@ def _row_lanes(
         return []
     first, last = int(any_row[0]), int(any_row[-1])
     result: list[tuple[int, NDArray[np.int64], NDArray[np.int64]]] = []
-    for band, top in enumerate(range(first - shift, last + 1, spacing)):
-        low = max(0, top)
-        block = reach[low : top + spacing]
-        middle = top + (spacing - 1) / 2.0
-        offset = np.abs(np.arange(low, low + block.shape[0], dtype=np.float64) - middle)
+    for band, top in enumerate(range(first, last + 1, spacing)):
+        block = reach[top : top + spacing]
+        middle = (block.shape[0] - 1) / 2.0
+        offset = np.abs(np.arange(block.shape[0], dtype=np.float64) - middle)
         dist = np.where(block, offset[:, None], np.inf)
-        best = np.argmin(dist, axis=0).astype(np.int64) + low
+        best = np.argmin(dist, axis=0).astype(np.int64) + top
         has: NDArray[np.bool_] = np.asarray(block.any(axis=0))
         # a lane breaks where a column has no cell or the chosen row jumps too far
         cut = ~has[1:] | ~has[:-1] | (np.abs(np.diff(best)) > jump)
@@ -248,14 +254,16 @@ def _row_lanes(
 
 
 def lane_stops(free: FreeSpace, sensor: SensorModel, v_lin_mps: float, v_ang_radps: float) -> Lanes:
-    """Forward-looking stops along lanes across ``free.reachable`` (boustrophedon).
+    """Forward-looking stops along lanes across ``free.reachable``, in visiting order.
 
     Lanes run along the grid rows or along the columns, whichever gives the shorter
     estimated sweep (lane length / ``v_lin`` plus a U-turn, ``pi / v_ang``, per lane).
-    Neighbouring bands run in opposite directions; a lane's stops lie every ``step`` cells
-    from its first cell on, each looking along the lane. The lanes are chained in visiting
-    order greedily (from the end of a lane to the nearest first stop of a lane left), a
-    plausible loop for costing further stops; the ordering stage chooses the real one.
+    Their order and direction come from ``lane_tour`` over ``lane_transit_costs`` (each
+    lane driven either way, so a room can be swept out and back instead of ending on its
+    far side); a lane's stops lie every ``step`` cells from its first cell on (in its
+    direction), each looking along the lane, on a stop grid whose phase alternates by half
+    a step between neighbouring bands. The tour is a plausible loop for costing further
+    stops; the ordering stage chooses the real one.
     """
     spacing, step = lane_geometry(sensor, free.grid.resolution_m)
     reach = np.asarray(free.reachable)
@@ -266,18 +274,14 @@ def lane_stops(free: FreeSpace, sensor: SensorModel, v_lin_mps: float, v_ang_rad
     # tried: on open-plan floors it cuts the lanes into more, shorter pieces)
     best: tuple[float, bool, _RowLanes] | None = None
     for axis_vertical in (False, True):
-        for shift in ([_FORCE_SHIFT] if _FORCE_SHIFT >= 0 else _band_shifts(spacing)):
-            found = _row_lanes(reach.T if axis_vertical else reach, spacing, jump, step, shift)
-            cells = sum(int(cols.size) for _, _, cols in found)
-            cost = cells * res / v_lin_mps + len(found) * math.pi / v_ang_radps
-            if best is None or cost < best[0] - 1e-9:
-                best = (cost, axis_vertical, found)
+        found = _row_lanes(reach.T if axis_vertical else reach, spacing, jump, step)
+        cells = sum(int(cols.size) for _, _, cols in found)
+        cost = cells * res / v_lin_mps + len(found) * math.pi / v_ang_radps
+        if best is None or cost < best[0]:
+            best = (cost, axis_vertical, found)
     assert best is not None
     _, vertical, lanes = best
-    if _LANE_TOUR:
-        tour = _lane_tour(reach, lanes, vertical, res, v_lin_mps, v_ang_radps)
-    else:
-        tour = [(k, band % 2 == 0) for k, (band, _, _) in enumerate(lanes)]
+    tour = lane_tour(lane_transit_costs(reach, lanes, vertical, res, v_lin_mps, v_ang_radps))
     pieces: list[tuple[NDArray[np.int64], NDArray[np.int64], float]] = []
     for k, forward in tour:
         band, rows, cols = lanes[k]
@@ -290,34 +294,19 @@ def lane_stops(free: FreeSpace, sensor: SensorModel, v_lin_mps: float, v_ang_rad
         else:
             yaw = 0.0 if forward else math.pi
         pieces.append((r, c, yaw))
-    order = list(range(len(pieces))) if _LANE_TOUR else _chain(pieces)
-    cells_parts = [np.stack((pieces[i][0], pieces[i][1]), axis=1) for i in order]
-    if not cells_parts:
+    if not pieces:
         empty = np.zeros((0, 2), dtype=np.int32)
         return Lanes(empty, np.zeros(0), np.zeros(0, np.int32), spacing, step, vertical)
-    cells = np.concatenate(cells_parts).astype(np.int32)
-    yaw = np.concatenate([np.full(pieces[i][0].size, pieces[i][2]) for i in order])
-    lane = np.concatenate(
-        [np.full(pieces[i][0].size, k, dtype=np.int32) for k, i in enumerate(order)]
-    )
     return Lanes(
-        cells=cells,
-        yaw_rad=yaw,
-        lane=lane,
+        cells=np.concatenate([np.stack((r, c), axis=1) for r, c, _ in pieces]).astype(np.int32),
+        yaw_rad=np.concatenate([np.full(r.size, yaw) for r, _, yaw in pieces]),
+        lane=np.concatenate(
+            [np.full(r.size, k, dtype=np.int32) for k, (r, _, _) in enumerate(pieces)]
+        ),
         spacing_cells=spacing,
         step_cells=step,
         vertical=vertical,
     )
-
-
-_FORCE_SHIFT = -1  # EXPERIMENT
-#: How many placements of the band grid (shifted by a fraction of the spacing) are tried.
-LANE_BAND_SHIFTS = 4
-
-
-def _band_shifts(spacing: int) -> list[int]:
-    count = max(1, min(LANE_BAND_SHIFTS, spacing))
-    return sorted({round(k * spacing / count) for k in range(count)})
 
 
 def _lane_take(cols: NDArray[np.int64], step: int, phase: int, forward: bool) -> NDArray[np.int64]:
@@ -338,58 +327,68 @@ def _lane_take(cols: NDArray[np.int64], step: int, phase: int, forward: bool) ->
     return result
 
 
-_LANE_TOUR = True  # EXPERIMENT
-_LAST_TOUR_S = 0.0
-
-
-def _lane_tour(
+def lane_transit_costs(
     reach: NDArray[np.bool_],
     lanes: _RowLanes,
     vertical: bool,
     resolution_m: float,
     v_lin_mps: float,
     v_ang_radps: float,
-) -> list[tuple[int, bool]]:
-    """The order and direction of the lanes: a short closed tour through all of them.
+) -> NDArray[np.float64]:
+    """``(2L, 2L)`` time [s] to get from one lane end to another and turn into the lane.
 
-    Each lane is driven whole, in either direction (``True``: from its first cell to its
-    last). Between two lanes the robot drives the geodesic from the end of one to the start
-    of the next and turns from the lane direction to the path heading and on into the next
-    lane (the evaluator's headings 0.5 m along the path, ``paths.geodesic_matrix``). That
-    transit cost is symmetric under driving the two lanes the other way round in reverse
-    order, so this is a symmetric TSP over the lane ends with every lane a fixed edge:
-    greedy nearest neighbour, then 2-opt (reversing a stretch of lanes flips each of them)
-    and moves of single lanes, both orientations, to a local optimum.
+    End ``2k`` is lane ``k``'s first cell, ``2k + 1`` its last (``lanes`` as from
+    ``_row_lanes``, transposed when ``vertical``). ``cost[p, q]``: the robot has driven a
+    lane to its end ``p`` (so it heads toward ``p``), drives the geodesic to end ``q``
+    (``paths.geodesic_matrix``) and drives lane ``q // 2`` away from ``q``; the time is the
+    geodesic length over ``v_lin`` plus the turns over ``v_ang`` from the lane direction to
+    the path heading at ``p`` and from the path heading at ``q`` into the next lane (the
+    evaluator's headings, 0.5 m along the path). Symmetric: the same transit driven back
+    from ``q`` to ``p`` turns by the same angles.
     """
     from planner.paths import geodesic_matrix
 
     count = len(lanes)
-    if count <= 1:
-        return [(k, True) for k in range(count)]
     ends = np.zeros((2 * count, 2), dtype=np.int64)
     for k, (_, rows, cols) in enumerate(lanes):
         ends[2 * k] = (rows[0], cols[0])
         ends[2 * k + 1] = (rows[-1], cols[-1])
     if vertical:
         ends = ends[:, ::-1].copy()
+    if count == 0:
+        return np.zeros((0, 0))
     geo = geodesic_matrix(reach, ends, resolution_m=resolution_m)
-    forward_yaw = -math.pi / 2.0 if vertical else 0.0
-    # travel direction arriving at end p (toward it), and leaving end q (away from it)
+    forward_yaw = -math.pi / 2.0 if vertical else 0.0  # first cell -> last cell
+    # the travel direction arriving at an end (toward it) and leaving one (away from it)
     into = np.where(np.arange(2 * count) % 2 == 1, forward_yaw, forward_yaw + math.pi)
     away = into + math.pi
-    depart = np.nan_to_num(geo.depart_rad, nan=0.0)
-    arrive = np.nan_to_num(geo.arrive_rad, nan=0.0)
-    turn_out = np.abs((depart - into[:, None] + math.pi) % _TWO_PI - math.pi)
-    turn_in = np.abs((away[None, :] - arrive + math.pi) % _TWO_PI - math.pi)
-    turn_out = np.where(np.isnan(geo.depart_rad), 0.0, turn_out)
-    turn_in = np.where(np.isnan(geo.arrive_rad), 0.0, turn_in)
-    dist = np.where(np.isfinite(geo.dist_m), geo.dist_m, 1e6)
-    cost = dist / v_lin_mps + (turn_out + turn_in) / v_ang_radps
-    cost = 0.5 * (cost + cost.T)  # symmetric by construction; remove rounding noise
+    turn_out = np.abs((geo.depart_rad - into[:, None] + math.pi) % _TWO_PI - math.pi)
+    turn_in = np.abs((away[None, :] - geo.arrive_rad + math.pi) % _TWO_PI - math.pi)
+    turns = np.nan_to_num(turn_out, nan=0.0) + np.nan_to_num(turn_in, nan=0.0)
+    dist = np.where(np.isfinite(geo.dist_m), geo.dist_m, _UNREACHED_M)
+    cost = dist / v_lin_mps + turns / v_ang_radps
+    result: NDArray[np.float64] = 0.5 * (cost + cost.T)  # symmetric up to rounding
+    return result
+
+
+def lane_tour(cost: NDArray[np.float64]) -> list[tuple[int, bool]]:
+    """Order and direction of the lanes: a short closed tour through all of them.
+
+    ``cost`` is ``lane_transit_costs``; each lane is driven whole, ``True`` from its first
+    cell to its last. Reversing a stretch of the tour and driving each of its lanes the
+    other way keeps every transit inside the stretch (``cost`` is symmetric), so this is a
+    symmetric TSP over the lane ends in which every lane is a fixed edge: greedy nearest
+    neighbour from lane 0, then 2-opt (a reversal flips the lanes in it) and moves of a
+    single lane to another place, either way round, to a local optimum (the local search
+    only up to ``_LANE_SEARCH_MAX`` lanes: each of its moves costs ``O(L^2)``). Returns
+    ``(lane, forward)`` in visiting order.
+    """
+    count = cost.shape[0] // 2
+    if count <= 1:
+        return [(k, True) for k in range(count)]
     head, tail = _greedy_lane_tour(cost, count)
-    head, tail = _improve_lane_tour(cost, head, tail)
-    global _LAST_TOUR_S
-    _LAST_TOUR_S = float(cost[tail, np.roll(head, -1)].sum())
+    if count <= _LANE_SEARCH_MAX:
+        head, tail = _improve_lane_tour(cost, head, tail)
     return [(int(h) // 2, int(h) % 2 == 0) for h in head]
 
 
@@ -466,23 +465,6 @@ def _best_lane_move(
                 new_tail = np.insert(rest_tail, slot + 1, t)
                 best = (new_head, new_tail)
     return best
-
-
-def _chain(pieces: list[tuple[NDArray[np.int64], NDArray[np.int64], float]]) -> list[int]:
-    """Greedy chaining: from the last stop of a lane to the nearest first stop left."""
-    if not pieces:
-        return []
-    heads = np.array([(p[0][0], p[1][0]) for p in pieces], dtype=np.float64)
-    tails = np.array([(p[0][-1], p[1][-1]) for p in pieces], dtype=np.float64)
-    left = np.ones(len(pieces), dtype=bool)
-    order = [0]
-    left[0] = False
-    for _ in range(len(pieces) - 1):
-        gap = np.hypot(*(heads - tails[order[-1]]).T)
-        nxt = int(np.argmin(np.where(left, gap, np.inf)))
-        order.append(nxt)
-        left[nxt] = False
-    return order
 
 
 # --- the scoring grid -------------------------------------------------------------------

@@ -783,7 +783,10 @@ def order_tour(
     :func:`default_kicks`) iterated-local-search kicks refine the best loop.
     ``initial`` (a permutation of the waypoints, e.g. a selection's lane sweep) is one more
     construction: it is also taken to its local optimum (never cut by the budget) and the
-    better of the two local optima seeds the rest. Every move the search applies shortens
+    better of the two local optima seeds the rest. Above ``_GRASP_MAX_N`` waypoints the
+    ``initial`` loop goes first and the greedy loop's local search counts against the
+    budget (on such instances the selection's loop was the better start, and the greedy's
+    local search alone took about the whole budget). Every move the search applies shortens
     the loop, so the result is never slower than ``initial`` with its best yaws.
     ``time_budget_s`` bounds everything after the first local optimum and ``should_stop``
     everything; both end the search with the best loop so far (``stop_reason`` says which).
@@ -825,8 +828,8 @@ def order_tour(
         cut = _local_search(search, None, math.inf, should_stop)
         best, best_t = search.tour.copy(), search.cost
         done = 1
-        reason = "should_stop" if cut else None
-        if not cut:
+        reason = "should_stop" if cut else stopped()
+        if reason is None:
             search.set_tour(_grasp_construct(leg_s, turns, first, rng, 0.0))
             cut = _local_search(search, None, deadline, should_stop)
             done += 1

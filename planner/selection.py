@@ -78,6 +78,7 @@ _STOP_OVERHEAD_RAD = 1.5
 _TURN_WEIGHT = 1.0
 _RESCORE_BATCH = 16
 _DISCONNECTED_FACTOR = 4.0
+_SEED_SEARCH_RANGES = 2.0  # seed stops' distances are searched this many ranges out
 
 ShouldStop = Callable[[], bool]
 Progress = Callable[[float], None]
@@ -324,7 +325,7 @@ def _lattice(context: _Context) -> tuple[list[_Pick], str, tuple[int, ...] | Non
             # the fill needs no finer lattice than the stops along a lane
             spacing = max(spacing, lanes.step_cells)
             cells = lattice_candidates(free, spacing)
-            # lane stops first (in their chained order), then the lattice cells not on them
+            # lane stops first (in their tour order), then the lattice cells not on them
             width = free.grid.cols
             taken = set((lanes.cells[:, 0].astype(np.int64) * width + lanes.cells[:, 1]).tolist())
             flat = cells[:, 0].astype(np.int64) * width + cells[:, 1]
@@ -429,8 +430,18 @@ def _travel_greedy(
             kept.append(position)
             dead[position] = True
         if kept:
-            rows = dijkstra(graph, directed=False, indices=np.asarray(kept))
-            rows = np.atleast_2d(rows)
+            # distances from every stop, as far as a fill next to it can matter; the loop's
+            # own edges (stop to the next stop) are always exact
+            sources = np.asarray(kept)
+            limit_m = _SEED_SEARCH_RANGES * context.options.sensor.range_m
+            rows = np.atleast_2d(dijkstra(graph, directed=False, indices=sources, limit=limit_m))
+            beyond = np.flatnonzero(
+                ~np.isfinite(rows[np.arange(sources.size), np.roll(sources, -1)])
+            )
+            if beyond.size:
+                rows[beyond] = np.atleast_2d(
+                    dijkstra(graph, directed=False, indices=sources[beyond])
+                )
             for k, position in enumerate(kept):
                 fallback = _DISCONNECTED_FACTOR * np.hypot(*(cells - cells[position]).T) * res
                 rows[k] = np.where(np.isfinite(rows[k]), rows[k], fallback)

@@ -136,6 +136,10 @@ def test_initial_order_is_a_construction_never_made_worse() -> None:
         # even with no time at all the hint is still taken to its local optimum
         rushed = order_tour(cost, rng=np.random.default_rng(0), initial=hint, time_budget_s=0)
         assert rushed.time_s <= tour_time_s(cost, hint) + 1e-9
+        if n > ordering._GRASP_MAX_N:
+            # a large instance's own loop comes first; the greedy only within the budget
+            assert rushed.iterations == 1
+            assert rushed.stop_reason == "time_budget"
         again = order_tour(
             cost, rng=np.random.default_rng(0), initial=hint, time_budget_s=60, **quick
         )
