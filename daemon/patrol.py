@@ -468,14 +468,16 @@ def _resend_due(p: Patrol, now_s: float, wall_s: float) -> str | None:
     return None
 
 
-def _at_goal(p: Patrol, x_m: float, y_m: float, yaw_rad: float) -> bool:
+def _at_goal(p: Patrol, x_m: float, y_m: float, yaw_rad: float, factor: float = 2.0) -> bool:
+    """The robot stands within ``factor`` x the goal tolerances of the outstanding goal's
+    waypoint (2x: near it, for the re-send probe; 1x: arrived)."""
     if not p.goal_id or p.plan is None or not 0 <= p.index < p.plan.count:
         return False
     gx, gy, gyaw = p.plan.waypoints[p.index]
     yaw_error = abs(math.remainder(yaw_rad - gyaw, math.tau))
     return (
-        math.hypot(x_m - gx, y_m - gy) <= 2.0 * p.policy.xy_tolerance_m
-        and yaw_error <= 2.0 * p.policy.yaw_tolerance_rad
+        math.hypot(x_m - gx, y_m - gy) <= factor * p.policy.xy_tolerance_m
+        and yaw_error <= factor * p.policy.yaw_tolerance_rad
     )
 
 
@@ -706,20 +708,8 @@ def _reached(p: Patrol, now_s: float, reason: str, by: str) -> Outcome:
     return p, commands + more
 
 
-def _arrived(p: Patrol, x_m: float, y_m: float, yaw_rad: float) -> bool:
-    """The robot stands within the outstanding goal's own tolerances of its waypoint."""
-    if not p.goal_id or p.plan is None or not 0 <= p.index < p.plan.count:
-        return False
-    gx, gy, gyaw = p.plan.waypoints[p.index]
-    yaw_error = abs(math.remainder(yaw_rad - gyaw, math.tau))
-    return (
-        math.hypot(x_m - gx, y_m - gy) <= p.policy.xy_tolerance_m
-        and yaw_error <= p.policy.yaw_tolerance_rad
-    )
-
-
 def _patrolling_pose(p: Patrol, e: Pose) -> Outcome:
-    if p.policy.arrival_from_pose and _arrived(p, e.x_m, e.y_m, e.yaw_rad):
+    if p.policy.arrival_from_pose and _at_goal(p, e.x_m, e.y_m, e.yaw_rad, factor=1.0):
         return _reached(p, e.now_s, "robot at the goal (pose)", "pose")
     return p, ()
 
