@@ -281,6 +281,22 @@ def bench_cpu(map_yaml: Path, seconds: float) -> tuple[float, float, float]:
         sim.close()
 
 
+#: Hand-written reading of where the p99 goes (kept here so that a re-run reproduces it).
+P99_NOTE = """
+Where the goal round trip's tail goes (2026-12-12, load average 0.6, so not the machine's
+other work): the sim process was traced with ``time.monotonic()`` (one clock for both
+processes) at its goal callback and its status publish. Per goal, medians / the slowest
+goals: bench -> sim callback 0.39 ms / 0.3-0.7 ms; in the sim (decode, accept, encode)
+0.19 / 0.1-0.6 ms; ``put`` 0.01 ms; sim publish -> bench callback 0.20 ms / **3.8-6.1 ms**.
+The p99 miss is all in that last hop (Zenoh delivery and the receiving session's callback
+dispatch), on about 5 % of goals, and the first goal of a session adds ~4 ms of warm-up on
+the way in. A 0.5 ms GIL switch interval on the receiving side changed nothing (p99 4.7-6.5
+ms both ways, 2 x 2 runs), nor did a channel subscriber drained by a reader thread instead of
+a callback (``queue_size=1024``: p99 5.0-6.3 ms against 4.7-6.6 ms, interleaved). Not fixed:
+the bridge's own share of the round trip is < 1 ms at p99; the tail is the loopback hop.
+"""
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--runs", type=int, default=3)
@@ -331,6 +347,8 @@ def main() -> int:
         f"| sim CPU at 50x, idle (20 Hz sim-time poses) | {cpu_idle:.1f} % of one core | |",
         f"| sim CPU at 50x, driving goal after goal | {cpu_drive:.1f} % of one core | < 25 % |",
         f"| poses received per wall second at 50x | {pose_rate:,.0f} | (1,000 expected) |",
+        "",
+        *P99_NOTE.strip().splitlines(),
         "",
     ]
     write_section("bridge", lines)
