@@ -792,8 +792,9 @@ OBSERVATIONS = """Observations (what the rows mean beyond pass/fail):
   and a wall pixel greyed by blur or resampling lands between the thresholds (unknown). On
   `house/blur1px` only 79 of the original's 3442 occupied cells stay occupied, so the plan
   needs 16 waypoints instead of 27 and the judge agrees (95.48 %): correct by the rules,
-  optimistic for a real camera. Resampled maps (x0.73 / x1.37) keep their walls and plan
-  like the originals.
+  optimistic for a real camera, so the planner now says so (a `warning: ` plan note and a
+  stderr line: docs/maps.md, *Walls greyed into unknown*). Resampled maps (x0.73 / x1.37)
+  keep their walls and plan like the originals.
 - SLAM-like noise costs waypoints, not coverage: speckle (+10 to +22 waypoints), the combo
   of speckle, ragged borders, gaps and rotation (+11 to +22) all still reach 95 % with every
   waypoint, leg and path sample on the judge's reachable cells.

@@ -501,6 +501,9 @@ class PatrolService:
     def _active_from(self, result: PlanResult) -> ActivePlan:
         assert result.plan is not None and result.grid is not None
         self.stats["plans"] += 1
+        for note in result.plan.notes:
+            if note.startswith("warning: "):  # e.g. walls greyed into unknown (docs/maps.md)
+                log.warning("plan %s: %s", result.plan_id, note.removeprefix("warning: "))
         return ActivePlan(
             result.plan_id,
             result.plan,

@@ -26,7 +26,15 @@ from planner.errors import NoReachableFreeSpace, StartNotNavigable
 from planner.grid import FREE, OCCUPIED, UNKNOWN, Cell, OccupancyGrid, Pose
 from planner.types import FreeSpace
 
-__all__ = ["clearance_cells", "compute_free_space", "start_pose"]
+__all__ = [
+    "SEE_THROUGH_GAP_CELLS",
+    "SEE_THROUGH_WARN_SHARE",
+    "clearance_cells",
+    "compute_free_space",
+    "see_through_unknown",
+    "see_through_warning",
+    "start_pose",
+]
 
 # cells closer than this to the radius count as "at" the radius (not farther than it)
 _RADIUS_TOLERANCE_CELLS = 1e-6
@@ -141,3 +149,68 @@ def start_pose(free_space: FreeSpace, yaw_rad: float = 0.0) -> Pose:
     """The world pose at the centre of ``free_space.start`` (the default start if none given)."""
     point = free_space.grid.cell_to_world(free_space.start)
     return Pose(point.x_m, point.y_m, yaw_rad)
+
+
+#: Unknown runs of at most this many cells between two free cells are *see-through gaps*.
+SEE_THROUGH_GAP_CELLS = 4
+#: ``see_through_warning`` speaks when gap cells are at least this share of gap cells plus
+#: free cells along occupied ones (the walls the floor touches).
+SEE_THROUGH_WARN_SHARE = 0.3
+_DIRECTIONS = ((0, 1), (1, 0), (1, 1), (1, -1))
+
+
+def see_through_unknown(
+    occupancy: NDArray[np.int8], max_gap_cells: int = SEE_THROUGH_GAP_CELLS
+) -> tuple[int, int]:
+    """``(gap cells, wall-side cells)`` of an occupancy array (FREE / OCCUPIED / UNKNOWN).
+
+    Gap cells: unknown cells in a straight run (along a row, a column or a diagonal) of at
+    most ``max_gap_cells`` unknown cells with a free cell at each end -- places where the
+    evaluation rule lets sight pass from floor to floor through cells nobody mapped, as a
+    wall greyed by blur or resampling does. Wall-side cells: free cells 8-adjacent to an
+    occupied one. A clean map has almost no gap cells; one whose walls were anti-aliased
+    into unknown has few wall-side cells and many gap cells.
+    """
+    grid = np.asarray(occupancy)
+    rows, cols = grid.shape
+    pad = max_gap_cells + 1
+    padded = np.pad(grid, pad, constant_values=OCCUPIED)
+    free, unknown = padded == FREE, padded == UNKNOWN
+
+    def view(mask: NDArray[np.bool_], dr: int, dc: int) -> NDArray[np.bool_]:
+        """``mask`` moved so that ``view[r, c] == mask[r + dr, c + dc]`` (map indices)."""
+        return mask[pad + dr : pad + dr + rows, pad + dc : pad + dc + cols]
+
+    gap = np.zeros(padded.shape, dtype=bool)
+    for dr, dc in _DIRECTIONS:
+        for length in range(1, max_gap_cells + 1):
+            # a run starting at (r, c): free before it, ``length`` unknown cells, free after
+            run = view(free, -dr, -dc) & view(free, length * dr, length * dc)
+            for j in range(length):
+                run = run & view(unknown, j * dr, j * dc)
+            for j in range(length):
+                gap[pad + j * dr : pad + j * dr + rows, pad + j * dc : pad + j * dc + cols] |= run
+    gap_cells = int(np.count_nonzero(gap[pad : pad + rows, pad : pad + cols]))
+    occupied = (grid == OCCUPIED).astype(np.uint8)
+    near_wall = cv2.dilate(occupied, np.ones((3, 3), np.uint8), borderValue=0) > 0
+    wall_side = int(np.count_nonzero(near_wall & (grid == FREE)))
+    return gap_cells, wall_side
+
+
+def see_through_warning(grid: OccupancyGrid) -> str | None:
+    """A one-line warning when ``grid`` looks like its walls turned into unknown, else None.
+
+    The rule (docs/maps.md) lets sight pass through unknown cells, so a plan on such a map
+    is right by the rule but optimistic for a real camera.
+    """
+    gaps, wall_side = see_through_unknown(np.asarray(grid.occupancy))
+    share = gaps / max(1, gaps + wall_side)
+    if gaps == 0 or share < SEE_THROUGH_WARN_SHARE:
+        return None
+    return (
+        f"warning: {grid.source}: {gaps} unknown cells lie in gaps of <= "
+        f"{SEE_THROUGH_GAP_CELLS} cells between free cells ({100 * share:.0f} % of gaps plus "
+        f"{wall_side} floor cells along walls); sight passes through unknown, so if these "
+        "are walls greyed by blur or resampling the plan is optimistic for a real camera: "
+        "re-threshold the map (occupied_thresh) or repaint its walls"
+    )

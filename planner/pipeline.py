@@ -62,7 +62,7 @@ def plan_patrol(
 
     Raises ``StartNotNavigable``, ``NoReachableFreeSpace`` or ``PlanningCancelled``.
     """
-    from planner.free_space import compute_free_space
+    from planner.free_space import compute_free_space, see_through_warning
     from planner.selection import select_viewpoints
 
     started = time.perf_counter()
@@ -80,6 +80,9 @@ def plan_patrol(
     report("selection", 1.0)
     _check_stop(should_stop, "selection")
     notes = [f"selection: {selection.strategy}, {selection.stop_reason}"]
+    warning = see_through_warning(grid)
+    if warning is not None:
+        notes.append(warning)
     return plan_from_viewpoints(
         free,
         selection.viewpoints,

@@ -5,9 +5,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from daemon.cli import main
+from planner.grid import OCCUPIED, UNKNOWN, OccupancyGrid
 from planner.map_io import save_map
 from tests.planner.test_pipeline import two_rooms
 
@@ -80,3 +82,21 @@ def test_report_writes_the_picture_and_a_metrics_table(
     assert (report / "plan.png").stat().st_size > 0
     text = (report / "plan.md").read_text()
     assert "| revisit time |" in text and "![plan](plan.png)" in text and str(map_yaml.name) in text
+
+
+def test_a_map_with_greyed_walls_warns_on_stderr_even_when_quiet(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    grid = two_rooms()
+    occupancy = np.array(grid.occupancy)
+    occupancy[occupancy == OCCUPIED] = UNKNOWN  # every wall greyed out, as a blur does
+    yaml_path = save_map(
+        OccupancyGrid(occupancy, grid.resolution_m, grid.origin), tmp_path / "g.yaml"
+    )
+    out = tmp_path / "plan.json"
+    code = main(["plan", str(yaml_path), "--range-m", "3", "--out", str(out), "--quiet"])
+    captured = capsys.readouterr()
+    assert code == 0 and captured.out == ""
+    (line,) = captured.err.splitlines()
+    assert line.startswith("fare-patrol plan: warning: ") and "unknown cells lie in gaps" in line
+    assert any(n.startswith("warning: ") for n in json.loads(out.read_text())["notes"])

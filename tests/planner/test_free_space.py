@@ -3,13 +3,22 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
+from numpy.typing import NDArray
 from scipy import ndimage
 
 from planner.errors import NoReachableFreeSpace, StartNotNavigable
-from planner.free_space import clearance_cells, compute_free_space, start_pose
+from planner.free_space import (
+    SEE_THROUGH_GAP_CELLS,
+    clearance_cells,
+    compute_free_space,
+    see_through_unknown,
+    see_through_warning,
+    start_pose,
+)
 from planner.grid import FREE, OCCUPIED, UNKNOWN, Cell, OccupancyGrid, Pose
 from planner.map_io import load_map
 from tests.conftest import shared_map
@@ -117,3 +126,55 @@ def test_house_default_start() -> None:
     assert space.reachable.sum() > 30_000
     assert space.floor.sum() >= space.reachable.sum()
     assert not (space.reachable & ~space.floor).any()
+
+
+# --- unknown that sight passes through ------------------------------------------------------
+def _rooms_with_wall(wall: int, width: int) -> NDArray[np.int8]:
+    """Two free 20 x 20 rooms split by a ``width``-cell wall, rim and wall of state ``wall``."""
+    occ = np.full((22, 42 + width), FREE, dtype=np.int8)
+    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = wall
+    occ[1:-1, 21 : 21 + width] = wall
+    return occ
+
+
+def test_a_clean_map_has_no_see_through_gaps_and_no_warning() -> None:
+    occ = _rooms_with_wall(OCCUPIED, 2)
+    gaps, wall_side = see_through_unknown(occ)
+    assert gaps == 0 and wall_side > 0
+    assert see_through_warning(OccupancyGrid(occ, 0.05, source="clean.yaml")) is None
+
+
+@pytest.mark.parametrize("width", [1, 2, SEE_THROUGH_GAP_CELLS])
+def test_a_wall_greyed_into_unknown_is_a_gap_and_warns(width: int) -> None:
+    occ = _rooms_with_wall(UNKNOWN, width)
+    gaps, _ = see_through_unknown(occ)
+    assert gaps == 20 * width  # every cell of the greyed wall
+    warning = see_through_warning(OccupancyGrid(occ, 0.05, source="grey.yaml"))
+    assert warning is not None and warning.startswith("warning: grey.yaml: ")
+    assert f"{20 * width} unknown cells" in warning
+
+
+def test_unknown_wider_than_the_gap_limit_or_beside_a_wall_core_is_no_gap() -> None:
+    wide = _rooms_with_wall(UNKNOWN, SEE_THROUGH_GAP_CELLS + 1)
+    assert see_through_unknown(wide)[0] == 0
+    # an anti-aliased wall: unknown fringes around an occupied core block nothing
+    fringed = _rooms_with_wall(OCCUPIED, 3)
+    fringed[1:-1, 21] = fringed[1:-1, 23] = UNKNOWN
+    assert see_through_unknown(fringed)[0] == 0
+    # a few greyed cells in a map of solid walls: counted, but no warning
+    door = _rooms_with_wall(OCCUPIED, 2)
+    door[10:12, 21:23] = UNKNOWN
+    assert see_through_unknown(door)[0] == 4
+    assert see_through_warning(OccupancyGrid(door, 0.05, source="door.yaml")) is None
+
+
+def test_a_blurred_real_map_warns_and_the_original_does_not(tmp_path: Path) -> None:
+    import cv2
+
+    yaml_path = shared_map("house")
+    assert see_through_warning(load_map(yaml_path)) is None
+    image = cv2.imread(str(yaml_path.with_name("map.pgm")), cv2.IMREAD_GRAYSCALE)
+    cv2.imwrite(str(tmp_path / "map.pgm"), cv2.GaussianBlur(image, (0, 0), 1.0))
+    (tmp_path / "map.yaml").write_text(yaml_path.read_text())
+    warning = see_through_warning(load_map(tmp_path / "map.yaml"))
+    assert warning is not None and "map.yaml" in warning
