@@ -39,8 +39,13 @@ format: $(STAMP)
 	$(BIN)/ruff format .
 	$(BIN)/ruff check --fix .
 
+# mypy reads the fare_patrol namespace from a tree of links to the source folders (it cannot
+# follow setuptools' editable-install import hook); errors name the real files
+TYPEROOT := $(VENV)/typecheck
 typecheck: $(STAMP)
-	$(BIN)/mypy planner daemon
+	mkdir -p $(TYPEROOT)/fare_patrol
+	for pkg in daemon planner sim; do ln -sfn $(CURDIR)/$$pkg $(TYPEROOT)/fare_patrol/$$pkg; done
+	MYPYPATH=$(TYPEROOT) $(BIN)/mypy -p fare_patrol.planner -p fare_patrol.daemon -p fare_patrol.sim
 
 layers: $(STAMP)
 	$(BIN)/python .ci/check_layers.py
@@ -49,7 +54,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/run_all.py
 
 map: $(STAMP)
-	$(BIN)/python -m planner.sitegen --seed 7 --out configs/maps/recycling_yard
+	$(BIN)/python -m fare_patrol.planner.sitegen --seed 7 --out configs/maps/recycling_yard
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .mypy_cache .ruff_cache

@@ -48,7 +48,11 @@ def violations() -> list[str]:
     for package in ("planner", "sim", "daemon"):
         for path in sorted((ROOT / package).rglob("*.py")):
             rel = path.relative_to(ROOT).as_posix()
-            for line, name in imports(path):
+            for line, full_name in imports(path):
+                if full_name.split(".")[0] in ("daemon", "planner", "sim"):
+                    problems.append(f"{rel}:{line}: import fare_patrol.{full_name}, not {full_name}")
+                    continue
+                name = full_name.removeprefix("fare_patrol.")
                 top = name.split(".")[0]
                 if package == "planner" and top in PLANNER_FORBIDDEN:
                     problems.append(f"{rel}:{line}: planner must not import {name}")

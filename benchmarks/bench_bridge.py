@@ -38,9 +38,9 @@ HOUSE = ROOT.parent / "shared" / "maps" / "house" / "map.yaml"
 sys.path.insert(0, str(ROOT))
 
 from benchmarks._common import machine, percentile, write_section  # noqa: E402
-from daemon.bus import ZenohBus  # noqa: E402
-from daemon.protocol import Decoder, Goal, GoalStatus, Keys, RobotPose  # noqa: E402
-from daemon.zenoh_config import ZenohSettings  # noqa: E402
+from fare_patrol.daemon.bus import ZenohBus  # noqa: E402
+from fare_patrol.daemon.protocol import Decoder, Goal, GoalStatus, Keys, RobotPose  # noqa: E402
+from fare_patrol.daemon.zenoh_config import ZenohSettings  # noqa: E402
 from tests.zenoh_util import wait_until as _wait_until  # noqa: E402
 
 KEYS = Keys("r1")
@@ -59,13 +59,13 @@ class SimProcess:
     def __init__(self, map_yaml: Path, time_scale: float) -> None:
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
         command = [
-            sys.executable, "-m", "daemon.cli", "sim", "--map", str(map_yaml),
+            sys.executable, "-m", "fare_patrol.daemon.cli", "sim", "--map", str(map_yaml),
             "--time-scale", str(time_scale), "--listen", self.endpoint,
         ]  # fmt: skip
         self.proc = subprocess.Popen(
             command,
             cwd=ROOT,
-            env={**os.environ, "PYTHONPATH": str(ROOT)},
+            env=dict(os.environ),
             stdout=subprocess.PIPE,
             stderr=subprocess.DEVNULL,
             text=True,
@@ -123,9 +123,9 @@ class DaemonSide:
 def goal_targets(map_yaml: Path, count: int) -> list[tuple[float, float]]:
     import numpy as np
 
-    from planner.free_space import compute_free_space
-    from planner.grid import Cell
-    from planner.map_io import load_map
+    from fare_patrol.planner.free_space import compute_free_space
+    from fare_patrol.planner.grid import Cell
+    from fare_patrol.planner.map_io import load_map
 
     grid = load_map(map_yaml)
     free_space = compute_free_space(grid, 0.15)
@@ -161,8 +161,8 @@ def bench_latency(map_yaml: Path, goals: int) -> tuple[float, float]:
 ECHO_SCRIPT = """
 import sys, time
 sys.path.insert(0, sys.argv[2])
-from daemon.bus import ZenohBus
-from daemon.zenoh_config import ZenohSettings
+from fare_patrol.daemon.bus import ZenohBus
+from fare_patrol.daemon.zenoh_config import ZenohSettings
 bus = ZenohBus.open(ZenohSettings(mode="peer", listen=(sys.argv[1],), connect=()))
 bus.subscribe("bench/echo/req", lambda k, p: bus.publish("bench/echo/rep", p))
 print("ready", flush=True)

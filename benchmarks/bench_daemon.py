@@ -1,7 +1,7 @@
 """Daemon benchmarks: CPU and memory while patrolling, memory over a long sim-time run, the
 longest stall of pose handling during a background replan of warehouse_large, MCAP bytes/hour.
 
-* ``cpu``: the daemon as a subprocess (``python -m daemon.cli daemon``), the simulator in this
+* ``cpu``: the daemon as a subprocess (``fare-patrol daemon``), the simulator in this
   process at 1x (20 Hz poses, 10 Hz clock), MCAP on; psutil samples the daemon's CPU and RSS.
 * ``soak``: the same at a high time scale for ``--soak-sim-h`` sim hours (24 h by default;
   ``--quick`` shortens it and the result says so); RSS after warm-up vs at the end; MCAP
@@ -29,13 +29,13 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from benchmarks._common import machine, write_section  # noqa: E402
-from daemon.bus import InMemoryBus, InMemoryHub, ZenohBus  # noqa: E402
-from daemon.config import config_from_mapping, load_config  # noqa: E402
-from daemon.demo import sim_limits, socket_endpoint  # noqa: E402
-from daemon.protocol import Keys, RobotPose  # noqa: E402
-from daemon.service import PatrolService  # noqa: E402
-from planner.map_io import load_map  # noqa: E402
-from sim.bridge import SimBridge, SimConfig  # noqa: E402
+from fare_patrol.daemon.bus import InMemoryBus, InMemoryHub, ZenohBus  # noqa: E402
+from fare_patrol.daemon.config import config_from_mapping, load_config  # noqa: E402
+from fare_patrol.daemon.demo import sim_limits, socket_endpoint  # noqa: E402
+from fare_patrol.daemon.protocol import Keys, RobotPose  # noqa: E402
+from fare_patrol.daemon.service import PatrolService  # noqa: E402
+from fare_patrol.planner.map_io import load_map  # noqa: E402
+from fare_patrol.sim.bridge import SimBridge, SimConfig  # noqa: E402
 from tests.integration.daemon_harness import spawn_daemon, write_room  # noqa: E402
 from tests.zenoh_util import connector  # noqa: E402
 

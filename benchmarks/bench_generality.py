@@ -69,8 +69,8 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 import judge as judge_mod  # noqa: E402
 
-from planner.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid, Pose  # noqa: E402
-from planner.map_io import load_map, save_map  # noqa: E402
+from fare_patrol.planner.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid, Pose  # noqa: E402
+from fare_patrol.planner.map_io import load_map, save_map  # noqa: E402
 
 TARGET = 0.95
 #: a judged coverage this far below the planner's own is reported as a metric mismatch
@@ -464,7 +464,7 @@ def _slam_variants(name: str, kinds: tuple[str, ...]) -> list[Variant]:
 
 
 def _sitegen(width_m: float, height_m: float, res_m: float, seed: int, fast: bool) -> Variant:
-    from planner.sitegen import generate_site
+    from fare_patrol.planner.sitegen import generate_site
 
     return Variant(
         f"site {width_m:g}x{height_m:g}@{res_m:g} s{seed}",
@@ -632,8 +632,8 @@ def path_off_reach(grid: OccupancyGrid, path: list[list[float]], reach: NDArray[
 
 def achievable_coverage(yaml_path: Path, start: dict[str, float], stride: int) -> float:
     """Floor seen in 360 deg from every ``stride``-th reachable cell (planner's exact kernel)."""
-    from planner.free_space import compute_free_space
-    from planner.visibility import visible_disk
+    from fare_patrol.planner.free_space import compute_free_space
+    from fare_patrol.planner.visibility import visible_disk
 
     grid = load_map(yaml_path)
     free = compute_free_space(grid, 0.15, Pose(float(start["x"]), float(start["y"]), 0.0))

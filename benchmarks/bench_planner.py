@@ -92,8 +92,8 @@ CASES = [
 
 
 def site_map(workdir: Path) -> Path:
-    from planner.map_io import save_map
-    from planner.sitegen import generate_site
+    from fare_patrol.planner.map_io import save_map
+    from fare_patrol.planner.sitegen import generate_site
 
     target = workdir / "site100" / "map.yaml"
     if not target.exists():

@@ -31,8 +31,8 @@ HOUSE = ROOT.parent / "shared" / "maps" / "house" / "map.yaml"
 sys.path.insert(0, str(ROOT))
 
 from benchmarks._common import load_average, machine, write_section  # noqa: E402
-from daemon.clock import ManualClock  # noqa: E402
-from daemon.protocol import (  # noqa: E402
+from fare_patrol.daemon.clock import ManualClock  # noqa: E402
+from fare_patrol.daemon.protocol import (  # noqa: E402
     Goal,
     GoalStatus,
     Keys,
@@ -40,9 +40,9 @@ from daemon.protocol import (  # noqa: E402
     RevisitReport,
     RobotPose,
 )
-from daemon.recorder import Recorder  # noqa: E402
-from planner.grid import OccupancyGrid, Pose  # noqa: E402
-from planner.types import PatrolPlan, PlanMetrics, PlanOptions, SensorModel, Waypoint  # noqa: E402
+from fare_patrol.daemon.recorder import Recorder  # noqa: E402
+from fare_patrol.planner.grid import OccupancyGrid, Pose  # noqa: E402
+from fare_patrol.planner.types import PatrolPlan, PlanMetrics, PlanOptions, SensorModel, Waypoint  # noqa: E402
 
 
 class FakeWall:
@@ -55,7 +55,7 @@ class FakeWall:
 
 def load_grid() -> OccupancyGrid:
     if HOUSE.exists():
-        from planner.map_io import load_map
+        from fare_patrol.planner.map_io import load_map
 
         return load_map(HOUSE)
     occupancy = np.zeros((500, 500), dtype=np.int8)
@@ -76,7 +76,7 @@ def loop_plan(grid: OccupancyGrid, count: int = 30) -> PatrolPlan:
     path = np.array([(w.x_m, w.y_m) for w in waypoints] + [(waypoints[0].x_m, waypoints[0].y_m)])
     length = float(np.sum(np.hypot(*np.diff(path, axis=0).T)))
     sensor = SensorModel(math.radians(90.0), 5.0)
-    from planner.visibility import seen_by_poses
+    from fare_patrol.planner.visibility import seen_by_poses
 
     seen = seen_by_poses(grid, [w.pose for w in waypoints], sensor)
     metrics = PlanMetrics(
@@ -177,7 +177,7 @@ def bytes_per_hour(grid: OccupancyGrid, plan: PatrolPlan) -> dict[str, float]:
 
 
 def revisit_cost(grid: OccupancyGrid, plan: PatrolPlan, runs: int) -> tuple[float, float]:
-    from daemon.revisit import RevisitMonitor
+    from fare_patrol.daemon.revisit import RevisitMonitor
 
     # drive the loop at 0.3 m/s with 20 Hz poses, turning at each waypoint at 0.52 rad/s
     points = np.array(
@@ -219,8 +219,8 @@ def large_map_costs() -> dict[str, float] | None:
     path = ROOT.parent / "shared" / "maps" / "warehouse_large" / "map.yaml"
     if not path.exists():
         return None
-    from daemon.revisit import RevisitMonitor
-    from planner.map_io import load_map
+    from fare_patrol.daemon.revisit import RevisitMonitor
+    from fare_patrol.planner.map_io import load_map
 
     grid = load_map(path)
     plans = []

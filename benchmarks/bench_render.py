@@ -27,10 +27,10 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from benchmarks._common import machine, median_s, write_section  # noqa: E402
-from planner.grid import OccupancyGrid  # noqa: E402
-from planner.map_io import load_map  # noqa: E402
-from planner.render import render_plan  # noqa: E402
-from planner.types import SensorModel, Waypoint  # noqa: E402
+from fare_patrol.planner.grid import OccupancyGrid  # noqa: E402
+from fare_patrol.planner.map_io import load_map  # noqa: E402
+from fare_patrol.planner.render import render_plan  # noqa: E402
+from fare_patrol.planner.types import SensorModel, Waypoint  # noqa: E402
 
 MAPS = ROOT.parent / "shared" / "maps"
 

@@ -32,7 +32,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from benchmarks._common import machine, write_section  # noqa: E402
-from daemon.protocol import (  # noqa: E402
+from fare_patrol.daemon.protocol import (  # noqa: E402
     Clock,
     Goal,
     GoalStatus,
@@ -42,9 +42,9 @@ from daemon.protocol import (  # noqa: E402
     RevisitReport,
     RobotPose,
 )
-from daemon.recorder import Recorder  # noqa: E402
-from planner.grid import FREE, OCCUPIED, OccupancyGrid, Pose  # noqa: E402
-from planner.types import PatrolPlan, PlanMetrics, PlanOptions, SensorModel, Waypoint  # noqa: E402
+from fare_patrol.daemon.recorder import Recorder  # noqa: E402
+from fare_patrol.planner.grid import FREE, OCCUPIED, OccupancyGrid, Pose  # noqa: E402
+from fare_patrol.planner.types import PatrolPlan, PlanMetrics, PlanOptions, SensorModel, Waypoint  # noqa: E402
 
 SPEED_MPS = 0.3
 POSE_HZ = 20.0
@@ -185,7 +185,15 @@ def timed_report(files: list[Path], out: Path) -> tuple[float, float]:
     before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     started = time.perf_counter()
     subprocess.run(
-        [sys.executable, "-m", "daemon.cli", "report", *map(str, files), "--out", str(out)],
+        [
+            sys.executable,
+            "-m",
+            "fare_patrol.daemon.cli",
+            "report",
+            *map(str, files),
+            "--out",
+            str(out),
+        ],
         check=True,
         cwd=ROOT,
         capture_output=True,

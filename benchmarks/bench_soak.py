@@ -1,6 +1,6 @@
 """Soak: a long sim-time patrol at a high time scale with random faults from the fault suite.
 
-The daemon runs as a subprocess (``python -m daemon.cli daemon``, MCAP on), the simulator and
+The daemon runs as a subprocess (``fare-patrol daemon``, MCAP on), the simulator and
 a monitor session in this process. Faults are drawn from one seed over the whole run: bridge
 deaths (token gone, 30-120 s), silences (token alive, no pose, 20-60 s), stalls mid-leg
 (30-90 s), about one per sim hour, plus 2 % dropped bridge messages and 10 % of messages
@@ -48,13 +48,13 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from daemon.bus import ZenohBus  # noqa: E402
-from daemon.logread import read_all  # noqa: E402
-from daemon.protocol import Alert, Keys, PatrolEvent, PatrolStatus  # noqa: E402
-from planner.map_io import load_map  # noqa: E402
-from sim.bridge import SimBridge, SimConfig  # noqa: E402
-from sim.faults import Death, Silence, SimFaults, Stall  # noqa: E402
-from sim.kinematics import Limits  # noqa: E402
+from fare_patrol.daemon.bus import ZenohBus  # noqa: E402
+from fare_patrol.daemon.logread import read_all  # noqa: E402
+from fare_patrol.daemon.protocol import Alert, Keys, PatrolEvent, PatrolStatus  # noqa: E402
+from fare_patrol.planner.map_io import load_map  # noqa: E402
+from fare_patrol.sim.bridge import SimBridge, SimConfig  # noqa: E402
+from fare_patrol.sim.faults import Death, Silence, SimFaults, Stall  # noqa: E402
+from fare_patrol.sim.kinematics import Limits  # noqa: E402
 from tests.integration.daemon_harness import write_room  # noqa: E402
 from tests.zenoh_util import listener  # noqa: E402
 
@@ -241,9 +241,9 @@ def run_soak(
     bus.watch_liveliness(keys.alive_daemon, on_daemon_token)
     log = (work / "daemon.log").open("wb")
     daemon = subprocess.Popen(
-        [sys.executable, "-m", "daemon.cli", "daemon", "--config", str(config_path)],
+        [sys.executable, "-m", "fare_patrol.daemon.cli", "daemon", "--config", str(config_path)],
         cwd=ROOT,
-        env={**os.environ, "PYTHONPATH": str(ROOT)},
+        env=dict(os.environ),
         stdout=log,
         stderr=subprocess.STDOUT,
     )

@@ -22,12 +22,12 @@ SHARED = ROOT.parent / "shared" / "maps"
 sys.path.insert(0, str(ROOT))
 
 from benchmarks._common import machine, median_s, write_section  # noqa: E402
-from planner.free_space import compute_free_space  # noqa: E402
-from planner.grid import Cell, OccupancyGrid, Pose  # noqa: E402
-from planner.map_io import load_map  # noqa: E402
-from planner.sitegen import generate_site  # noqa: E402
-from planner.types import SensorModel  # noqa: E402
-from planner.visibility import seen_from_pose, visible_disk  # noqa: E402
+from fare_patrol.planner.free_space import compute_free_space  # noqa: E402
+from fare_patrol.planner.grid import Cell, OccupancyGrid, Pose  # noqa: E402
+from fare_patrol.planner.map_io import load_map  # noqa: E402
+from fare_patrol.planner.sitegen import generate_site  # noqa: E402
+from fare_patrol.planner.types import SensorModel  # noqa: E402
+from fare_patrol.planner.visibility import seen_from_pose, visible_disk  # noqa: E402
 
 
 def _median_ms(run: Callable[[], None], count: int, repeats: int) -> float:

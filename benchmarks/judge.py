@@ -35,7 +35,7 @@ from scipy import ndimage
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from planner.map_io import load_map  # noqa: E402
+from fare_patrol.planner.map_io import load_map  # noqa: E402
 
 FREE, OCCUPIED = 0, 100
 EIGHT = np.ones((3, 3), dtype=bool)

@@ -26,7 +26,7 @@ from typing import Any, Protocol
 
 import zenoh
 
-from daemon.zenoh_config import ZenohSettings, build_config, settings_from
+from fare_patrol.daemon.zenoh_config import ZenohSettings, build_config, settings_from
 
 SampleHandler = Callable[[str, bytes], None]
 """``handler(key_expr, payload)``."""

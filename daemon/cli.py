@@ -13,12 +13,21 @@ import sys
 from collections.abc import Sequence
 
 COMMANDS: dict[str, tuple[str, str]] = {
-    "plan": ("planner.command", "plan a patrol loop from a ROS map (plan.json, PNG, metrics)"),
-    "sim": ("daemon.sim_command", "run the kinematic simulator as a motion bridge over Zenoh"),
-    "daemon": ("daemon.service", "run the patrol daemon (systemd service entry point)"),
-    "demo": ("daemon.demo", "daemon + simulator over real Zenoh on the bundled map"),
-    "monitor": ("daemon.monitor", "live terminal view of patrolling robots over Zenoh"),
-    "report": ("daemon.report", "report (markdown, PNGs, JSON) from recorded MCAP files"),
+    "plan": (
+        "fare_patrol.planner.command",
+        "plan a patrol loop from a ROS map (plan.json, PNG, metrics)",
+    ),
+    "sim": (
+        "fare_patrol.daemon.sim_command",
+        "run the kinematic simulator as a motion bridge over Zenoh",
+    ),
+    "daemon": ("fare_patrol.daemon.service", "run the patrol daemon (systemd service entry point)"),
+    "demo": ("fare_patrol.daemon.demo", "daemon + simulator over real Zenoh on the bundled map"),
+    "monitor": ("fare_patrol.daemon.monitor", "live terminal view of patrolling robots over Zenoh"),
+    "report": (
+        "fare_patrol.daemon.report",
+        "report (markdown, PNGs, JSON) from recorded MCAP files",
+    ),
 }
 
 

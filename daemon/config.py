@@ -21,8 +21,8 @@ from typing import Annotated, Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from daemon.protocol import MAX_MAP_UPLOAD_BYTES, ROBOT_ID_PATTERN
-from planner.types import PlanOptions, RobotModel, SensorModel
+from fare_patrol.daemon.protocol import MAX_MAP_UPLOAD_BYTES, ROBOT_ID_PATTERN
+from fare_patrol.planner.types import PlanOptions, RobotModel, SensorModel
 
 Positive = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
 NonNegative = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
@@ -187,7 +187,7 @@ class DaemonConfig(_Section):
 
     def zenoh_settings(self) -> Any:
         """``daemon.zenoh_config.ZenohSettings`` of the ``zenoh`` section."""
-        from daemon.zenoh_config import ZenohSettings
+        from fare_patrol.daemon.zenoh_config import ZenohSettings
 
         section = self.zenoh
         return ZenohSettings(

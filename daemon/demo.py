@@ -28,17 +28,17 @@ from typing import Any
 
 from pydantic import BaseModel
 
-from daemon.bus import ZenohBus
-from daemon.config import ConfigError, DaemonConfig, config_from_mapping, load_config
-from daemon.protocol import Alert, PatrolEvent, RevisitReport, RobotPose
-from daemon.service import PatrolService, ServiceError
-from daemon.zenoh_config import ZenohSettings, socket_endpoint
-from planner.errors import PlanningError
-from planner.grid import Pose
-from planner.map_io import load_map
-from sim.bridge import SimBridge, SimConfig
-from sim.faults import SimFaults
-from sim.kinematics import Limits
+from fare_patrol.daemon.bus import ZenohBus
+from fare_patrol.daemon.config import ConfigError, DaemonConfig, config_from_mapping, load_config
+from fare_patrol.daemon.protocol import Alert, PatrolEvent, RevisitReport, RobotPose
+from fare_patrol.daemon.service import PatrolService, ServiceError
+from fare_patrol.daemon.zenoh_config import ZenohSettings, socket_endpoint
+from fare_patrol.planner.errors import PlanningError
+from fare_patrol.planner.grid import Pose
+from fare_patrol.planner.map_io import load_map
+from fare_patrol.sim.bridge import SimBridge, SimConfig
+from fare_patrol.sim.faults import SimFaults
+from fare_patrol.sim.kinematics import Limits
 
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_CONFIG = ROOT / "configs" / "default.yaml"
@@ -241,7 +241,7 @@ def write_trajectory_png(rig: DemoRig, path: Path) -> Path:
     --report``, so the planned and the driven loop look the same."""
     import numpy as np
 
-    from planner.render import render_patrol_plan, write_png
+    from fare_patrol.planner.render import render_patrol_plan, write_png
 
     active = rig.service.active
     assert active is not None

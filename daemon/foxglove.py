@@ -31,8 +31,8 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
-from daemon.protocol import Finite, NonNegative, PlanMessage
-from planner.grid import OccupancyGrid, Pose
+from fare_patrol.daemon.protocol import Finite, NonNegative, PlanMessage
+from fare_patrol.planner.grid import OccupancyGrid, Pose
 
 MAP_FRAME = "map"
 ROBOT_FRAME = "base_link"

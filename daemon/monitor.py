@@ -27,8 +27,15 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from daemon.bus import Bus, Subscription
-from daemon.protocol import Alert, Decoder, Keys, PatrolStatus, PlanMessage, RevisitReport
+from fare_patrol.daemon.bus import Bus, Subscription
+from fare_patrol.daemon.protocol import (
+    Alert,
+    Decoder,
+    Keys,
+    PatrolStatus,
+    PlanMessage,
+    RevisitReport,
+)
 
 __all__ = [
     "COLUMNS",
@@ -301,8 +308,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _open_bus(args: argparse.Namespace) -> Any:
-    from daemon.bus import ZenohBus
-    from daemon.zenoh_config import ZenohSettings
+    from fare_patrol.daemon.bus import ZenohBus
+    from fare_patrol.daemon.zenoh_config import ZenohSettings
 
     if args.connect:
         base = ZenohSettings(file=args.zenoh_config) if args.zenoh_config else ZenohSettings()
@@ -327,7 +334,7 @@ def _wait_once(state: MonitorState, robot_id: str, timeout_s: float) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from daemon.zenoh_config import ZenohConfigError
+    from fare_patrol.daemon.zenoh_config import ZenohConfigError
 
     try:
         Keys(args.robot_id)

@@ -46,7 +46,7 @@ from dataclasses import dataclass, field, replace
 from enum import StrEnum
 from typing import Any
 
-from planner.types import PatrolPlan
+from fare_patrol.planner.types import PatrolPlan
 
 
 class PatrolState(StrEnum):

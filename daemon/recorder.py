@@ -46,10 +46,10 @@ from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 from pydantic import BaseModel
 
-from daemon import foxglove
-from daemon.protocol import PlanWaypoint, RobotPose
-from planner.grid import OccupancyGrid
-from planner.types import PatrolPlan
+from fare_patrol.daemon import foxglove
+from fare_patrol.daemon.protocol import PlanWaypoint, RobotPose
+from fare_patrol.planner.grid import OccupancyGrid
+from fare_patrol.planner.types import PatrolPlan
 
 TOPIC_MAP = "/map"
 TOPIC_MAP_INFO = "/map/info"

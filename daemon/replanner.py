@@ -33,10 +33,10 @@ from pathlib import Path
 
 import yaml
 
-from planner.grid import OccupancyGrid
-from planner.types import PatrolPlan, PlanOptions
+from fare_patrol.planner.grid import OccupancyGrid
+from fare_patrol.planner.types import PatrolPlan, PlanOptions
 
-DEFAULT_PLANNER = "planner.pipeline:plan_patrol"
+DEFAULT_PLANNER = "fare_patrol.planner.pipeline:plan_patrol"
 UPLOAD_MAX_CELLS = 50_000_000
 
 
@@ -94,7 +94,7 @@ def _planner(spec: str) -> Callable[[OccupancyGrid, PlanOptions], PatrolPlan]:
 
 def plan_job(request: PlanRequest) -> PlanResult:
     """Run one request (in the worker process); never raises."""
-    from planner.map_io import load_map, load_map_bytes, save_map
+    from fare_patrol.planner.map_io import load_map, load_map_bytes, save_map
 
     started = time.perf_counter()
     try:

@@ -46,9 +46,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from daemon.logread import LogFormatError, LogRecord, ReadResult, read_logs
-from planner.grid import OccupancyGrid, Pose
-from planner.types import SensorModel
+from fare_patrol.daemon.logread import LogFormatError, LogRecord, ReadResult, read_logs
+from fare_patrol.planner.grid import OccupancyGrid, Pose
+from fare_patrol.planner.types import SensorModel
 
 __all__ = [
     "AlertSpan",
@@ -222,7 +222,7 @@ class _PoseStream:
 
 def extract(result: ReadResult, *, keep_period_s: float = POSE_KEEP_PERIOD_S) -> LogData:
     """Stream ``result``'s records into a ``LogData`` (raises ``LogFormatError`` on bad data)."""
-    from daemon.foxglove import grid_from_message
+    from fare_patrol.daemon.foxglove import grid_from_message
 
     data = LogData(result=result)
     bridge = _PoseStream(keep_period_s)
@@ -688,8 +688,8 @@ def _stalled_goal(
 
 
 def _floor(grid: OccupancyGrid, plan: PlanInfo | None) -> NDArray[np.bool_]:
-    from planner.errors import PlanningError
-    from planner.free_space import compute_free_space
+    from fare_patrol.planner.errors import PlanningError
+    from fare_patrol.planner.free_space import compute_free_space
 
     if plan is not None and plan.waypoints:
         x_m, y_m, yaw_rad = plan.waypoints[0]
@@ -714,7 +714,7 @@ class _Seen:
     def cells(
         self, x_m: float, y_m: float, yaw_rad: float, sensor: SensorModel
     ) -> NDArray[np.intp]:
-        from planner.visibility import sector_mask, visible_disk
+        from fare_patrol.planner.visibility import sector_mask, visible_disk
 
         cell = self.grid.world_to_cell((x_m, y_m))
         heading = round(yaw_rad / self.bin_rad)
@@ -1127,7 +1127,7 @@ def write_report(
     report: Report, data: LogData, arrays: _Arrays, out_dir: Path, *, write_json: bool = False
 ) -> list[Path]:
     """Write report.md, the PNGs and (``write_json``) report.json into ``out_dir``."""
-    from daemon import report_render
+    from fare_patrol.daemon import report_render
 
     out_dir.mkdir(parents=True, exist_ok=True)
     written = [out_dir / "report.md"]

@@ -22,12 +22,12 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from planner.grid import OccupancyGrid
-from planner.render import render_plan
-from planner.types import Waypoint
+from fare_patrol.planner.grid import OccupancyGrid
+from fare_patrol.planner.render import render_plan
+from fare_patrol.planner.types import Waypoint
 
 if TYPE_CHECKING:
-    from daemon.report import LogData, PlanInfo, Report, _Arrays
+    from fare_patrol.daemon.report import LogData, PlanInfo, Report, _Arrays
 
 __all__ = [
     "idleness_color_bgr",

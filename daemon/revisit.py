@@ -45,11 +45,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from daemon.clock import Clock
-from daemon.protocol import Alert, RevisitReport, RobotPose
-from planner.grid import Cell, OccupancyGrid, Pose, wrap_angle
-from planner.types import PatrolPlan
-from planner.visibility import sector_mask, visible_disk
+from fare_patrol.daemon.clock import Clock
+from fare_patrol.daemon.protocol import Alert, RevisitReport, RobotPose
+from fare_patrol.planner.grid import Cell, OccupancyGrid, Pose, wrap_angle
+from fare_patrol.planner.types import PatrolPlan
+from fare_patrol.planner.visibility import sector_mask, visible_disk
 
 SNAPSHOT_VERSION = 1
 ALERT_KIND = "waypoint_overdue"

@@ -50,11 +50,11 @@ from typing import Any
 
 from pydantic import BaseModel
 
-from daemon import patrol as pm
-from daemon.bus import Bus, Subscription
-from daemon.clock import BridgeClock, Clock, MonotonicClock
-from daemon.config import ConfigError, DaemonConfig, load_config
-from daemon.protocol import (
+from fare_patrol.daemon import patrol as pm
+from fare_patrol.daemon.bus import Bus, Subscription
+from fare_patrol.daemon.clock import BridgeClock, Clock, MonotonicClock
+from fare_patrol.daemon.config import ConfigError, DaemonConfig, load_config
+from fare_patrol.daemon.protocol import (
     Alert,
     Cancel,
     CommandReply,
@@ -69,8 +69,8 @@ from daemon.protocol import (
     PlanWaypoint,
     RobotPose,
 )
-from daemon.protocol import Clock as ClockMessage
-from daemon.replanner import (
+from fare_patrol.daemon.protocol import Clock as ClockMessage
+from fare_patrol.daemon.replanner import (
     MapWatcher,
     PlanRequest,
     PlanResult,
@@ -79,9 +79,9 @@ from daemon.replanner import (
     map_digest,
     upload_path,
 )
-from daemon.systemd import notify, watchdog_interval_s
-from planner.grid import Cell, OccupancyGrid, Point
-from planner.types import PatrolPlan
+from fare_patrol.daemon.systemd import notify, watchdog_interval_s
+from fare_patrol.planner.grid import Cell, OccupancyGrid, Point
+from fare_patrol.planner.types import PatrolPlan
 
 log = logging.getLogger("fare-patrol")
 
@@ -168,8 +168,8 @@ class GeodesicNearest:
         return int(self._graph.node_of[snapped.row, snapped.col])
 
     def _build(self) -> None:
-        from planner.free_space import compute_free_space
-        from planner.paths import graph_of
+        from fare_patrol.planner.free_space import compute_free_space
+        from fare_patrol.planner.paths import graph_of
 
         plan = self._plan
         free = compute_free_space(plan.grid, plan.options.robot.radius_m, plan.start)
@@ -417,7 +417,7 @@ class PatrolService:
         )
 
     def _open_bus(self) -> Any:
-        from daemon.bus import ZenohBus
+        from fare_patrol.daemon.bus import ZenohBus
 
         try:
             return ZenohBus.open(self.config.zenoh_settings())
@@ -427,7 +427,7 @@ class PatrolService:
             ) from None
 
     def _open_recorder(self) -> Any:
-        from daemon.recorder import NullRecorder, Recorder
+        from fare_patrol.daemon.recorder import NullRecorder, Recorder
 
         if not self.config.logging.enabled:
             return NullRecorder()
@@ -466,7 +466,7 @@ class PatrolService:
         self._restore_monitor()
 
     def _make_monitor(self, active: ActivePlan) -> Any:
-        from daemon.revisit import RevisitMonitor
+        from fare_patrol.daemon.revisit import RevisitMonitor
 
         return RevisitMonitor(
             active.grid,
@@ -1058,7 +1058,7 @@ class PatrolService:
     def _save_plan_cache(self, active: ActivePlan) -> None:
         """Write the plan as ``planner.plan_io`` JSON plus a ``daemon`` section (plan id, map
         digests, options key); never a pickle."""
-        from planner.plan_io import plan_to_json
+        from fare_patrol.planner.plan_io import plan_to_json
 
         try:
             data = plan_to_json(active.plan, active.map_path)
@@ -1082,8 +1082,8 @@ class PatrolService:
         must have the sha256 recorded with the plan, so a cache never stands for another map.
         Anything that does not fit (damaged, other plan id, options, map) means: plan afresh.
         """
-        from planner.map_io import load_map
-        from planner.plan_io import plan_from_file, read_plan
+        from fare_patrol.planner.map_io import load_map
+        from fare_patrol.planner.plan_io import plan_from_file, read_plan
 
         path = self.state_dir / PLAN_CACHE
         if not path.is_file() or not self._persisted:

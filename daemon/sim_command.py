@@ -53,13 +53,13 @@ def _fail(message: str) -> int:
 def run(args: argparse.Namespace) -> int:
     import zenoh
 
-    from daemon.bus import ZenohBus
-    from daemon.zenoh_config import ZenohConfigError, ZenohSettings, build_config
-    from planner.errors import PlanningError
-    from planner.grid import Pose
-    from planner.map_io import load_map
-    from sim.bridge import SimBridge, SimConfig
-    from sim.faults import FaultConfigError, SimFaults, load_faults
+    from fare_patrol.daemon.bus import ZenohBus
+    from fare_patrol.daemon.zenoh_config import ZenohConfigError, ZenohSettings, build_config
+    from fare_patrol.planner.errors import PlanningError
+    from fare_patrol.planner.grid import Pose
+    from fare_patrol.planner.map_io import load_map
+    from fare_patrol.sim.bridge import SimBridge, SimConfig
+    from fare_patrol.sim.faults import FaultConfigError, SimFaults, load_faults
 
     try:
         grid = load_map(args.map)

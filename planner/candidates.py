@@ -33,7 +33,7 @@ import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import NDArray
 
-from planner.types import FreeSpace, SensorModel
+from fare_patrol.planner.types import FreeSpace, SensorModel
 
 __all__ = [
     "MAX_LATTICE_POSITIONS",
@@ -346,7 +346,7 @@ def lane_transit_costs(
     evaluator's headings, 0.5 m along the path). Symmetric: the same transit driven back
     from ``q`` to ``p`` turns by the same angles.
     """
-    from planner.paths import geodesic_matrix
+    from fare_patrol.planner.paths import geodesic_matrix
 
     count = len(lanes)
     ends = np.zeros((2 * count, 2), dtype=np.int64)

@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 from typing import TextIO
 
-from planner.errors import PlanningError
+from fare_patrol.planner.errors import PlanningError
 
 __all__ = ["add_arguments", "format_metrics", "run", "write_plan_image", "write_plan_report"]
 
@@ -121,7 +121,7 @@ class ProgressBar:
 
 
 def _metric_rows(plan: object) -> list[tuple[str, str]]:
-    from planner.types import PatrolPlan
+    from fare_patrol.planner.types import PatrolPlan
 
     assert isinstance(plan, PatrolPlan)
     m = plan.metrics
@@ -151,8 +151,8 @@ def write_plan_image(plan: object, path: Path) -> None:
 
     The single hook for pictures of a plan; a report renderer can replace it.
     """
-    from planner import render
-    from planner.types import PatrolPlan
+    from fare_patrol.planner import render
+    from fare_patrol.planner.types import PatrolPlan
 
     assert isinstance(plan, PatrolPlan)
     render.write_png(render.render_patrol_plan(plan), path)
@@ -161,7 +161,7 @@ def write_plan_image(plan: object, path: Path) -> None:
 def write_plan_report(plan: object, directory: Path, map_path: Path | None = None) -> list[Path]:
     """``directory/plan.png`` (as ``write_plan_image``) and ``directory/plan.md`` (map, start
     pose and the metrics table in Markdown); returns both paths."""
-    from planner.types import PatrolPlan
+    from fare_patrol.planner.types import PatrolPlan
 
     assert isinstance(plan, PatrolPlan)
     directory.mkdir(parents=True, exist_ok=True)
@@ -196,11 +196,11 @@ def run(args: argparse.Namespace) -> int:
         return EXIT_PLANNING_ERROR
     bar = ProgressBar(sys.stderr)
     try:
-        from planner.grid import Pose
-        from planner.map_io import load_map
-        from planner.pipeline import plan_patrol
-        from planner.plan_io import write_plan
-        from planner.types import PlanOptions, RobotModel, SensorModel
+        from fare_patrol.planner.grid import Pose
+        from fare_patrol.planner.map_io import load_map
+        from fare_patrol.planner.pipeline import plan_patrol
+        from fare_patrol.planner.plan_io import write_plan
+        from fare_patrol.planner.types import PlanOptions, RobotModel, SensorModel
 
         grid = load_map(args.map)
         options = PlanOptions(

@@ -22,9 +22,9 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from planner.errors import NoReachableFreeSpace, StartNotNavigable
-from planner.grid import FREE, OCCUPIED, UNKNOWN, Cell, OccupancyGrid, Pose
-from planner.types import FreeSpace
+from fare_patrol.planner.errors import NoReachableFreeSpace, StartNotNavigable
+from fare_patrol.planner.grid import FREE, OCCUPIED, UNKNOWN, Cell, OccupancyGrid, Pose
+from fare_patrol.planner.types import FreeSpace
 
 __all__ = [
     "SEE_THROUGH_GAP_CELLS",

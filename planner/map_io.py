@@ -50,8 +50,8 @@ import numpy as np
 import yaml
 from numpy.typing import NDArray
 
-from planner.errors import MapFormatError, MapTooLarge, NoReachableFreeSpace
-from planner.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid, Pose
+from fare_patrol.planner.errors import MapFormatError, MapTooLarge, NoReachableFreeSpace
+from fare_patrol.planner.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid, Pose
 
 __all__ = [
     "DEFAULT_MAX_CELLS",

@@ -33,10 +33,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from planner.grid import Cell, OccupancyGrid, Pose
-from planner.paths import Leg, heading_along, loop_legs
-from planner.types import FreeSpace, PlanMetrics, RobotModel, SensorModel
-from planner.visibility import Window
+from fare_patrol.planner.grid import Cell, OccupancyGrid, Pose
+from fare_patrol.planner.paths import Leg, heading_along, loop_legs
+from fare_patrol.planner.types import FreeSpace, PlanMetrics, RobotModel, SensorModel
+from fare_patrol.planner.visibility import Window
 
 __all__ = [
     "HEADING_OFFSET_M",
@@ -133,7 +133,7 @@ def polyline_turning_rad(points: NDArray[np.float64]) -> float:
 
 def pose_sightings(grid: OccupancyGrid, poses: Sequence[Pose], sensor: SensorModel) -> list[Window]:
     """Per pose, the window of cells it sees by the exact rule of ``planner.visibility``."""
-    from planner.visibility import sector_mask, visible_disk
+    from fare_patrol.planner.visibility import sector_mask, visible_disk
 
     occupied = grid.occupied
     out: list[Window] = []
@@ -266,8 +266,8 @@ def evaluate_plan(plan_path: str | Path, map_path: str | Path | None = None) -> 
     """
     import json
 
-    from planner.free_space import compute_free_space
-    from planner.map_io import load_map
+    from fare_patrol.planner.free_space import compute_free_space
+    from fare_patrol.planner.map_io import load_map
 
     plan_path = Path(plan_path)
     data = json.loads(plan_path.read_text())

@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from planner.grid import Cell
+from fare_patrol.planner.grid import Cell
 
 SQRT2 = math.sqrt(2.0)
 

@@ -24,18 +24,25 @@ from dataclasses import replace
 import numpy as np
 from numpy.typing import NDArray
 
-from planner.errors import NoReachableFreeSpace, PlanningCancelled
-from planner.grid import Cell, OccupancyGrid, Pose
-from planner.metrics import (
+from fare_patrol.planner.errors import NoReachableFreeSpace, PlanningCancelled
+from fare_patrol.planner.grid import Cell, OccupancyGrid, Pose
+from fare_patrol.planner.metrics import (
     LoopRotation,
     best_yaws,
     compute_metrics,
     loop_rotation,
     pose_sightings,
 )
-from planner.paths import Leg, geodesic_matrix, loop_legs
-from planner.types import FreeSpace, PatrolPlan, PlanMetrics, PlanOptions, Viewpoint, Waypoint
-from planner.visibility import Window
+from fare_patrol.planner.paths import Leg, geodesic_matrix, loop_legs
+from fare_patrol.planner.types import (
+    FreeSpace,
+    PatrolPlan,
+    PlanMetrics,
+    PlanOptions,
+    Viewpoint,
+    Waypoint,
+)
+from fare_patrol.planner.visibility import Window
 
 __all__ = ["Progress", "plan_from_viewpoints", "plan_patrol"]
 
@@ -62,8 +69,8 @@ def plan_patrol(
 
     Raises ``StartNotNavigable``, ``NoReachableFreeSpace`` or ``PlanningCancelled``.
     """
-    from planner.free_space import compute_free_space, see_through_warning
-    from planner.selection import select_viewpoints
+    from fare_patrol.planner.free_space import compute_free_space, see_through_warning
+    from fare_patrol.planner.selection import select_viewpoints
 
     started = time.perf_counter()
     report = progress if progress is not None else (lambda stage, fraction: None)
@@ -120,7 +127,7 @@ def plan_from_viewpoints(
     is handed to the ordering as one more construction; ``ValueError`` if it is not a
     permutation.
     """
-    from planner.ordering import order_tour, tour_cost
+    from fare_patrol.planner.ordering import order_tour, tour_cost
 
     started = time.perf_counter() if started_s is None else started_s
     report = progress if progress is not None else (lambda stage, fraction: None)

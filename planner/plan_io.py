@@ -28,10 +28,10 @@ from typing import Any
 
 import numpy as np
 
-from planner.errors import PlanningError
-from planner.grid import OccupancyGrid, Pose
-from planner.metrics import metrics_to_dict
-from planner.types import (
+from fare_patrol.planner.errors import PlanningError
+from fare_patrol.planner.grid import OccupancyGrid, Pose
+from fare_patrol.planner.metrics import metrics_to_dict
+from fare_patrol.planner.types import (
     PatrolPlan,
     PlanMetrics,
     PlanOptions,
@@ -209,8 +209,8 @@ def plan_from_file(plan_file: PlanFile, grid: OccupancyGrid) -> PatrolPlan:
 
     ``seen`` is, as in ``plan_patrol``, the floor cells (the start's free component) seen.
     """
-    from planner.free_space import compute_free_space
-    from planner.visibility import seen_by_poses
+    from fare_patrol.planner.free_space import compute_free_space
+    from fare_patrol.planner.visibility import seen_by_poses
 
     options_data = plan_file.data.get("options", {}) if isinstance(plan_file.data, dict) else {}
     options = PlanOptions(

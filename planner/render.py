@@ -37,9 +37,9 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from planner.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid, Pose
-from planner.types import PatrolPlan, SensorModel
-from planner.visibility import seen_from_pose
+from fare_patrol.planner.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid, Pose
+from fare_patrol.planner.types import PatrolPlan, SensorModel
+from fare_patrol.planner.visibility import seen_from_pose
 
 __all__ = [
     "PoseLike",

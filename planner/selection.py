@@ -39,7 +39,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
-from planner.candidates import (
+from fare_patrol.planner.candidates import (
     Footprints,
     ScoringGrid,
     compute_footprints,
@@ -51,10 +51,10 @@ from planner.candidates import (
     lattice_spacing_cells,
     scoring_grid,
 )
-from planner.errors import PlanningCancelled
-from planner.grid import Cell, Pose
-from planner.types import FreeSpace, PlanOptions, Selection, Viewpoint
-from planner.visibility import seen_by_poses, visible_disk
+from fare_patrol.planner.errors import PlanningCancelled
+from fare_patrol.planner.grid import Cell, Pose
+from fare_patrol.planner.types import FreeSpace, PlanOptions, Selection, Viewpoint
+from fare_patrol.planner.visibility import seen_by_poses, visible_disk
 
 __all__ = [
     "COVERAGE_MARGIN",

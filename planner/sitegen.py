@@ -13,7 +13,7 @@
 Every door and aisle is at least 0.9 m wide and scattered objects keep 1 m of clearance, so the free
 space inside the fence is one 8-connected component. The layout scales with the site size
 (a 100 m x 100 m site at 0.05 m, 4 M cells, draws in well under a second: only numpy slices
-and a few ``cv2`` ellipses). Run ``python -m planner.sitegen --seed 7 --out
+and a few ``cv2`` ellipses). Run ``python -m fare_patrol.planner.sitegen --seed 7 --out
 configs/maps/recycling_yard`` to write ``recycling_yard.yaml`` + ``recycling_yard.pgm``.
 """
 
@@ -30,8 +30,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from planner.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid, Pose
-from planner.map_io import save_map
+from fare_patrol.planner.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid, Pose
+from fare_patrol.planner.map_io import save_map
 
 __all__ = ["generate_site", "main"]
 
@@ -252,7 +252,7 @@ def generate_site(
 def main(argv: Sequence[str] | None = None) -> int:
     """Command line: write a generated site as map_server YAML + PGM."""
     parser = argparse.ArgumentParser(
-        prog="python -m planner.sitegen", description=__doc__.split("\n")[0]
+        prog="python -m fare_patrol.planner.sitegen", description=__doc__.split("\n")[0]
     )
     parser.add_argument("--seed", type=int, default=7)
     parser.add_argument("--out", required=True, help="output path without extension (or .yaml)")

@@ -14,7 +14,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from planner.grid import Cell, OccupancyGrid, Pose
+from fare_patrol.planner.grid import Cell, OccupancyGrid, Pose
 
 Strategy = Literal["lattice", "frontier"]
 

@@ -44,8 +44,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from planner.grid import OccupancyGrid, Pose, wrap_angle
-from planner.types import SensorModel
+from fare_patrol.planner.grid import OccupancyGrid, Pose, wrap_angle
+from fare_patrol.planner.types import SensorModel
 
 __all__ = [
     "Window",

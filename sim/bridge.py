@@ -34,15 +34,24 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
-from daemon.protocol import Cancel, Clock, Decoder, Goal, GoalStatus, Keys, Message, RobotPose
-from planner.errors import StartNotNavigable
-from planner.free_space import compute_free_space, start_pose
-from planner.grid import FREE, OccupancyGrid, Pose
-from planner.paths import graph_of
-from planner.types import FreeSpace
-from sim.faults import FaultDice, SimFaults
-from sim.kinematics import Limits, RobotState
-from sim.world import GoalRequest, World
+from fare_patrol.daemon.protocol import (
+    Cancel,
+    Clock,
+    Decoder,
+    Goal,
+    GoalStatus,
+    Keys,
+    Message,
+    RobotPose,
+)
+from fare_patrol.planner.errors import StartNotNavigable
+from fare_patrol.planner.free_space import compute_free_space, start_pose
+from fare_patrol.planner.grid import FREE, OccupancyGrid, Pose
+from fare_patrol.planner.paths import graph_of
+from fare_patrol.planner.types import FreeSpace
+from fare_patrol.sim.faults import FaultDice, SimFaults
+from fare_patrol.sim.kinematics import Limits, RobotState
+from fare_patrol.sim.world import GoalRequest, World
 
 
 class BusLike(Protocol):

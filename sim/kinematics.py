@@ -34,7 +34,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from planner.grid import wrap_angle
+from fare_patrol.planner.grid import wrap_angle
 
 POSITION_EPS_M = 0.005
 """A run ends when less than this is left along it."""

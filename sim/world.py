@@ -30,10 +30,16 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from daemon.protocol import GoalStatus
-from planner.grid import FREE, OCCUPIED, UNKNOWN, Cell, OccupancyGrid, Point, wrap_angle
-from planner.paths import shortest_path, smooth_path
-from sim.kinematics import Limits, PathFollower, RobotState, predicted_time_s, step_unicycle
+from fare_patrol.daemon.protocol import GoalStatus
+from fare_patrol.planner.grid import FREE, OCCUPIED, UNKNOWN, Cell, OccupancyGrid, Point, wrap_angle
+from fare_patrol.planner.paths import shortest_path, smooth_path
+from fare_patrol.sim.kinematics import (
+    Limits,
+    PathFollower,
+    RobotState,
+    predicted_time_s,
+    step_unicycle,
+)
 
 SNAP_RADIUS_CELLS = 6
 """How far the robot's own cell may be from navigable space and still plan (pure pursuit can

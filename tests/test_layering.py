@@ -28,9 +28,9 @@ def test_checker_catches_planner_importing_zenoh(
     checker = _load_checker()
     for package in ("planner", "sim", "daemon"):
         (tmp_path / package).mkdir()
-    (tmp_path / "planner" / "bad.py").write_text("import zenoh\nfrom daemon import service\n")
-    (tmp_path / "sim" / "bad.py").write_text("from daemon.bus import ZenohBus\n")
-    (tmp_path / "daemon" / "bad.py").write_text("import sim.world\n")
+    (tmp_path / "planner" / "bad.py").write_text("import zenoh\nfrom fare_patrol.daemon import service\n")
+    (tmp_path / "sim" / "bad.py").write_text("from fare_patrol.daemon.bus import ZenohBus\n")
+    (tmp_path / "daemon" / "bad.py").write_text("import fare_patrol.sim.world\n")
     monkeypatch.setattr(checker, "ROOT", tmp_path)
     problems = checker.violations()
     assert any("planner must not import zenoh" in p for p in problems)

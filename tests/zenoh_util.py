@@ -17,8 +17,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from daemon.bus import ZenohBus
-from daemon.zenoh_config import ZenohSettings, socket_endpoint
+from fare_patrol.daemon.bus import ZenohBus
+from fare_patrol.daemon.zenoh_config import ZenohSettings, socket_endpoint
 
 TEST_LEASE_MS = 1000
 

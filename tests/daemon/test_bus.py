@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from daemon.bus import BusClosedError, InMemoryBus, InMemoryHub, ZenohBus, key_matches
+from fare_patrol.daemon.bus import BusClosedError, InMemoryBus, InMemoryHub, ZenohBus, key_matches
 from tests.zenoh_util import open_pair, wait_until
 
 

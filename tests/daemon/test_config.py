@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from daemon.config import ConfigError, DaemonConfig, load_config
+from fare_patrol.daemon.config import ConfigError, DaemonConfig, load_config
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from mcap.writer import CompressionType, Writer
 
-from daemon.logread import LogFormatError, expected_schema, read_all, read_logs
+from fare_patrol.daemon.logread import LogFormatError, expected_schema, read_all, read_logs
 
 POSE_SCHEMA = json.dumps({"type": "object"}).encode()
 

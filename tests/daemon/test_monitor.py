@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from daemon.bus import InMemoryBus, InMemoryHub
-from daemon.monitor import COLUMNS, MonitorState, attach, render_rich, render_text, rows
-from daemon.protocol import Alert, Keys, PatrolStatus, RevisitReport
+from fare_patrol.daemon.bus import InMemoryBus, InMemoryHub
+from fare_patrol.daemon.monitor import COLUMNS, MonitorState, attach, render_rich, render_text, rows
+from fare_patrol.daemon.protocol import Alert, Keys, PatrolStatus, RevisitReport
 
 
 def status(robot: str, stamp_s: float, **extra: object) -> PatrolStatus:

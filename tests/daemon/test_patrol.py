@@ -7,7 +7,7 @@ from dataclasses import replace
 
 import pytest
 
-from daemon.patrol import (
+from fare_patrol.daemon.patrol import (
     TRANSITIONS,
     ActivatePlan,
     BridgeLiveliness,

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from daemon.protocol import (
+from fare_patrol.daemon.protocol import (
     MAX_MESSAGE_BYTES,
     Alert,
     Cancel,

@@ -20,12 +20,12 @@ import numpy as np
 import pytest
 from mcap.reader import NonSeekingReader, make_reader
 
-from daemon import foxglove
-from daemon.logread import expected_schema
-from daemon.protocol import Alert, Cancel, Clock, Goal, Keys, RobotPose
-from daemon.recorder import NullRecorder, Recorder
-from planner.grid import OccupancyGrid, Pose
-from planner.types import PatrolPlan, PlanMetrics, PlanOptions, SensorModel, Waypoint
+from fare_patrol.daemon import foxglove
+from fare_patrol.daemon.logread import expected_schema
+from fare_patrol.daemon.protocol import Alert, Cancel, Clock, Goal, Keys, RobotPose
+from fare_patrol.daemon.recorder import NullRecorder, Recorder
+from fare_patrol.planner.grid import OccupancyGrid, Pose
+from fare_patrol.planner.types import PatrolPlan, PlanMetrics, PlanOptions, SensorModel, Waypoint
 
 ROOT = Path(__file__).resolve().parents[2]
 T0_NS = 1_700_000_000 * 10**9
@@ -315,8 +315,8 @@ CHILD = textwrap.dedent(
     """
     import sys, time
     from pathlib import Path
-    from daemon.protocol import RobotPose
-    from daemon.recorder import Recorder
+    from fare_patrol.daemon.protocol import RobotPose
+    from fare_patrol.daemon.recorder import Recorder
     recorder = Recorder(Path(sys.argv[1]), "r1", flush_interval_s=0.2)
     for i in range(int(sys.argv[2])):
         recorder.record_pose(RobotPose(stamp_s=i * 0.05, x_m=1.0, y_m=2.0, yaw_rad=0.0))

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from daemon.replanner import (
+from fare_patrol.daemon.replanner import (
     MapWatcher,
     PlanRequest,
     PlanResult,
@@ -17,8 +17,8 @@ from daemon.replanner import (
     plan_job,
     upload_path,
 )
-from planner.map_io import encode_pgm, metadata_yaml, save_map
-from planner.types import PlanOptions
+from fare_patrol.planner.map_io import encode_pgm, metadata_yaml, save_map
+from fare_patrol.planner.types import PlanOptions
 from tests.integration.daemon_harness import room_grid
 
 FAST = PlanOptions(time_budget_s=0.2, heading_step_deg=30.0)

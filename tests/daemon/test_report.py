@@ -20,13 +20,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from daemon.cli import main as cli_main
-from daemon.logread import read_logs
-from daemon.protocol import Alert, Goal, GoalStatus, Keys, PatrolEvent, RobotPose
-from daemon.recorder import Recorder
-from daemon.report import build_report, extract, markdown
-from planner.grid import FREE, OCCUPIED, OccupancyGrid, Pose
-from planner.types import PatrolPlan, PlanMetrics, PlanOptions, SensorModel, Waypoint
+from fare_patrol.daemon.cli import main as cli_main
+from fare_patrol.daemon.logread import read_logs
+from fare_patrol.daemon.protocol import Alert, Goal, GoalStatus, Keys, PatrolEvent, RobotPose
+from fare_patrol.daemon.recorder import Recorder
+from fare_patrol.daemon.report import build_report, extract, markdown
+from fare_patrol.planner.grid import FREE, OCCUPIED, OccupancyGrid, Pose
+from fare_patrol.planner.types import PatrolPlan, PlanMetrics, PlanOptions, SensorModel, Waypoint
 
 SPEED_MPS = 0.5
 RATE_HZ = 20.0
@@ -313,7 +313,15 @@ def test_cli_refuses_a_foreign_file_in_one_line(tmp_path: Path) -> None:
     bogus = tmp_path / "bogus.mcap"
     bogus.write_bytes(b"PK\x03\x04 definitely a zip")
     result = subprocess.run(
-        [sys.executable, "-m", "daemon.cli", "report", str(bogus), "--out", str(tmp_path / "o")],
+        [
+            sys.executable,
+            "-m",
+            "fare_patrol.daemon.cli",
+            "report",
+            str(bogus),
+            "--out",
+            str(tmp_path / "o"),
+        ],
         capture_output=True,
         text=True,
         timeout=60,
@@ -337,6 +345,6 @@ def test_extract_without_events_falls_back_to_goal_statuses(tmp_path: Path) -> N
         )
     recorder.close()
     data = extract(read_logs(recorder.files))
-    from daemon.report import _visits
+    from fare_patrol.daemon.report import _visits
 
     assert [(t, seq) for t, seq, _ in _visits(data)] == [(1.0, 0), (2.0, 1), (3.0, 0)]

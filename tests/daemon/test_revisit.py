@@ -8,12 +8,12 @@ import math
 import numpy as np
 import pytest
 
-from daemon.clock import ManualClock
-from daemon.protocol import RobotPose
-from daemon.revisit import RevisitMonitor
-from planner.grid import Cell, OccupancyGrid, Pose
-from planner.types import PatrolPlan, PlanMetrics, PlanOptions, SensorModel, Waypoint
-from planner.visibility import sector_mask, seen_by_poses, visible_disk
+from fare_patrol.daemon.clock import ManualClock
+from fare_patrol.daemon.protocol import RobotPose
+from fare_patrol.daemon.revisit import RevisitMonitor
+from fare_patrol.planner.grid import Cell, OccupancyGrid, Pose
+from fare_patrol.planner.types import PatrolPlan, PlanMetrics, PlanOptions, SensorModel, Waypoint
+from fare_patrol.planner.visibility import sector_mask, seen_by_poses, visible_disk
 
 RES_M = 0.1
 SENSOR = SensorModel(math.radians(90.0), 0.8)

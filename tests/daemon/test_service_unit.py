@@ -10,10 +10,10 @@ from typing import Any
 
 import pytest
 
-from daemon.bus import InMemoryBus, InMemoryHub
-from daemon.clock import ManualClock
-from daemon.config import DaemonConfig, config_from_mapping
-from daemon.protocol import (
+from fare_patrol.daemon.bus import InMemoryBus, InMemoryHub
+from fare_patrol.daemon.clock import ManualClock
+from fare_patrol.daemon.config import DaemonConfig, config_from_mapping
+from fare_patrol.daemon.protocol import (
     CommandReply,
     Goal,
     GoalStatus,
@@ -23,8 +23,8 @@ from daemon.protocol import (
     PlanMessage,
     RobotPose,
 )
-from daemon.service import PatrolService
-from planner.map_io import encode_pgm, metadata_yaml, save_map
+from fare_patrol.daemon.service import PatrolService
+from fare_patrol.planner.map_io import encode_pgm, metadata_yaml, save_map
 from tests.integration.daemon_harness import room_grid
 
 KEYS = Keys("u1")
@@ -249,7 +249,7 @@ class _Trap:
 def test_the_plan_cache_is_json_and_no_pickle_is_ever_loaded(tmp_path: Path) -> None:
     import pickle
 
-    from daemon.service import LEGACY_PLAN_CACHE, PLAN_CACHE
+    from fare_patrol.daemon.service import LEGACY_PLAN_CACHE, PLAN_CACHE
 
     hub = InMemoryHub()
     clock = ManualClock()
@@ -294,9 +294,9 @@ def test_the_nearest_waypoint_is_nearest_by_path_not_straight_line(rig: Any) -> 
 
     import numpy as np
 
-    from daemon.service import GeodesicNearest
-    from planner.grid import OccupancyGrid, Pose
-    from planner.types import Waypoint
+    from fare_patrol.daemon.service import GeodesicNearest
+    from fare_patrol.planner.grid import OccupancyGrid, Pose
+    from fare_patrol.planner.types import Waypoint
 
     service = rig[0]
     occupancy = np.zeros((40, 40), np.int8)
@@ -319,8 +319,8 @@ def test_the_nearest_waypoint_is_nearest_by_path_not_straight_line(rig: Any) -> 
 def test_events_are_stamped_on_the_bridge_clock_and_idleness_starts_there(
     tmp_path: Path,
 ) -> None:
-    from daemon.clock import BridgeClock
-    from daemon.protocol import Clock, PatrolEvent
+    from fare_patrol.daemon.clock import BridgeClock
+    from fare_patrol.daemon.protocol import Clock, PatrolEvent
 
     hub = InMemoryHub()
     wall = ManualClock()

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from daemon.systemd import Watchdog, notify, watchdog_interval_s
+from fare_patrol.daemon.systemd import Watchdog, notify, watchdog_interval_s
 from tests.systemd_util import NotifyServer
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from daemon.zenoh_config import (
+from fare_patrol.daemon.zenoh_config import (
     DEFAULT_LEASE_MS,
     PEER_CONNECT_DELAY_MS,
     ZenohConfigError,

@@ -3,7 +3,7 @@
 Maps are drawn in code and saved with ``planner.map_io.save_map`` into the test's tmp_path,
 so planning takes well under a second. ``make_rig(...)`` returns a configured ``DemoRig``
 (daemon + simulator over real Zenoh on a unix socket in tmp_path) at a high time scale;
-``spawn_daemon(config, log)`` starts ``python -m daemon.cli daemon`` as a child process.
+``spawn_daemon(config, log)`` starts ``fare-patrol daemon`` as a child process.
 """
 
 from __future__ import annotations
@@ -16,10 +16,10 @@ from typing import IO, Any
 
 import numpy as np
 
-from daemon.demo import DemoRig
-from planner.grid import OccupancyGrid
-from planner.map_io import save_map
-from sim.faults import SimFaults
+from fare_patrol.daemon.demo import DemoRig
+from fare_patrol.planner.grid import OccupancyGrid
+from fare_patrol.planner.map_io import save_map
+from fare_patrol.sim.faults import SimFaults
 
 TIME_SCALE = 20.0
 ROOT = Path(__file__).resolve().parents[2]
@@ -65,12 +65,12 @@ def make_rig(
 def spawn_daemon(
     config_path: Path, log: IO[bytes], env: dict[str, str] | None = None
 ) -> subprocess.Popen[bytes]:
-    """``python -m daemon.cli daemon --config config_path`` run from the repository root
+    """``fare-patrol daemon --config config_path`` run from the repository root
     (``PYTHONPATH`` set to it) with stdout and stderr to ``log``; ``env`` defaults to ours."""
     return subprocess.Popen(
-        [sys.executable, "-m", "daemon.cli", "daemon", "--config", str(config_path)],
+        [sys.executable, "-m", "fare_patrol.daemon.cli", "daemon", "--config", str(config_path)],
         cwd=ROOT,
-        env={**(os.environ if env is None else env), "PYTHONPATH": str(ROOT)},
+        env=dict(os.environ if env is None else env),
         stdout=log,
         stderr=subprocess.STDOUT,
     )

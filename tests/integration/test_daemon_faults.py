@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from sim.faults import BlockedRegion, SimFaults
+from fare_patrol.sim.faults import BlockedRegion, SimFaults
 from tests.integration.daemon_harness import make_rig
 
 pytestmark = pytest.mark.integration
@@ -60,7 +60,7 @@ def test_killing_the_bridge_pauses_with_an_alert_and_restarting_it_resumes(tmp_p
 
 
 def test_a_silent_bridge_pauses_and_resumes_when_poses_return(tmp_path: Path) -> None:
-    from sim.faults import Silence
+    from fare_patrol.sim.faults import Silence
 
     faults = SimFaults(silences=[Silence(at_s=30.0, duration_s=60.0)])  # 3 s wall at 20x
     with make_rig(tmp_path, faults=faults) as rig:

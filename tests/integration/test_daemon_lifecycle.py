@@ -1,4 +1,4 @@
-"""The daemon as a process: ``python -m daemon.cli daemon --config F`` under a fake systemd.
+"""The daemon as a process: ``fare-patrol daemon --config F`` under a fake systemd.
 
 SIGTERM ends it cleanly (exit 0) with a complete, readable MCAP holding plan, map, goals,
 poses, statuses and alerts; READY/STATUS/WATCHDOG/STOPPING arrive on NOTIFY_SOCKET.
@@ -15,13 +15,13 @@ from pathlib import Path
 import pytest
 import yaml
 
-from daemon.bus import ZenohBus
-from daemon.config import load_config
-from daemon.demo import sim_limits, socket_endpoint
-from daemon.logread import read_all
-from daemon.protocol import Keys, PatrolStatus
-from planner.map_io import load_map
-from sim.bridge import SimBridge, SimConfig
+from fare_patrol.daemon.bus import ZenohBus
+from fare_patrol.daemon.config import load_config
+from fare_patrol.daemon.demo import sim_limits, socket_endpoint
+from fare_patrol.daemon.logread import read_all
+from fare_patrol.daemon.protocol import Keys, PatrolStatus
+from fare_patrol.planner.map_io import load_map
+from fare_patrol.sim.bridge import SimBridge, SimConfig
 from tests.integration.daemon_harness import spawn_daemon, write_room
 from tests.systemd_util import NotifyServer
 from tests.zenoh_util import connector, wait_until
@@ -123,12 +123,12 @@ def test_config_errors_are_one_line_and_exit_2(tmp_path: Path) -> None:
     bad = tmp_path / "bad.yaml"
     bad.write_text("robot_id: r1\nmap: m.yaml\nfailure:\n  retries: -1\n")
     result = subprocess.run(
-        [sys.executable, "-m", "daemon.cli", "daemon", "--config", str(bad)],
+        [sys.executable, "-m", "fare_patrol.daemon.cli", "daemon", "--config", str(bad)],
         cwd=ROOT,
         capture_output=True,
         text=True,
         timeout=60,
-        env={**os.environ, "PYTHONPATH": str(ROOT)},
+        env=dict(os.environ),
     )
     assert result.returncode == 2
     lines = result.stderr.strip().splitlines()

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from daemon.demo import DemoRig
+from fare_patrol.daemon.demo import DemoRig
 from tests.conftest import shared_map
 from tests.integration.daemon_harness import make_rig
 

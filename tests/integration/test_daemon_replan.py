@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from planner.map_io import save_map
+from fare_patrol.planner.map_io import save_map
 from tests.integration.daemon_harness import make_rig, room_grid, write_room
 
 pytestmark = pytest.mark.integration

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from daemon.cli import main
-from daemon.logread import read_logs
+from fare_patrol.daemon.cli import main
+from fare_patrol.daemon.logread import read_logs
 from tests.integration.daemon_harness import write_room
 
 pytestmark = pytest.mark.integration

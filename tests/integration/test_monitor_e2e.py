@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from daemon.bus import ZenohBus
-from daemon.monitor import MonitorState, attach, rows
-from daemon.zenoh_config import ZenohSettings
+from fare_patrol.daemon.bus import ZenohBus
+from fare_patrol.daemon.monitor import MonitorState, attach, rows
+from fare_patrol.daemon.zenoh_config import ZenohSettings
 from tests.integration.daemon_harness import make_rig
 from tests.zenoh_util import wait_until
 
@@ -22,7 +22,7 @@ def monitor_once(endpoint: str, *extra: str) -> subprocess.CompletedProcess[str]
         [
             sys.executable,
             "-m",
-            "daemon.cli",
+            "fare_patrol.daemon.cli",
             "monitor",
             "--once",
             "--connect",

@@ -16,9 +16,9 @@ from pathlib import Path
 
 import pytest
 
-from daemon.cli import main as cli_main
-from daemon.report import build_report, markdown
-from sim.faults import BlockedRegion, SimFaults, Stall
+from fare_patrol.daemon.cli import main as cli_main
+from fare_patrol.daemon.report import build_report, markdown
+from fare_patrol.sim.faults import BlockedRegion, SimFaults, Stall
 from tests.integration.daemon_harness import make_rig
 
 pytestmark = pytest.mark.integration

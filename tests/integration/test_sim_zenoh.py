@@ -19,11 +19,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from daemon.bus import ZenohBus
-from daemon.protocol import Clock, Decoder, Goal, GoalStatus, Keys, RobotPose
-from planner.grid import OCCUPIED, Cell, OccupancyGrid
-from planner.map_io import load_map, save_map
-from sim.bridge import SimBridge, SimConfig
+from fare_patrol.daemon.bus import ZenohBus
+from fare_patrol.daemon.protocol import Clock, Decoder, Goal, GoalStatus, Keys, RobotPose
+from fare_patrol.planner.grid import OCCUPIED, Cell, OccupancyGrid
+from fare_patrol.planner.map_io import load_map, save_map
+from fare_patrol.sim.bridge import SimBridge, SimConfig
 from tests.conftest import BUNDLED_MAP, ROOT, shared_map
 from tests.sim.test_world import ROOMS, grid_of
 from tests.zenoh_util import connector, listener, unix_endpoint, wait_until
@@ -137,7 +137,7 @@ def drive_sequence(
 
 def spread_goals(grid: OccupancyGrid, count: int, seed: int) -> list[tuple[float, float, float]]:
     """``count`` reachable goals, well clear of walls, from a seeded draw."""
-    from planner.free_space import compute_free_space
+    from fare_patrol.planner.free_space import compute_free_space
 
     free_space = compute_free_space(grid, 0.15)
     mask = free_space.reachable & (free_space.clearance_m > 0.35)
@@ -208,13 +208,13 @@ def test_time_scale_holds_at_50x(buses: tuple[ZenohBus, ZenohBus]) -> None:
 
 
 def spawn_sim(tmp_path: Path, endpoint: str, *extra: str) -> subprocess.Popen[str]:
-    """``python -m daemon.cli sim`` on the ROOMS map; returns once it printed ``ready``."""
+    """``fare-patrol sim`` on the ROOMS map; returns once it printed ``ready``."""
     map_yaml = save_map(grid_of(ROOMS), tmp_path / "rooms.yaml")
     command = [
-        sys.executable, "-m", "daemon.cli", "sim", "--map", str(map_yaml), "--radius", "0.1",
-        "--listen", endpoint, *extra,
+        sys.executable, "-m", "fare_patrol.daemon.cli", "sim", "--map", str(map_yaml),
+        "--radius", "0.1", "--listen", endpoint, *extra,
     ]  # fmt: skip
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env = dict(os.environ)
     proc = subprocess.Popen(
         command, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
     )

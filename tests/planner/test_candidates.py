@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from planner.candidates import (
+from fare_patrol.planner.candidates import (
     compute_footprints,
     frontier_candidates,
     heading_angles,
@@ -21,9 +21,9 @@ from planner.candidates import (
     lattice_spacing_cells,
     scoring_grid,
 )
-from planner.free_space import compute_free_space
-from planner.grid import FREE, OCCUPIED, OccupancyGrid
-from planner.types import FreeSpace, SensorModel
+from fare_patrol.planner.free_space import compute_free_space
+from fare_patrol.planner.grid import FREE, OCCUPIED, OccupancyGrid
+from fare_patrol.planner.types import FreeSpace, SensorModel
 
 
 def _box(rows: int, cols: int) -> np.ndarray:
@@ -232,7 +232,7 @@ def test_lane_transit_costs_are_symmetric_and_price_turns() -> None:
     free = _free(_box(72, 122), res=0.05)  # 6 m x 3.5 m: three lanes along the rows
     lanes = lane_stops(free, SensorModel.from_degrees(58.4, 1.3), 0.3, 0.52)
     assert not lanes.vertical and int(lanes.lane.max()) + 1 == 3
-    from planner.candidates import _row_lanes
+    from fare_patrol.planner.candidates import _row_lanes
 
     found = _row_lanes(np.asarray(free.reachable), 23, 5, 5)
     cost = lane_transit_costs(np.asarray(free.reachable), found, False, 0.05, 0.3, 0.52)
@@ -247,7 +247,7 @@ def test_lane_transit_costs_are_symmetric_and_price_turns() -> None:
 
 def test_lane_tour_is_optimal_on_a_small_room() -> None:
     free = _room_with_pillars()
-    from planner.candidates import _row_lanes
+    from fare_patrol.planner.candidates import _row_lanes
 
     found = _row_lanes(np.asarray(free.reachable), 23, 5, 5)
     assert len(found) == 6

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from daemon.cli import main
-from planner.grid import OCCUPIED, UNKNOWN, OccupancyGrid
-from planner.map_io import save_map
+from fare_patrol.daemon.cli import main
+from fare_patrol.planner.grid import OCCUPIED, UNKNOWN, OccupancyGrid
+from fare_patrol.planner.map_io import save_map
 from tests.planner.test_pipeline import two_rooms
 
 

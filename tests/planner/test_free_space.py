@@ -10,8 +10,8 @@ import pytest
 from numpy.typing import NDArray
 from scipy import ndimage
 
-from planner.errors import NoReachableFreeSpace, StartNotNavigable
-from planner.free_space import (
+from fare_patrol.planner.errors import NoReachableFreeSpace, StartNotNavigable
+from fare_patrol.planner.free_space import (
     SEE_THROUGH_GAP_CELLS,
     clearance_cells,
     compute_free_space,
@@ -19,8 +19,8 @@ from planner.free_space import (
     see_through_warning,
     start_pose,
 )
-from planner.grid import FREE, OCCUPIED, UNKNOWN, Cell, OccupancyGrid, Pose
-from planner.map_io import load_map
+from fare_patrol.planner.grid import FREE, OCCUPIED, UNKNOWN, Cell, OccupancyGrid, Pose
+from fare_patrol.planner.map_io import load_map
 from tests.conftest import shared_map
 
 

@@ -52,7 +52,7 @@ def test_fast_variant_plans_fully(variant: Any, tmp_path: Path) -> None:
 
 
 def test_format_transforms_keep_every_cell(tmp_path: Path) -> None:
-    from planner.map_io import load_map
+    from fare_patrol.planner.map_io import load_map
 
     grid = bench.office(rooms=2)
     grey = bench.trinary(grid.occupancy)

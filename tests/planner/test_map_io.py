@@ -13,9 +13,9 @@ import cv2
 import numpy as np
 import pytest
 
-from planner.errors import MapFormatError, MapTooLarge, NoReachableFreeSpace
-from planner.grid import FREE, OCCUPIED, UNKNOWN, Cell, OccupancyGrid, Pose
-from planner.map_io import (
+from fare_patrol.planner.errors import MapFormatError, MapTooLarge, NoReachableFreeSpace
+from fare_patrol.planner.grid import FREE, OCCUPIED, UNKNOWN, Cell, OccupancyGrid, Pose
+from fare_patrol.planner.map_io import (
     DEFAULT_MAX_CELLS,
     image_dimensions,
     load_map,

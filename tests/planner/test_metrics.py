@@ -7,17 +7,17 @@ import math
 import numpy as np
 import pytest
 
-from planner.free_space import compute_free_space
-from planner.grid import FREE, OCCUPIED, Cell, OccupancyGrid, Pose
-from planner.metrics import (
+from fare_patrol.planner.free_space import compute_free_space
+from fare_patrol.planner.grid import FREE, OCCUPIED, Cell, OccupancyGrid, Pose
+from fare_patrol.planner.metrics import (
     cell_revisit_periods,
     compute_metrics,
     loop_rotation,
     polyline_turning_rad,
 )
-from planner.paths import loop_legs
-from planner.types import RobotModel, SensorModel
-from planner.visibility import Window
+from fare_patrol.planner.paths import loop_legs
+from fare_patrol.planner.types import RobotModel, SensorModel
+from fare_patrol.planner.visibility import Window
 
 
 def room(rows: int = 30, cols: int = 40) -> OccupancyGrid:

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from planner import ordering
-from planner.ordering import neighbour_lists, order_tour, tour_cost, tour_time_s
+from fare_patrol.planner import ordering
+from fare_patrol.planner.ordering import neighbour_lists, order_tour, tour_cost, tour_time_s
 
 
 def random_instance(n: int, seed: int, k_max: int = 3) -> ordering.TourCost:

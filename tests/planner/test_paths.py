@@ -10,8 +10,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from planner.grid import Cell
-from planner.paths import (
+from fare_patrol.planner.grid import Cell
+from fare_patrol.planner.paths import (
     geodesic_matrix,
     path_length_cells,
     segment_cells,
@@ -159,7 +159,7 @@ def rooms_mask(seed: int, size: int = 120) -> np.ndarray:
 def test_cropped_shortest_paths_are_as_short_as_whole_map_ones(seed: int) -> None:
     from scipy.sparse.csgraph import connected_components
 
-    from planner.paths import build_graph
+    from fare_patrol.planner.paths import build_graph
 
     mask = rooms_mask(seed)
     graph = build_graph(mask)
@@ -184,7 +184,7 @@ def test_limited_geodesic_matrix_is_exact_near_and_an_upper_bound_far() -> None:
     rng = np.random.default_rng(0)
     from scipy.sparse.csgraph import connected_components
 
-    from planner.paths import build_graph
+    from fare_patrol.planner.paths import build_graph
 
     graph = build_graph(mask)
     _, label = connected_components(graph.matrix, directed=False)

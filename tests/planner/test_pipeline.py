@@ -8,14 +8,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from planner.errors import PlanningCancelled, StartNotNavigable
-from planner.grid import FREE, OCCUPIED, Cell, OccupancyGrid, Pose
-from planner.map_io import load_map, save_map
-from planner.metrics import evaluate_plan
-from planner.paths import segment_cells
-from planner.pipeline import plan_patrol
-from planner.plan_io import write_plan
-from planner.types import PlanOptions, SensorModel
+from fare_patrol.planner.errors import PlanningCancelled, StartNotNavigable
+from fare_patrol.planner.grid import FREE, OCCUPIED, Cell, OccupancyGrid, Pose
+from fare_patrol.planner.map_io import load_map, save_map
+from fare_patrol.planner.metrics import evaluate_plan
+from fare_patrol.planner.paths import segment_cells
+from fare_patrol.planner.pipeline import plan_patrol
+from fare_patrol.planner.plan_io import write_plan
+from fare_patrol.planner.types import PlanOptions, SensorModel
 from tests.conftest import shared_map
 
 
@@ -34,7 +34,7 @@ OPTIONS = PlanOptions(sensor=SensorModel.from_degrees(90.0, 3.0))
 def test_two_rooms_plan_is_valid() -> None:
     grid = two_rooms()
     plan = plan_patrol(grid, OPTIONS)
-    from planner.free_space import compute_free_space
+    from fare_patrol.planner.free_space import compute_free_space
 
     free = compute_free_space(grid, OPTIONS.robot.radius_m, OPTIONS.start)
     assert plan.metrics.coverage >= 0.95
@@ -115,9 +115,9 @@ def test_warehouse_plan() -> None:
 def test_yaw_repair_gives_back_only_the_selected_yaws_the_target_needs() -> None:
     import math
 
-    from planner import pipeline
-    from planner.free_space import compute_free_space
-    from planner.metrics import LoopRotation
+    from fare_patrol.planner import pipeline
+    from fare_patrol.planner.free_space import compute_free_space
+    from fare_patrol.planner.metrics import LoopRotation
 
     grid = two_rooms()
     free = compute_free_space(grid, 0.15, None)
@@ -157,9 +157,9 @@ def test_yaw_repair_gives_back_only_the_selected_yaws_the_target_needs() -> None
 
 
 def test_initial_order_is_validated_and_used() -> None:
-    from planner.free_space import compute_free_space
-    from planner.pipeline import plan_from_viewpoints
-    from planner.selection import select_viewpoints
+    from fare_patrol.planner.free_space import compute_free_space
+    from fare_patrol.planner.pipeline import plan_from_viewpoints
+    from fare_patrol.planner.selection import select_viewpoints
 
     grid = two_rooms()
     free = compute_free_space(grid, OPTIONS.robot.radius_m, OPTIONS.start)
@@ -177,7 +177,7 @@ def test_initial_order_is_validated_and_used() -> None:
 def test_plan_patrol_hands_the_selection_loop_to_the_ordering(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    from planner import ordering
+    from fare_patrol.planner import ordering
 
     seen: list[object] = []
     real = ordering.order_tour

@@ -8,9 +8,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from planner.pipeline import plan_patrol
-from planner.plan_io import PlanFormatError, plan_from_file, plan_to_json, read_plan, write_plan
-from planner.types import PlanOptions, SensorModel
+from fare_patrol.planner.pipeline import plan_patrol
+from fare_patrol.planner.plan_io import (
+    PlanFormatError,
+    plan_from_file,
+    plan_to_json,
+    read_plan,
+    write_plan,
+)
+from fare_patrol.planner.types import PlanOptions, SensorModel
 from tests.planner.test_pipeline import two_rooms
 
 

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from planner.grid import FREE, OCCUPIED, UNKNOWN, Cell, OccupancyGrid, Pose
-from planner.render import (
+from fare_patrol.planner.grid import FREE, OCCUPIED, UNKNOWN, Cell, OccupancyGrid, Pose
+from fare_patrol.planner.render import (
     CHEVRON_BGR,
     OCCUPIED_BGR,
     PATH_BGR,
@@ -29,7 +29,7 @@ from planner.render import (
     render_plan,
     write_png,
 )
-from planner.types import SensorModel, Waypoint
+from fare_patrol.planner.types import SensorModel, Waypoint
 
 Image = NDArray[np.uint8]
 
@@ -264,8 +264,8 @@ def test_all_overlays_together_and_png_round_trip(tmp_path: Path) -> None:
 
 
 def test_render_patrol_plan_titles_a_real_plan() -> None:
-    from planner.pipeline import plan_patrol
-    from planner.types import PlanOptions
+    from fare_patrol.planner.pipeline import plan_patrol
+    from fare_patrol.planner.types import PlanOptions
     from tests.planner.test_pipeline import two_rooms
 
     plan = plan_patrol(two_rooms(), PlanOptions(sensor=SensorModel.from_degrees(90.0, 3.0)))

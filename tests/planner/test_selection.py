@@ -7,13 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from planner.errors import PlanningCancelled
-from planner.free_space import compute_free_space
-from planner.grid import FREE, OCCUPIED, OccupancyGrid, Pose
-from planner.map_io import load_map
-from planner.selection import select_viewpoints
-from planner.types import FreeSpace, PlanOptions, Selection, SensorModel
-from planner.visibility import seen_by_poses
+from fare_patrol.planner.errors import PlanningCancelled
+from fare_patrol.planner.free_space import compute_free_space
+from fare_patrol.planner.grid import FREE, OCCUPIED, OccupancyGrid, Pose
+from fare_patrol.planner.map_io import load_map
+from fare_patrol.planner.selection import select_viewpoints
+from fare_patrol.planner.types import FreeSpace, PlanOptions, Selection, SensorModel
+from fare_patrol.planner.visibility import seen_by_poses
 from tests.conftest import shared_map
 
 

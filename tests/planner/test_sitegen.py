@@ -8,10 +8,10 @@ import cv2
 import numpy as np
 import pytest
 
-from planner.free_space import compute_free_space
-from planner.grid import FREE, OCCUPIED, UNKNOWN
-from planner.map_io import load_map
-from planner.sitegen import generate_site, main
+from fare_patrol.planner.free_space import compute_free_space
+from fare_patrol.planner.grid import FREE, OCCUPIED, UNKNOWN
+from fare_patrol.planner.map_io import load_map
+from fare_patrol.planner.sitegen import generate_site, main
 
 
 def _free_components(cells: np.ndarray) -> int:

@@ -8,9 +8,9 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from planner.grid import FREE, OCCUPIED, Cell, OccupancyGrid, Pose
-from planner.types import SensorModel
-from planner.visibility import (
+from fare_patrol.planner.grid import FREE, OCCUPIED, Cell, OccupancyGrid, Pose
+from fare_patrol.planner.types import SensorModel
+from fare_patrol.planner.visibility import (
     Window,
     full_mask,
     sector_mask,

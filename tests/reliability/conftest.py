@@ -23,9 +23,9 @@ from typing import Any
 
 import pytest
 
-from daemon.bus import ZenohBus
-from daemon.demo import DemoRig
-from sim.faults import SimFaults
+from fare_patrol.daemon.bus import ZenohBus
+from fare_patrol.daemon.demo import DemoRig
+from fare_patrol.sim.faults import SimFaults
 from tests.integration.daemon_harness import make_rig
 from tests.zenoh_util import connector
 

@@ -15,7 +15,7 @@ import random
 
 import pytest
 
-from daemon.clock import BridgeClock, ManualClock
+from fare_patrol.daemon.clock import BridgeClock, ManualClock
 
 SCALE = 60.0
 PERIOD_SIM_S = 0.1  # the simulator's 10 Hz clock

@@ -20,14 +20,14 @@ from typing import Any
 import pytest
 import yaml
 
-from daemon.bus import ZenohBus
-from daemon.logread import read_all
-from daemon.protocol import Alert, Keys, PatrolEvent, PatrolStatus
-from daemon.service import PatrolService
-from daemon.zenoh_config import ZenohSettings
-from planner.map_io import load_map
-from sim.bridge import SimBridge, SimConfig
-from sim.kinematics import Limits
+from fare_patrol.daemon.bus import ZenohBus
+from fare_patrol.daemon.logread import read_all
+from fare_patrol.daemon.protocol import Alert, Keys, PatrolEvent, PatrolStatus
+from fare_patrol.daemon.service import PatrolService
+from fare_patrol.daemon.zenoh_config import ZenohSettings
+from fare_patrol.planner.map_io import load_map
+from fare_patrol.sim.bridge import SimBridge, SimConfig
+from fare_patrol.sim.kinematics import Limits
 from tests.integration.daemon_harness import FAST_OVERRIDES, write_room
 from tests.reliability.conftest import Processes
 from tests.zenoh_util import listener, unix_endpoint, wait_until
@@ -236,7 +236,7 @@ def test_router_restart_between_client_daemon_and_monitor_reconnects_both(
         map_path,
         {"mode": "client", "connect": [endpoint], "listen": [], "lease_ms": 1000},
     )
-    from daemon.config import load_config
+    from fare_patrol.daemon.config import load_config
 
     config = load_config(config_path)
     config = config.model_copy(

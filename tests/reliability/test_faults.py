@@ -15,10 +15,10 @@ from pathlib import Path
 
 import pytest
 
-from daemon.bus import ZenohBus
-from daemon.demo import DemoRig
-from daemon.protocol import Keys, RobotPose
-from sim.faults import SimFaults, Stall
+from fare_patrol.daemon.bus import ZenohBus
+from fare_patrol.daemon.demo import DemoRig
+from fare_patrol.daemon.protocol import Keys, RobotPose
+from fare_patrol.sim.faults import SimFaults, Stall
 
 pytestmark = pytest.mark.integration
 

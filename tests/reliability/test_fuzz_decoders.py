@@ -22,8 +22,8 @@ from hypothesis import HealthCheck, given, seed, settings
 from hypothesis import strategies as st
 from pydantic import BaseModel
 
-from daemon import protocol
-from daemon.protocol import MAX_MESSAGE_BYTES, Decoder
+from fare_patrol.daemon import protocol
+from fare_patrol.daemon.protocol import MAX_MESSAGE_BYTES, Decoder
 
 REASONS = {"oversized", "not_json", "wrong_version", "invalid"}
 

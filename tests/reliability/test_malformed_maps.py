@@ -27,9 +27,9 @@ import yaml
 from hypothesis import HealthCheck, given, seed, settings
 from hypothesis import strategies as st
 
-from planner.errors import MapFormatError, MapTooLarge, PlanningError
-from planner.grid import OccupancyGrid
-from planner.map_io import load_map, load_map_bytes
+from fare_patrol.planner.errors import MapFormatError, MapTooLarge, PlanningError
+from fare_patrol.planner.grid import OccupancyGrid
+from fare_patrol.planner.map_io import load_map, load_map_bytes
 from tests.conftest import ROOT
 
 YAML_OK = "image: m.pgm\nresolution: 0.05\norigin: [0.0, 0.0, 0.0]\n"
@@ -184,8 +184,8 @@ _CHILD = textwrap.dedent(
     import json, resource, sys, time
     resource.setrlimit(resource.RLIMIT_AS, ({limit}, {limit}))
     sys.path.insert(0, {root!r})
-    from planner.errors import PlanningError
-    from planner.map_io import load_map, load_map_bytes
+    from fare_patrol.planner.errors import PlanningError
+    from fare_patrol.planner.map_io import load_map, load_map_bytes
     args = json.loads(sys.stdin.read())
     start = time.perf_counter()
     try:

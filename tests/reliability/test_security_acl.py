@@ -18,9 +18,9 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from daemon.bus import ZenohBus
-from daemon.protocol import Keys
-from daemon.zenoh_config import ZenohSettings, build_config
+from fare_patrol.daemon.bus import ZenohBus
+from fare_patrol.daemon.protocol import Keys
+from fare_patrol.daemon.zenoh_config import ZenohSettings, build_config
 from tests.conftest import ROOT
 from tests.zenoh_util import unix_endpoint, wait_until
 

@@ -8,10 +8,10 @@ from pathlib import Path
 
 import pytest
 
-from daemon.bus import InMemoryBus, InMemoryHub
-from daemon.protocol import Cancel, Clock, Decoder, Goal, GoalStatus, Keys, RobotPose
-from sim.bridge import SimBridge, SimConfig
-from sim.faults import FaultConfigError, SimFaults, faults_from, load_faults
+from fare_patrol.daemon.bus import InMemoryBus, InMemoryHub
+from fare_patrol.daemon.protocol import Cancel, Clock, Decoder, Goal, GoalStatus, Keys, RobotPose
+from fare_patrol.sim.bridge import SimBridge, SimConfig
+from fare_patrol.sim.faults import FaultConfigError, SimFaults, faults_from, load_faults
 from tests.sim.test_world import ROOMS, grid_of
 
 KEYS = Keys("r1")
@@ -195,8 +195,8 @@ def test_fault_files_load_and_report_errors_in_one_line(tmp_path: Path) -> None:
 
 
 def test_start_pose_near_a_wall_is_allowed_but_not_inside_one() -> None:
-    from planner.errors import StartNotNavigable
-    from planner.grid import Pose
+    from fare_patrol.planner.errors import StartNotNavigable
+    from fare_patrol.planner.grid import Pose
 
     bridge, bus, rec = make(start=Pose(0.15, 0.55, 0.0))  # free cell, inside the inflated zone
     bus.publish(KEYS.goal, goal("back", 0.6, 0.9))

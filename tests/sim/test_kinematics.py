@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from sim.kinematics import (
+from fare_patrol.sim.kinematics import (
     Limits,
     PathFollower,
     RobotState,

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from daemon.cli import main
-from planner.map_io import save_map
+from fare_patrol.daemon.cli import main
+from fare_patrol.planner.map_io import save_map
 from tests.sim.test_world import ROOMS, grid_of
 
 

@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from daemon.protocol import GoalStatus
-from planner.free_space import compute_free_space
-from planner.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
-from sim.kinematics import RobotState
-from sim.world import GoalRequest, World, is_free_cell
+from fare_patrol.daemon.protocol import GoalStatus
+from fare_patrol.planner.free_space import compute_free_space
+from fare_patrol.planner.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
+from fare_patrol.sim.kinematics import RobotState
+from fare_patrol.sim.world import GoalRequest, World, is_free_cell
 
 # 0.1 m cells; '#' wall, '?' unknown, '.' free. Two rooms joined by a door in the middle wall,
 # and a sealed room at the right.
@@ -126,7 +126,7 @@ def test_blocked_goals_and_stalls(world: World) -> None:
 
 def test_wall_check_stops_the_robot_instead_of_passing(world: World) -> None:
     # drive a follower straight at the wall by hand: the world refuses the step
-    from sim.kinematics import PathFollower
+    from fare_patrol.sim.kinematics import PathFollower
 
     world.submit(GoalRequest("g", 1.0, 0.55, 0.0))
     assert world.goal is not None
