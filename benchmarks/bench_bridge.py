@@ -38,10 +38,10 @@ HOUSE = ROOT.parent / "shared" / "maps" / "house" / "map.yaml"
 sys.path.insert(0, str(ROOT))
 
 from benchmarks._common import machine, percentile, write_section  # noqa: E402
-from fare_patrol.daemon.bus import ZenohBus  # noqa: E402
+from fare_patrol.daemon.bus.zenoh import ZenohBus  # noqa: E402
+from fare_patrol.daemon.bus.zenoh_config import ZenohSettings  # noqa: E402
 from fare_patrol.daemon.protocol import Decoder, Goal, GoalStatus, Keys, RobotPose  # noqa: E402
-from fare_patrol.daemon.zenoh_config import ZenohSettings  # noqa: E402
-from tests.zenoh_util import wait_until as _wait_until  # noqa: E402
+from tests.helpers.zenoh import wait_until as _wait_until  # noqa: E402
 
 KEYS = Keys("r1")
 wait_until = functools.partial(_wait_until, interval_s=0.002)
@@ -161,8 +161,8 @@ def bench_latency(map_yaml: Path, goals: int) -> tuple[float, float]:
 ECHO_SCRIPT = """
 import sys, time
 sys.path.insert(0, sys.argv[2])
-from fare_patrol.daemon.bus import ZenohBus
-from fare_patrol.daemon.zenoh_config import ZenohSettings
+from fare_patrol.daemon.bus.zenoh import ZenohBus
+from fare_patrol.daemon.bus.zenoh_config import ZenohSettings
 bus = ZenohBus.open(ZenohSettings(mode="peer", listen=(sys.argv[1],), connect=()))
 bus.subscribe("bench/echo/req", lambda k, p: bus.publish("bench/echo/rep", p))
 print("ready", flush=True)

@@ -29,15 +29,18 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from benchmarks._common import machine, write_section  # noqa: E402
-from fare_patrol.daemon.bus import InMemoryBus, InMemoryHub, ZenohBus  # noqa: E402
+from fare_patrol.daemon.bus.memory import InMemoryBus, InMemoryHub  # noqa: E402
+from fare_patrol.daemon.bus.zenoh import ZenohBus  # noqa: E402
+from fare_patrol.daemon.bus.zenoh_config import socket_endpoint  # noqa: E402
+from fare_patrol.daemon.commands.rig import sim_limits  # noqa: E402
 from fare_patrol.daemon.config import config_from_mapping, load_config  # noqa: E402
-from fare_patrol.daemon.demo import sim_limits, socket_endpoint  # noqa: E402
 from fare_patrol.daemon.protocol import Keys, RobotPose  # noqa: E402
-from fare_patrol.daemon.service import PatrolService  # noqa: E402
+from fare_patrol.daemon.service.service import PatrolService  # noqa: E402
 from fare_patrol.planner.map_io import load_map  # noqa: E402
 from fare_patrol.sim.bridge import SimBridge, SimConfig  # noqa: E402
-from tests.integration.daemon_harness import spawn_daemon, write_room  # noqa: E402
-from tests.zenoh_util import connector  # noqa: E402
+from tests.helpers.maps import write_room  # noqa: E402
+from tests.helpers.rig import spawn_daemon  # noqa: E402
+from tests.helpers.zenoh import connector  # noqa: E402
 
 WAREHOUSE_LARGE = ROOT.parent / "shared" / "maps" / "warehouse_large" / "map.yaml"
 

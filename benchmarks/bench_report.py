@@ -42,7 +42,7 @@ from fare_patrol.daemon.protocol import (  # noqa: E402
     RevisitReport,
     RobotPose,
 )
-from fare_patrol.daemon.recorder import Recorder  # noqa: E402
+from fare_patrol.daemon.recording.recorder import Recorder  # noqa: E402
 from fare_patrol.planner.grid import FREE, OCCUPIED, OccupancyGrid, Pose  # noqa: E402
 from fare_patrol.planner.types import PatrolPlan, PlanMetrics, PlanOptions, SensorModel, Waypoint  # noqa: E402
 

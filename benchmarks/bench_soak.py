@@ -48,15 +48,15 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from fare_patrol.daemon.bus import ZenohBus  # noqa: E402
-from fare_patrol.daemon.logread import read_all  # noqa: E402
+from fare_patrol.daemon.bus.zenoh import ZenohBus  # noqa: E402
 from fare_patrol.daemon.protocol import Alert, Keys, PatrolEvent, PatrolStatus  # noqa: E402
+from fare_patrol.daemon.recording.logread import read_all  # noqa: E402
 from fare_patrol.planner.map_io import load_map  # noqa: E402
 from fare_patrol.sim.bridge import SimBridge, SimConfig  # noqa: E402
 from fare_patrol.sim.faults import Death, Silence, SimFaults, Stall  # noqa: E402
 from fare_patrol.sim.kinematics import Limits  # noqa: E402
-from tests.integration.daemon_harness import write_room  # noqa: E402
-from tests.zenoh_util import listener  # noqa: E402
+from tests.helpers.maps import write_room  # noqa: E402
+from tests.helpers.zenoh import listener  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results" / "soak.md"
 ROBOT = "soak"

@@ -12,23 +12,15 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-COMMANDS: dict[str, tuple[str, str]] = {
-    "plan": (
-        "fare_patrol.planner.command",
-        "plan a patrol loop from a ROS map (plan.json, PNG, metrics)",
-    ),
-    "sim": (
-        "fare_patrol.daemon.sim_command",
-        "run the kinematic simulator as a motion bridge over Zenoh",
-    ),
-    "daemon": ("fare_patrol.daemon.service", "run the patrol daemon (systemd service entry point)"),
-    "demo": ("fare_patrol.daemon.demo", "daemon + simulator over real Zenoh on the bundled map"),
-    "monitor": ("fare_patrol.daemon.monitor", "live terminal view of patrolling robots over Zenoh"),
-    "report": (
-        "fare_patrol.daemon.report",
-        "report (markdown, PNGs, JSON) from recorded MCAP files",
-    ),
+COMMANDS: dict[str, str] = {
+    "plan": "plan a patrol loop from a ROS map (plan.json, PNG, metrics)",
+    "sim": "run the kinematic simulator as a motion bridge over Zenoh",
+    "daemon": "run the patrol daemon (systemd service entry point)",
+    "demo": "daemon + simulator over real Zenoh on the bundled map",
+    "monitor": "live terminal view of patrolling robots over Zenoh",
+    "report": "report (markdown, PNGs, JSON) from recorded MCAP files",
 }
+"""Sub-command -> its help; the command lives in ``fare_patrol.daemon.commands.<name>``."""
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -36,7 +28,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="fare-patrol", description="Fast-revisit camera patrol.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     chosen = args_list[0] if args_list else None
-    for name, (module_name, help_text) in COMMANDS.items():
+    for name, help_text in COMMANDS.items():
+        module_name = f"fare_patrol.daemon.commands.{name}"
         command_parser = sub.add_parser(name, help=help_text, description=help_text)
         command_parser.set_defaults(_module=module_name)
         if name == chosen:

@@ -187,7 +187,7 @@ class DaemonConfig(_Section):
 
     def zenoh_settings(self) -> Any:
         """``daemon.zenoh_config.ZenohSettings`` of the ``zenoh`` section."""
-        from fare_patrol.daemon.zenoh_config import ZenohSettings
+        from fare_patrol.daemon.bus.zenoh_config import ZenohSettings
 
         section = self.zenoh
         return ZenohSettings(

@@ -55,7 +55,7 @@ from fare_patrol.sim.world import GoalRequest, World
 
 
 class BusLike(Protocol):
-    """The part of ``daemon.bus.Bus`` the bridge uses (sim must not import daemon.bus)."""
+    """The part of ``daemon.bus.base.Bus`` the bridge uses (sim must not import daemon.bus)."""
 
     def publish(self, key_expr: str, payload: bytes) -> None: ...
 

@@ -1,4 +1,5 @@
-"""Shared fixtures: paths to the real maps in ../shared/maps (skipped with a reason when absent)."""
+"""Shared fixtures: the real maps in ../shared/maps and the bundled map (skipped with a reason
+when absent). Helpers that tests import live in ``tests/helpers/``."""
 
 from __future__ import annotations
 
@@ -6,17 +7,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
-SHARED_MAPS = ROOT.parent / "shared" / "maps"
-BUNDLED_MAP = ROOT / "configs" / "maps" / "recycling_yard.yaml"
-
-
-def shared_map(name: str) -> Path:
-    """``../shared/maps/<name>/map.yaml``, or skip the test with a reason."""
-    path = SHARED_MAPS / name / "map.yaml"
-    if not path.exists():
-        pytest.skip(f"real map {path} not present (../shared/maps is outside the repo)")
-    return path
+from tests.helpers.maps import BUNDLED_MAP, shared_map
 
 
 @pytest.fixture

@@ -1,16 +1,17 @@
-"""The layering check itself is tested: it passes on the tree and catches a violation."""
+"""The layering check itself is tested: it passes on the tree and catches each kind of violation."""
 
 from __future__ import annotations
 
 import importlib.util
 from pathlib import Path
+from types import ModuleType
 
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def _load_checker():  # type: ignore[no-untyped-def]
+def _load_checker() -> ModuleType:
     spec = importlib.util.spec_from_file_location("check_layers", ROOT / ".ci" / "check_layers.py")
     assert spec and spec.loader
     module = importlib.util.module_from_spec(spec)
@@ -18,22 +19,64 @@ def _load_checker():  # type: ignore[no-untyped-def]
     return module
 
 
+def _tree(tmp_path: Path, files: dict[str, str]) -> None:
+    for package in ("planner", "sim", "daemon"):
+        (tmp_path / package).mkdir(exist_ok=True)
+    for name, text in files.items():
+        path = tmp_path / name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
+
+
 def test_tree_respects_layering() -> None:
     assert _load_checker().violations() == []
 
 
-def test_checker_catches_planner_importing_zenoh(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
+def test_checker_catches_forbidden_imports(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     checker = _load_checker()
-    for package in ("planner", "sim", "daemon"):
-        (tmp_path / package).mkdir()
-    (tmp_path / "planner" / "bad.py").write_text("import zenoh\nfrom fare_patrol.daemon import service\n")
-    (tmp_path / "sim" / "bad.py").write_text("from fare_patrol.daemon.bus import ZenohBus\n")
-    (tmp_path / "daemon" / "bad.py").write_text("import fare_patrol.sim.world\n")
+    _tree(
+        tmp_path,
+        {
+            "planner/bad.py": "import zenoh\nfrom fare_patrol.daemon import service\n",
+            "sim/bad.py": "from fare_patrol.daemon.bus.zenoh import ZenohBus\n",
+            "sim/good.py": "from fare_patrol.daemon.protocol.fare import Goal\n",
+            "daemon/bad.py": "def later():\n    import fare_patrol.sim.world\n",
+            "daemon/commands/ok.py": "from fare_patrol.sim import world\n",
+            "daemon/bare.py": "from planner.grid import OccupancyGrid\n",
+        },
+    )
     monkeypatch.setattr(checker, "ROOT", tmp_path)
     problems = checker.violations()
     assert any("planner must not import zenoh" in p for p in problems)
     assert any("planner must not import daemon" in p for p in problems)
-    assert any("sim may import only daemon.protocol" in p for p in problems)
-    assert any("only" in p and "may import sim" in p for p in problems)
+    assert any("sim/bad.py" in p and "may import only daemon.protocol" in p for p in problems)
+    assert not any("sim/good.py" in p for p in problems)
+    assert any("daemon/bad.py" in p and "may import sim" in p for p in problems)
+    assert not any("daemon/commands/ok.py" in p for p in problems)
+    assert any("import fare_patrol.planner.grid, not planner.grid" in p for p in problems)
+
+
+def test_checker_catches_module_and_package_cycles(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    checker = _load_checker()
+    _tree(
+        tmp_path,
+        {
+            "daemon/a.py": "from fare_patrol.daemon import b\n",
+            "daemon/b.py": "def f():\n    from fare_patrol.daemon.a import x\n",
+            "daemon/report/one.py": "from fare_patrol.daemon.recording.two import y\n",
+            "daemon/recording/two.py": "from fare_patrol.daemon.report.three import z\n",
+            "daemon/report/three.py": "z = 1\n",
+            "daemon/typed.py": (
+                "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n"
+                "    from fare_patrol.daemon.c import q\n"
+            ),
+            "daemon/c.py": "from fare_patrol.daemon.typed import TYPE_CHECKING\n",
+        },
+    )
+    monkeypatch.setattr(checker, "ROOT", tmp_path)
+    problems = checker.violations()
+    assert "import cycle between modules: daemon.a <-> daemon.b" in problems
+    assert "import cycle between packages: daemon.recording <-> daemon.report" in problems
+    assert not any("daemon.c" in p or "daemon.typed" in p for p in problems)

@@ -7,8 +7,7 @@ from pathlib import Path
 import pytest
 
 from fare_patrol.daemon.config import ConfigError, DaemonConfig, load_config
-
-ROOT = Path(__file__).resolve().parents[2]
+from tests.helpers.maps import ROOT
 
 
 def write(tmp_path: Path, text: str) -> Path:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from fare_patrol.daemon.bus import InMemoryBus, InMemoryHub
+from fare_patrol.daemon.bus.memory import InMemoryBus, InMemoryHub
 from fare_patrol.daemon.monitor import COLUMNS, MonitorState, attach, render_rich, render_text, rows
 from fare_patrol.daemon.protocol import Alert, Keys, PatrolStatus, RevisitReport
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from fare_patrol.sim.faults import BlockedRegion, SimFaults
-from tests.integration.daemon_harness import make_rig
+from tests.helpers.rig import make_rig
 
 pytestmark = pytest.mark.integration
 

@@ -15,19 +15,20 @@ from pathlib import Path
 import pytest
 import yaml
 
-from fare_patrol.daemon.bus import ZenohBus
+from fare_patrol.daemon.bus.zenoh import ZenohBus
+from fare_patrol.daemon.bus.zenoh_config import socket_endpoint
+from fare_patrol.daemon.commands.rig import sim_limits
 from fare_patrol.daemon.config import load_config
-from fare_patrol.daemon.demo import sim_limits, socket_endpoint
-from fare_patrol.daemon.logread import read_all
 from fare_patrol.daemon.protocol import Keys, PatrolStatus
+from fare_patrol.daemon.recording.logread import read_all
 from fare_patrol.planner.map_io import load_map
 from fare_patrol.sim.bridge import SimBridge, SimConfig
-from tests.integration.daemon_harness import spawn_daemon, write_room
-from tests.systemd_util import NotifyServer
-from tests.zenoh_util import connector, wait_until
+from tests.helpers.maps import ROOT, write_room
+from tests.helpers.rig import spawn_daemon
+from tests.helpers.systemd import NotifyServer
+from tests.helpers.zenoh import connector, wait_until
 
 pytestmark = pytest.mark.integration
-ROOT = Path(__file__).resolve().parents[2]
 
 
 def write_config(tmp_path: Path) -> Path:

@@ -6,9 +6,9 @@ from pathlib import Path
 
 import pytest
 
-from fare_patrol.daemon.demo import DemoRig
-from tests.conftest import shared_map
-from tests.integration.daemon_harness import make_rig
+from fare_patrol.daemon.commands.rig import DemoRig
+from tests.helpers.maps import shared_map
+from tests.helpers.rig import make_rig
 
 pytestmark = pytest.mark.integration
 

@@ -8,7 +8,8 @@ from pathlib import Path
 import pytest
 
 from fare_patrol.planner.map_io import save_map
-from tests.integration.daemon_harness import make_rig, room_grid, write_room
+from tests.helpers.maps import room_grid, write_room
+from tests.helpers.rig import make_rig
 
 pytestmark = pytest.mark.integration
 

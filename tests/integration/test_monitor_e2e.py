@@ -8,11 +8,11 @@ from pathlib import Path
 
 import pytest
 
-from fare_patrol.daemon.bus import ZenohBus
+from fare_patrol.daemon.bus.zenoh import ZenohBus
+from fare_patrol.daemon.bus.zenoh_config import ZenohSettings
 from fare_patrol.daemon.monitor import MonitorState, attach, rows
-from fare_patrol.daemon.zenoh_config import ZenohSettings
-from tests.integration.daemon_harness import make_rig
-from tests.zenoh_util import wait_until
+from tests.helpers.rig import make_rig
+from tests.helpers.zenoh import wait_until
 
 pytestmark = pytest.mark.integration
 

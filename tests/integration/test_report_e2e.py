@@ -17,9 +17,10 @@ from pathlib import Path
 import pytest
 
 from fare_patrol.daemon.cli import main as cli_main
-from fare_patrol.daemon.report import build_report, markdown
+from fare_patrol.daemon.report.analyse import build_report
+from fare_patrol.daemon.report.markdown import markdown
 from fare_patrol.sim.faults import BlockedRegion, SimFaults, Stall
-from tests.integration.daemon_harness import make_rig
+from tests.helpers.rig import make_rig
 
 pytestmark = pytest.mark.integration
 

@@ -19,14 +19,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fare_patrol.daemon.bus import ZenohBus
+from fare_patrol.daemon.bus.zenoh import ZenohBus
 from fare_patrol.daemon.protocol import Clock, Decoder, Goal, GoalStatus, Keys, RobotPose
 from fare_patrol.planner.grid import OCCUPIED, Cell, OccupancyGrid
 from fare_patrol.planner.map_io import load_map, save_map
 from fare_patrol.sim.bridge import SimBridge, SimConfig
-from tests.conftest import BUNDLED_MAP, ROOT, shared_map
-from tests.sim.test_world import ROOMS, grid_of
-from tests.zenoh_util import connector, listener, unix_endpoint, wait_until
+from tests.helpers.maps import BUNDLED_MAP, ROOMS, ROOT, grid_of, shared_map
+from tests.helpers.zenoh import connector, listener, unix_endpoint, wait_until
 
 pytestmark = pytest.mark.integration
 KEYS = Keys("r1")

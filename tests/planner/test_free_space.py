@@ -21,7 +21,7 @@ from fare_patrol.planner.free_space import (
 )
 from fare_patrol.planner.grid import FREE, OCCUPIED, UNKNOWN, Cell, OccupancyGrid, Pose
 from fare_patrol.planner.map_io import load_map
-from tests.conftest import shared_map
+from tests.helpers.maps import shared_map
 
 
 def _grid(rows: list[str], resolution_m: float = 0.05) -> OccupancyGrid:

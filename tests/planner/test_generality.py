@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[2]
+from tests.helpers.maps import ROOT
 
 
 def _load_bench() -> ModuleType:

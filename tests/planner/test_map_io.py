@@ -23,7 +23,7 @@ from fare_patrol.planner.map_io import (
     max_image_bytes,
     save_map,
 )
-from tests.conftest import shared_map
+from tests.helpers.maps import shared_map
 
 YAML = "image: {image}\nresolution: 0.05\norigin: [1.0, 2.0, 0.0]\n{extra}"
 

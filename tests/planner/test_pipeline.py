@@ -9,24 +9,14 @@ import numpy as np
 import pytest
 
 from fare_patrol.planner.errors import PlanningCancelled, StartNotNavigable
-from fare_patrol.planner.grid import FREE, OCCUPIED, Cell, OccupancyGrid, Pose
+from fare_patrol.planner.grid import Cell, Pose
 from fare_patrol.planner.map_io import load_map, save_map
 from fare_patrol.planner.metrics import evaluate_plan
 from fare_patrol.planner.paths import segment_cells
 from fare_patrol.planner.pipeline import plan_patrol
 from fare_patrol.planner.plan_io import write_plan
 from fare_patrol.planner.types import PlanOptions, SensorModel
-from tests.conftest import shared_map
-
-
-def two_rooms() -> OccupancyGrid:
-    """Two 4 m x 3 m rooms joined by a 1 m door, 0.05 m cells."""
-    occ = np.full((64, 164), FREE, dtype=np.int8)
-    occ[:2, :] = occ[-2:, :] = occ[:, :2] = occ[:, -2:] = OCCUPIED
-    occ[:, 81:83] = OCCUPIED
-    occ[22:42, 81:83] = FREE  # the door
-    return OccupancyGrid(occ, 0.05, Pose(-1.0, 2.0, 0.0))
-
+from tests.helpers.maps import shared_map, two_rooms
 
 OPTIONS = PlanOptions(sensor=SensorModel.from_degrees(90.0, 3.0))
 

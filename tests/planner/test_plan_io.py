@@ -17,7 +17,7 @@ from fare_patrol.planner.plan_io import (
     write_plan,
 )
 from fare_patrol.planner.types import PlanOptions, SensorModel
-from tests.planner.test_pipeline import two_rooms
+from tests.helpers.maps import two_rooms
 
 
 @pytest.fixture(scope="module")

@@ -266,7 +266,7 @@ def test_all_overlays_together_and_png_round_trip(tmp_path: Path) -> None:
 def test_render_patrol_plan_titles_a_real_plan() -> None:
     from fare_patrol.planner.pipeline import plan_patrol
     from fare_patrol.planner.types import PlanOptions
-    from tests.planner.test_pipeline import two_rooms
+    from tests.helpers.maps import two_rooms
 
     plan = plan_patrol(two_rooms(), PlanOptions(sensor=SensorModel.from_degrees(90.0, 3.0)))
     figures = plan_figures(plan)

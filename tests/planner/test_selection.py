@@ -14,7 +14,7 @@ from fare_patrol.planner.map_io import load_map
 from fare_patrol.planner.selection import select_viewpoints
 from fare_patrol.planner.types import FreeSpace, PlanOptions, Selection, SensorModel
 from fare_patrol.planner.visibility import seen_by_poses
-from tests.conftest import shared_map
+from tests.helpers.maps import shared_map
 
 
 def _box(rows: int, cols: int) -> np.ndarray:

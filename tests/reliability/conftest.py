@@ -13,21 +13,19 @@
 
 from __future__ import annotations
 
-import os
-import signal
 import subprocess
-import sys
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-from fare_patrol.daemon.bus import ZenohBus
-from fare_patrol.daemon.demo import DemoRig
+from fare_patrol.daemon.bus.zenoh import ZenohBus
+from fare_patrol.daemon.commands.rig import DemoRig
 from fare_patrol.sim.faults import SimFaults
-from tests.integration.daemon_harness import make_rig
-from tests.zenoh_util import connector
+from tests.helpers.processes import Processes
+from tests.helpers.rig import make_rig
+from tests.helpers.zenoh import connector
 
 TIME_SCALE = 40.0
 
@@ -70,35 +68,6 @@ def client_of() -> Iterator[Callable[[DemoRig], ZenohBus]]:
     yield factory
     for bus in opened:
         bus.close()
-
-
-class Processes:
-    """Child processes of one test; whatever is still running at teardown is SIGKILLed."""
-
-    def __init__(self) -> None:
-        self.children: list[subprocess.Popen[bytes]] = []
-
-    def start(self, args: list[str], *, log: Path, env: dict[str, str] | None = None) -> Any:
-        handle = log.open("ab")
-        child = subprocess.Popen(
-            [sys.executable, *args],
-            stdout=handle,
-            stderr=subprocess.STDOUT,
-            env={**os.environ, **(env or {})},
-            cwd=str(Path(__file__).resolve().parents[2]),
-        )
-        handle.close()
-        self.children.append(child)
-        return child
-
-    def kill(self, child: subprocess.Popen[bytes]) -> None:
-        if child.poll() is None:
-            child.send_signal(signal.SIGKILL)
-            child.wait(timeout=10)
-
-    def close(self) -> None:
-        for child in self.children:
-            self.kill(child)
 
 
 @pytest.fixture

@@ -20,17 +20,18 @@ from typing import Any
 import pytest
 import yaml
 
-from fare_patrol.daemon.bus import ZenohBus
-from fare_patrol.daemon.logread import read_all
+from fare_patrol.daemon.bus.zenoh import ZenohBus
+from fare_patrol.daemon.bus.zenoh_config import ZenohSettings
 from fare_patrol.daemon.protocol import Alert, Keys, PatrolEvent, PatrolStatus
-from fare_patrol.daemon.service import PatrolService
-from fare_patrol.daemon.zenoh_config import ZenohSettings
+from fare_patrol.daemon.recording.logread import read_all
+from fare_patrol.daemon.service.service import PatrolService
 from fare_patrol.planner.map_io import load_map
 from fare_patrol.sim.bridge import SimBridge, SimConfig
 from fare_patrol.sim.kinematics import Limits
-from tests.integration.daemon_harness import FAST_OVERRIDES, write_room
-from tests.reliability.conftest import Processes
-from tests.zenoh_util import listener, unix_endpoint, wait_until
+from tests.helpers.maps import write_room
+from tests.helpers.processes import Processes
+from tests.helpers.rig import FAST_OVERRIDES
+from tests.helpers.zenoh import listener, unix_endpoint, wait_until
 
 pytestmark = pytest.mark.integration
 

@@ -15,8 +15,8 @@ from pathlib import Path
 
 import pytest
 
-from fare_patrol.daemon.bus import ZenohBus
-from fare_patrol.daemon.demo import DemoRig
+from fare_patrol.daemon.bus.zenoh import ZenohBus
+from fare_patrol.daemon.commands.rig import DemoRig
 from fare_patrol.daemon.protocol import Keys, RobotPose
 from fare_patrol.sim.faults import SimFaults, Stall
 

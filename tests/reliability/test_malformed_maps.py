@@ -30,7 +30,7 @@ from hypothesis import strategies as st
 from fare_patrol.planner.errors import MapFormatError, MapTooLarge, PlanningError
 from fare_patrol.planner.grid import OccupancyGrid
 from fare_patrol.planner.map_io import load_map, load_map_bytes
-from tests.conftest import ROOT
+from tests.helpers.maps import ROOT
 
 YAML_OK = "image: m.pgm\nresolution: 0.05\norigin: [0.0, 0.0, 0.0]\n"
 PGM_OK = b"P5\n4 3\n255\n" + bytes([254] * 12)

@@ -18,15 +18,12 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from fare_patrol.daemon.bus import ZenohBus
+from fare_patrol.daemon.bus.zenoh import ZenohBus
+from fare_patrol.daemon.bus.zenoh_config import ZenohSettings, build_config
 from fare_patrol.daemon.protocol import Keys
-from fare_patrol.daemon.zenoh_config import ZenohSettings, build_config
-from tests.conftest import ROOT
-from tests.zenoh_util import unix_endpoint, wait_until
+from tests.helpers.security import CLIENT_JSON5, CREDENTIALS, ROUTER_JSON5
+from tests.helpers.zenoh import unix_endpoint, wait_until
 
-ROUTER_JSON5 = ROOT / "configs" / "zenoh" / "secure-router.json5"
-CLIENT_JSON5 = ROOT / "configs" / "zenoh" / "secure-client.json5"
-CREDENTIALS = ROOT / "configs" / "zenoh" / "credentials.example.txt"
 KEYS = Keys("r1")
 NEGATIVE_WAIT_S = 0.3  # how long a denied message is given to (wrongly) arrive
 

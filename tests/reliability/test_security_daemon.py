@@ -12,14 +12,14 @@ from typing import Any
 
 import pytest
 
-from fare_patrol.daemon.bus import ZenohBus
-from fare_patrol.daemon.demo import DemoRig
+from fare_patrol.daemon.bus.zenoh import ZenohBus
+from fare_patrol.daemon.bus.zenoh_config import ZenohSettings, build_config
+from fare_patrol.daemon.commands.rig import DemoRig
 from fare_patrol.daemon.protocol import CommandReply, Keys, MapUpload
-from fare_patrol.daemon.zenoh_config import ZenohSettings, build_config
 from fare_patrol.planner.map_io import encode_pgm, metadata_yaml
-from tests.integration.daemon_harness import room_grid
-from tests.reliability.test_security_acl import CLIENT_JSON5, CREDENTIALS, ROUTER_JSON5
-from tests.zenoh_util import unix_endpoint, wait_until
+from tests.helpers.maps import room_grid
+from tests.helpers.security import CLIENT_JSON5, CREDENTIALS, ROUTER_JSON5
+from tests.helpers.zenoh import unix_endpoint, wait_until
 
 pytestmark = pytest.mark.integration
 

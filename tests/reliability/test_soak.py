@@ -16,7 +16,7 @@ from types import ModuleType
 
 import pytest
 
-from tests.conftest import ROOT
+from tests.helpers.maps import ROOT
 
 pytestmark = [pytest.mark.slow, pytest.mark.integration]
 

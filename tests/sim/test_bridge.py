@@ -8,14 +8,13 @@ from pathlib import Path
 
 import pytest
 
-from fare_patrol.daemon.bus import InMemoryBus, InMemoryHub
+from fare_patrol.daemon.bus.memory import InMemoryBus, InMemoryHub
 from fare_patrol.daemon.protocol import Cancel, Clock, Decoder, Goal, GoalStatus, Keys, RobotPose
 from fare_patrol.sim.bridge import SimBridge, SimConfig
 from fare_patrol.sim.faults import FaultConfigError, SimFaults, faults_from, load_faults
-from tests.sim.test_world import ROOMS, grid_of
+from tests.helpers.maps import ROOMS, ROOT, grid_of
 
 KEYS = Keys("r1")
-ROOT = Path(__file__).resolve().parents[2]
 
 
 class Recorder:

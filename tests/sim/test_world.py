@@ -4,39 +4,18 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 import pytest
 
 from fare_patrol.daemon.protocol import GoalStatus
 from fare_patrol.planner.free_space import compute_free_space
-from fare_patrol.planner.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
+from fare_patrol.planner.grid import OCCUPIED
 from fare_patrol.sim.kinematics import RobotState
 from fare_patrol.sim.world import GoalRequest, World, is_free_cell
+from tests.helpers.maps import ROOMS, grid_of
+
 
 # 0.1 m cells; '#' wall, '?' unknown, '.' free. Two rooms joined by a door in the middle wall,
 # and a sealed room at the right.
-ROOMS = [
-    "##########################",
-    "#...........#.......#....#",
-    "#...........#.......#....#",
-    "#...........#.......#....#",
-    "#...........#.......#....#",
-    "#...................#....#",
-    "#...................#....#",
-    "#...................#....#",
-    "#...........#.......#....#",
-    "#...........#.......#????#",
-    "#...........#.......#????#",
-    "##########################",
-]
-
-
-def grid_of(rows: list[str], resolution_m: float = 0.1) -> OccupancyGrid:
-    table = {"#": OCCUPIED, ".": FREE, "?": UNKNOWN}
-    occupancy = np.array([[table[ch] for ch in row] for row in rows], dtype=np.int8)
-    return OccupancyGrid(occupancy, resolution_m)
-
-
 @pytest.fixture
 def world() -> World:
     grid = grid_of(ROOMS)

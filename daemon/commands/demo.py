@@ -1,0 +1,191 @@
+"""``fare-patrol demo``: the daemon and the simulator over real Zenoh on this machine.
+
+It runs ``daemon.commands.rig.DemoRig``: the command patrols ``--loops`` loops at
+``--time-scale`` x real time on the bundled map (or ``--map``), prints a status line
+(rewritten in place on a TTY, one line per loop otherwise), then a summary (loops, measured
+vs planned loop time, revisit figures, alerts), and leaves ``DIR/*.mcap`` and
+``DIR/trajectory.png`` (the driven trajectory over the plan). Exit 0 after the loops, 1 when
+they did not complete within the wall-time limit, 2 on bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import logging
+import shutil
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from fare_patrol.daemon.commands.rig import DemoRig
+from fare_patrol.daemon.config import ConfigError, DaemonConfig, load_config
+from fare_patrol.daemon.service.service import ServiceError
+from fare_patrol.planner.errors import PlanningError
+from fare_patrol.planner.map_io import load_map
+
+ROOT = Path(__file__).resolve().parents[2]
+DEFAULT_CONFIG = ROOT / "configs" / "default.yaml"
+DEFAULT_MAP = ROOT / "configs" / "maps" / "recycling_yard.yaml"
+DEMO_TIME_SCALE = 40.0
+"""``make demo``'s speed-up: two loops of the bundled map (~1250 s of sim time each) take
+about 65 s of wall time, plus ~10 s of planning."""
+
+
+# --- summary and trajectory -------------------------------------------------------------------
+def summary_lines(rig: DemoRig) -> list[str]:
+    service = rig.service
+    active = service.active
+    assert active is not None
+    loops = rig.observed.kinds("loop_completed")
+    planned = float(active.plan.metrics.revisit_time_s)
+    lines = [
+        f"map: {active.map_path}",
+        f"plan {active.plan_id}: {len(active.plan.waypoints)} waypoints, "
+        f"coverage {active.plan.metrics.coverage:.1%}, planned loop {planned:.1f} s",
+        f"loops completed: {len(loops)}",
+    ]
+    for event in loops:
+        measured = float(event.data.get("loop_time_s", 0.0))
+        error = (measured - planned) / planned if planned > 0 else 0.0
+        lines.append(f"  loop {event.data.get('loop')}: {measured:.1f} s ({error:+.1%} vs plan)")
+    report = rig.observed.revisit
+    if report is not None:
+        lines.append(
+            f"revisit: worst idleness {report.worst_idleness_s:.1f} s, average "
+            f"{report.average_idleness_s:.1f} s, deadline {report.deadline_s:.1f} s, "
+            f"cells seen {report.cells_seen_fraction:.1%}"
+        )
+    raised = [alert for alert in rig.observed.alerts if alert.active]
+    lines.append(f"alerts raised: {len(raised)}")
+    lines.extend(f"  {alert.kind}: {alert.message}" for alert in raised[:10])
+    skipped = rig.observed.kinds("goal_skipped")
+    lines.append(
+        f"goals: {service.patrol.goals_sent} sent, {service.patrol.goals_reached} reached, "
+        f"{len(skipped)} skipped"
+    )
+    return lines
+
+
+def write_trajectory_png(rig: DemoRig, path: Path) -> Path:
+    """The plan (seen area, footprints, loop, start, key figures) with the driven trajectory
+    over it, drawn by ``planner.render.render_patrol_plan`` like ``fare-patrol plan
+    --report``, so the planned and the driven loop look the same."""
+    import numpy as np
+
+    from fare_patrol.planner.render import render_patrol_plan, write_png
+
+    active = rig.service.active
+    assert active is not None
+    trajectory = np.array([(x, y) for _, x, y in rig.observed.poses], dtype=np.float64)
+    loops = rig.observed.kinds("loop_completed")
+    measured = ", ".join(f"{float(e.data.get('loop_time_s', 0.0)):.0f} s" for e in loops[:4])
+    title = f"plan {active.plan_id}: planned loop and driven trajectory"
+    if measured:
+        title += f" ({len(loops)} loops: {measured})"
+    image = render_patrol_plan(active.plan, trajectory_m=trajectory.reshape(-1, 2), title=title)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_png(image, path)
+    return path
+
+
+# --- the command ------------------------------------------------------------------------------
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--map", type=Path, default=None, help="map_server YAML (default: bundled)")
+    parser.add_argument("--config", type=Path, default=None, help="daemon config to start from")
+    parser.add_argument("--loops", type=int, default=2, help="loops to patrol (default 2)")
+    parser.add_argument(
+        "--time-scale", type=float, default=DEMO_TIME_SCALE, help="sim speed-up (default 40)"
+    )
+    parser.add_argument("--out", type=Path, default=Path("out/demo"), help="output directory")
+    parser.add_argument(
+        "--max-wall-s", type=float, default=600.0, help="give up after this many wall seconds"
+    )
+    parser.add_argument("--quiet", action="store_true", help="no status lines, only the summary")
+
+
+def _config(args: argparse.Namespace, out: Path) -> DaemonConfig:
+    base: dict[str, Any] = {}
+    if args.config is not None:
+        loaded = load_config(args.config)
+        base = loaded.model_dump(
+            exclude={"source", "state_dir", "logging", "zenoh", "map"}, mode="json"
+        )
+    elif DEFAULT_CONFIG.is_file():
+        loaded = load_config(DEFAULT_CONFIG)
+        base = loaded.model_dump(
+            exclude={"source", "state_dir", "logging", "zenoh", "map"}, mode="json"
+        )
+    map_path = Path(args.map) if args.map is not None else DEFAULT_MAP
+    if not map_path.is_file():
+        raise ConfigError(str(map_path), "map", "not found")
+    base.pop("robot_id", None)
+    base.update({"logging": {"mcap_dir": str(out)}})
+    return DemoRig.config_for(out, map_path.resolve(), {"robot_id": "demo", **base})
+
+
+def run(args: argparse.Namespace) -> int:
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    logging.getLogger("apscheduler").setLevel(logging.WARNING)
+    if args.loops < 1 or not args.time_scale > 0:
+        print("fare-patrol demo: --loops must be >= 1 and --time-scale > 0", file=sys.stderr)
+        return 2
+    out = Path(args.out).resolve()  # config paths resolve against their own folder
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        for stale in (out / "state",):
+            shutil.rmtree(stale, ignore_errors=True)  # a demo always starts cold
+        config = _config(args, out)
+        load_map(config.map)  # bad map: one line, before anything starts
+    except (ConfigError, PlanningError, OSError) as error:
+        print(f"fare-patrol demo: {error}", file=sys.stderr)
+        return 2
+    tty = sys.stdout.isatty() and not args.quiet
+    rig = DemoRig(config, time_scale=args.time_scale)
+    started = time.monotonic()
+    try:
+        try:
+            rig.start()
+        except ServiceError as error:
+            print(f"fare-patrol demo: {error}", file=sys.stderr)
+            return 2
+        done = rig.wait(lambda: _progress(rig, args, tty, started), args.max_wall_s)
+    except KeyboardInterrupt:
+        done = False
+    finally:
+        rig.close()
+    if tty:
+        print()
+    png = out / "trajectory.png"
+    with contextlib.suppress(OSError):
+        write_trajectory_png(rig, png)
+    for line in summary_lines(rig):
+        print(line)
+    files = getattr(rig.service.recorder, "files", [])
+    print(f"wall time: {time.monotonic() - started:.1f} s at {args.time_scale:g}x")
+    print(f"mcap: {', '.join(str(f) for f in files) or '(none)'}")
+    print(f"trajectory: {png}")
+    return 0 if done else 1
+
+
+_last_printed = {"loops": -1, "wall": 0.0}
+
+
+def _progress(rig: DemoRig, args: argparse.Namespace, tty: bool, started: float) -> bool:
+    loops = len(rig.observed.kinds("loop_completed"))
+    patrol = rig.service.patrol
+    now = time.monotonic()
+    if not args.quiet and (
+        (tty and now - _last_printed["wall"] > 0.2) or loops != _last_printed["loops"]
+    ):
+        _last_printed["wall"] = now
+        _last_printed["loops"] = loops
+        count = len(rig.service.active.plan.waypoints) if rig.service.active else 0
+        line = (
+            f"[{now - started:6.1f} s wall | {rig.service.now_s():8.1f} s sim] "
+            f"{patrol.state.value:>10} waypoint {patrol.index + 1}/{count} "
+            f"loops {loops}/{args.loops} alerts {len(rig.service.active_alerts)}"
+        )
+        print(("\r" + line) if tty else line, end="" if tty else "\n", flush=True)
+    return bool(loops >= args.loops)

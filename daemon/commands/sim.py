@@ -1,0 +1,135 @@
+"""``fare-patrol sim``: the kinematic simulator as a standalone motion bridge over Zenoh.
+
+``fare-patrol sim --map MAP.yaml [--robot-id r1] [--time-scale 10] [--zenoh-config F]
+[--listen ENDPOINT] [--connect ENDPOINT] [--faults FAULTS.yaml]`` loads the map, opens a Zenoh
+session (``daemon.zenoh_config`` rules: loopback only, no multicast scouting), starts
+``sim.bridge.SimBridge`` and runs until SIGINT or SIGTERM (the handlers only set a flag).
+Without ``--zenoh-config`` the session is a peer listening on ``--listen`` (default
+``tcp/127.0.0.1:7448``). It prints one ``ready`` line on stdout once its token is declared.
+Bad input (map, config, faults, start pose) is one line on stderr and exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import signal
+import sys
+import threading
+from types import FrameType
+
+DEFAULT_LISTEN = "tcp/127.0.0.1:7448"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--map", required=True, help="ROS map_server YAML of the map to drive on")
+    parser.add_argument("--robot-id", default="r1", help="robot id in fare/<id>/... (default r1)")
+    parser.add_argument(
+        "--time-scale", type=float, default=1.0, help="sim seconds per wall second (1 to 50+)"
+    )
+    parser.add_argument("--zenoh-config", help="Zenoh json5 file (configs/zenoh/*.json5)")
+    parser.add_argument(
+        "--listen",
+        action="append",
+        help=f"listen endpoint (repeatable; default {DEFAULT_LISTEN} without --zenoh-config)",
+    )
+    parser.add_argument("--connect", action="append", help="connect endpoint (repeatable)")
+    parser.add_argument(
+        "--mode", choices=("peer", "client", "router"), help="Zenoh mode (overrides the file)"
+    )
+    parser.add_argument("--faults", help="fault injection YAML (configs/sim_faults.example.yaml)")
+    parser.add_argument("--pose-rate", type=float, default=20.0, help="pose rate [Hz sim time]")
+    parser.add_argument("--radius", type=float, default=0.15, help="robot radius [m]")
+    parser.add_argument(
+        "--start", type=float, nargs=3, metavar=("X", "Y", "YAW"), help="start pose [m m rad]"
+    )
+
+
+def _fail(message: str) -> int:
+    print(f"fare-patrol sim: {message}", file=sys.stderr)
+    return 2
+
+
+def run(args: argparse.Namespace) -> int:
+    import zenoh
+
+    from fare_patrol.daemon.bus.zenoh import ZenohBus
+    from fare_patrol.daemon.bus.zenoh_config import ZenohConfigError, ZenohSettings, build_config
+    from fare_patrol.planner.errors import PlanningError
+    from fare_patrol.planner.grid import Pose
+    from fare_patrol.planner.map_io import load_map
+    from fare_patrol.sim.bridge import SimBridge, SimConfig
+    from fare_patrol.sim.faults import FaultConfigError, SimFaults, load_faults
+
+    try:
+        grid = load_map(args.map)
+        faults = load_faults(args.faults) if args.faults else SimFaults()
+        if args.zenoh_config:
+            settings = ZenohSettings(file=args.zenoh_config)
+        else:
+            settings = ZenohSettings(mode="peer", listen=(DEFAULT_LISTEN,), connect=())
+        settings = settings.with_overrides(
+            mode=args.mode,
+            listen=tuple(args.listen) if args.listen else None,
+            connect=tuple(args.connect) if args.connect else None,
+        )
+        zconfig = build_config(settings)
+        start = Pose(*args.start) if args.start else None
+        config = SimConfig(
+            time_scale=args.time_scale,
+            pose_rate_hz=args.pose_rate,
+            robot_radius_m=args.radius,
+            start=start,
+            faults=faults,
+        )
+    except (PlanningError, ZenohConfigError, FaultConfigError, ValueError) as error:
+        return _fail(" ".join(str(error).split()))
+
+    def open_bus() -> ZenohBus:
+        return ZenohBus.open(zconfig)
+
+    try:
+        bus = open_bus()
+    except zenoh.ZError as error:
+        return _fail(f"cannot open the Zenoh session: {' '.join(str(error).split())}")
+    try:
+        bridge = SimBridge(bus, grid, args.robot_id, config, bus_factory=open_bus)
+    except (PlanningError, ValueError) as error:
+        bus.close()
+        return _fail(" ".join(str(error).split()))
+
+    # this process is a latency-sensitive bridge: a bus callback waiting for the GIL while
+    # the sim loop runs Python would otherwise wait up to the default 5 ms switch interval
+    sys.setswitchinterval(0.0005)
+    # everything loaded so far (map, graph, libraries: ~54k objects) lives for the whole run:
+    # keep it out of the cyclic collector, whose full pass over it took 23 ms here
+    gc.collect()
+    gc.freeze()
+    stop = threading.Event()
+
+    def on_signal(signum: int, _frame: FrameType | None) -> None:
+        stop.set()
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        bridge.start()
+        pose = bridge.state
+        print(
+            f"fare-patrol sim: ready robot={args.robot_id} map={args.map} "
+            f"time_scale={config.time_scale:g} start=({pose.x_m:.2f}, {pose.y_m:.2f}, "
+            f"{pose.yaw_rad:.2f}) zid={bus.zid}",
+            flush=True,
+        )
+        while not stop.wait(0.5):
+            pass
+    finally:
+        bridge.stop()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    stats = bridge.stats()
+    print(
+        f"fare-patrol sim: stopped at sim t={stats['sim_time_s']:.1f} s, "
+        f"{stats['goals_received']} goals, {stats['rejected_total']} rejected messages",
+        flush=True,
+    )
+    return 0

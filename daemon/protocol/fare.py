@@ -1,0 +1,245 @@
+"""The fare protocol: the JSON wire contract between the daemon, fare bridges and monitors.
+
+Every message is a pydantic model serialised as UTF-8 JSON with a ``version`` field and
+published under ``fare/<robot_id>/...`` (see ``Keys`` and ``docs/protocol.md``). Decoding
+never raises (``daemon.protocol.decoder.Decoder``), so a malformed, oversized or
+wrong-version payload can never crash a callback.
+
+Units are in the field names; poses are in the map frame (REP-103). Times named ``stamp_s``
+are on the bridge clock (sim time when the simulator is the bridge).
+"""
+
+from __future__ import annotations
+
+import re
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+PROTOCOL_VERSION = 1
+MAX_MESSAGE_BYTES = 64 * 1024
+"""Default size limit of one message; map uploads have their own (``MAX_MAP_UPLOAD_BYTES``)."""
+MAX_MAP_UPLOAD_BYTES = 16 * 1024 * 1024
+
+ROBOT_ID_PATTERN = r"^[A-Za-z0-9_\-]{1,64}$"
+_ROBOT_ID_RE = re.compile(ROBOT_ID_PATTERN)
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+NonNegative = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
+
+
+class Keys:
+    """Key expressions of one robot. ``Keys("r1").goal == "fare/r1/bridge/goal"``.
+
+    ``robot_id`` may be ``"*"`` for subscribers that watch every robot.
+    """
+
+    def __init__(self, robot_id: str) -> None:
+        if robot_id != "*" and not _ROBOT_ID_RE.match(robot_id):
+            raise ValueError(f"robot_id {robot_id!r} must match {ROBOT_ID_PATTERN}")
+        self.robot_id = robot_id
+        base = f"fare/{robot_id}"
+        self.base = base
+        # daemon -> bridge
+        self.goal = f"{base}/bridge/goal"
+        self.cancel = f"{base}/bridge/cancel"
+        # bridge -> daemon
+        self.status = f"{base}/bridge/status"
+        self.pose = f"{base}/bridge/pose"
+        self.clock = f"{base}/bridge/clock"
+        # liveliness tokens
+        self.alive_bridge = f"{base}/alive/bridge"
+        self.alive_daemon = f"{base}/alive/daemon"
+        # daemon -> monitors (pub/sub); plan and patrol_status are also queryables
+        self.patrol_status = f"{base}/patrol/status"
+        self.patrol_plan = f"{base}/patrol/plan"
+        self.patrol_revisit = f"{base}/patrol/revisit"
+        self.patrol_alert = f"{base}/patrol/alert"
+        self.patrol_event = f"{base}/patrol/event"
+        # operators -> daemon (only when remote commands are enabled)
+        self.map_upload = f"{base}/map"
+        self.cmd_pause = f"{base}/cmd/pause"
+        self.cmd_resume = f"{base}/cmd/resume"
+        self.cmd_replan = f"{base}/cmd/replan"
+
+    @staticmethod
+    def robot_of(key_expr: str) -> str | None:
+        """The robot id in a ``fare/<robot_id>/...`` key, or ``None``."""
+        parts = str(key_expr).split("/")
+        return parts[1] if len(parts) > 2 and parts[0] == "fare" else None
+
+
+class Message(BaseModel):
+    """Base of every wire message: strict about unknown fields, no NaN/inf, immutable."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+    version: Literal[1] = 1
+
+    def to_bytes(self) -> bytes:
+        return self.model_dump_json().encode()
+
+
+# --- daemon -> bridge ------------------------------------------------------------------
+class Goal(Message):
+    """Drive to (x_m, y_m) and face yaw_rad. ``seq`` is the waypoint's index in the plan."""
+
+    goal_id: str = Field(min_length=1, max_length=128)
+    seq: int = Field(ge=0)
+    plan_id: str = Field(min_length=1, max_length=128)
+    x_m: Finite
+    y_m: Finite
+    yaw_rad: Finite
+    xy_tolerance_m: NonNegative = 0.10
+    yaw_tolerance_rad: NonNegative = 0.10
+    stamp_s: NonNegative = 0.0
+
+
+class Cancel(Message):
+    """Cancel a goal; ``goal_id`` of ``None`` cancels whatever the bridge is doing."""
+
+    goal_id: str | None = Field(default=None, max_length=128)
+    reason: str = Field(default="", max_length=512)
+
+
+# --- bridge -> daemon ------------------------------------------------------------------
+GoalState = Literal["accepted", "active", "reached", "failed", "canceled"]
+
+
+class GoalStatus(Message):
+    goal_id: str = Field(min_length=1, max_length=128)
+    state: GoalState
+    reason: str = Field(default="", max_length=512)
+    stamp_s: NonNegative = 0.0
+
+
+class RobotPose(Message):
+    """The robot's pose and velocities at ``stamp_s`` (bridge clock)."""
+
+    stamp_s: NonNegative
+    x_m: Finite
+    y_m: Finite
+    yaw_rad: Finite
+    v_mps: Finite = 0.0
+    w_radps: Finite = 0.0
+
+
+class Clock(Message):
+    """The bridge's clock: ``sim_time_s`` now, running at ``time_scale`` x real time."""
+
+    sim_time_s: NonNegative
+    time_scale: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] = 1.0
+
+
+# --- daemon -> monitors ----------------------------------------------------------------
+class PatrolStatus(Message):
+    robot_id: str
+    stamp_s: NonNegative
+    state: str
+    plan_id: str = ""
+    map_sha256: str = ""
+    waypoint_index: int = -1
+    waypoint_count: int = 0
+    goal_id: str = ""
+    loop_count: int = 0
+    last_loop_time_s: NonNegative | None = None
+    planned_revisit_s: NonNegative = 0.0
+    worst_idleness_s: NonNegative = 0.0
+    deadline_s: NonNegative = 0.0
+    bridge_alive: bool = False
+    active_alerts: list[str] = Field(default_factory=list)
+    detail: str = ""
+    goals_sent: int = 0
+    goals_resent: int = 0
+    goals_reached_by_pose: int = 0
+
+
+class PlanWaypoint(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+    x_m: Finite
+    y_m: Finite
+    yaw_rad: Finite
+
+
+class PlanMessage(Message):
+    """The plan the daemon patrols: waypoints in order, the path and the planner's metrics."""
+
+    robot_id: str
+    plan_id: str
+    map_sha256: str
+    stamp_s: NonNegative
+    waypoints: list[PlanWaypoint]
+    path_m: list[tuple[Finite, Finite]] = Field(default_factory=list)
+    leg_times_s: list[NonNegative] = Field(default_factory=list)
+    metrics: dict[str, float] = Field(default_factory=dict)
+
+
+class RevisitReport(Message):
+    """Idleness figures: ``waypoint_idleness_s[i]`` is now minus the last time waypoint i was seen.
+
+    ``average_idleness_s`` / ``worst_idleness_s`` follow the patrolling literature: the
+    time-average and the maximum of idleness over waypoints since the plan started.
+    Cell figures are over the plan's seen cells.
+    """
+
+    robot_id: str
+    plan_id: str
+    stamp_s: NonNegative
+    planned_revisit_s: NonNegative
+    deadline_s: NonNegative
+    waypoint_idleness_s: list[NonNegative]
+    current_idleness_s: NonNegative
+    average_idleness_s: NonNegative
+    worst_idleness_s: NonNegative
+    cell_worst_idleness_s: NonNegative = 0.0
+    cell_mean_idleness_s: NonNegative = 0.0
+    cells_seen_fraction: Annotated[float, Field(ge=0.0, le=1.0)] = 0.0
+    overdue_waypoints: list[int] = Field(default_factory=list)
+
+
+AlertKind = Literal[
+    "waypoint_overdue",
+    "goal_skipped",
+    "bridge_lost",
+    "replan_failed",
+    "logging_degraded",
+    "bad_input",
+]
+
+
+class Alert(Message):
+    """An alert raised (``active=True``) or cleared (``active=False``); ``alert_id`` pairs them."""
+
+    robot_id: str
+    alert_id: str
+    kind: AlertKind
+    active: bool
+    stamp_s: NonNegative
+    message: str = Field(max_length=2048)
+    waypoint_index: int | None = None
+
+
+class PatrolEvent(Message):
+    """Something that happened: a goal sent/reached/failed, a loop completed, a plan swapped."""
+
+    robot_id: str
+    stamp_s: NonNegative
+    kind: str
+    message: str = Field(default="", max_length=2048)
+    data: dict[str, Any] = Field(default_factory=dict)
+
+
+# --- operators -> daemon ---------------------------------------------------------------
+class MapUpload(Message):
+    """A new map: the map_server YAML text and its image (base64 PGM or PNG)."""
+
+    name: str = Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_\-.]+$")
+    yaml_text: str = Field(max_length=16 * 1024)
+    image_b64: str
+    image_format: Literal["pgm", "png"]
+
+
+class CommandReply(Message):
+    ok: bool
+    command: str
+    state: str = ""
+    message: str = ""

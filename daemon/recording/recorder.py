@@ -1,0 +1,656 @@
+"""MCAP recorder: every message in and out, the map, plans, poses and the log; thread-safe.
+
+Contract (docs/mcap.md lists every topic):
+
+* JSON messages with jsonschema schemas (``mcap`` only, no foxglove-sdk). Foxglove types
+  are named after the Foxglove type (``foxglove.Grid`` ...); our pydantic messages are
+  ``fare.<ClassName>`` with the model's schema inlined (see ``daemon/foxglove.py``).
+* ``log_time`` is wall time [ns] at recording (``wall_ns``); ``publish_time`` is the
+  message's ``stamp_s`` (bridge/sim time) in ns when known, else the log time. The
+  ``timestamp`` fields inside Foxglove messages carry the log time.
+* Crash safety: the open chunk is closed and the stream flushed at least every
+  ``flush_interval_s`` of wall time (on the next record, and by a background flusher
+  thread when ``autoflush``), so a SIGKILL loses at most that much; that thread also
+  fsyncs every ``fsync_interval_s`` (power cuts) and rotates quiet files on time.
+  ``close()`` finishes the file (summary + index) and fsyncs it. A file cut short is read
+  back with mcap's NonSeekingReader (``daemon/logread.py``).
+* Rotation: a new file when the current one reaches ``rotate_bytes`` or is ``rotate_s``
+  old (wall time). Every file starts with metadata (robot id, software version, plan id,
+  map sha256) and repeats the latest map and plan messages, so each file stands alone.
+* Write errors (``OSError``: disk full, I/O error, directory gone) never reach the
+  caller: the recorder sets ``degraded``, calls ``on_degraded(message)`` once, abandons
+  the broken file as it is (what was flushed stays readable) and every
+  ``retry_interval_s`` tries a new file; when that works ``degraded`` is cleared and
+  ``on_recovered(path)`` is called. Messages recorded while degraded are dropped and
+  counted in ``dropped``.
+
+Files are ``<directory>/<robot_id>-<UTC yyyymmddTHHMMSS>-<n>.mcap`` (``n`` counts the
+files of this recorder from 0, skipping names already taken, so names stay unique and
+sort in order).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import IO, Any
+
+from mcap.well_known import MessageEncoding, SchemaEncoding
+from mcap.writer import CompressionType, Writer
+from pydantic import BaseModel
+
+from fare_patrol.daemon.protocol import PlanWaypoint, RobotPose
+from fare_patrol.daemon.recording import foxglove
+from fare_patrol.daemon.recording.topics import (
+    TOPIC_LOG,
+    TOPIC_MAP,
+    TOPIC_MAP_INFO,
+    TOPIC_PLAN,
+    TOPIC_PLAN_PATH,
+    TOPIC_PLAN_WAYPOINTS,
+    TOPIC_ROBOT_POSE,
+    TOPIC_TF,
+)
+from fare_patrol.planner.grid import OccupancyGrid
+from fare_patrol.planner.types import PatrolPlan
+
+LIBRARY = "fare-patrol"
+METADATA_NAME = "fare-patrol"
+
+
+def software_version() -> str:
+    """The installed fare-patrol version (``0+unknown`` when not installed)."""
+    try:
+        from importlib.metadata import version
+
+        return version("fare-patrol")
+    except Exception:  # noqa: BLE001 - metadata lookup must never stop recording
+        return "0+unknown"
+
+
+def _dumps(obj: Any) -> bytes:
+    return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
+
+
+def _ns(stamp_s: float | None) -> int | None:
+    if stamp_s is None or not math.isfinite(stamp_s) or stamp_s < 0:
+        return None
+    return round(stamp_s * 1e9)
+
+
+@dataclass(frozen=True, slots=True)
+class _Sticky:
+    """A message repeated at the start of every new file (map and plan)."""
+
+    topic: str
+    schema_name: str
+    data: bytes
+    publish_time_ns: int | None
+
+
+class _File:
+    """One open MCAP file: its writer and the schema/channel ids registered in it."""
+
+    def __init__(self, path: Path, stream: IO[bytes], writer: Writer, opened_ns: int) -> None:
+        self.path = path
+        self.stream = stream
+        self.writer = writer
+        self.opened_ns = opened_ns
+        self.schema_ids: dict[str, int] = {}
+        self.channel_ids: dict[str, int] = {}
+        self.messages = 0
+        self.dirty = False
+
+
+class Recorder:
+    """Thread-safe MCAP writer (see the module docstring for the contract).
+
+    ``compression`` is ``"zstd"`` (default), ``"lz4"`` or ``"none"``; ``chunk_size`` bounds
+    the in-memory chunk between flushes. ``autoflush`` starts a daemon thread that flushes
+    every ``flush_interval_s`` of real time even when no message arrives, retries a new
+    file while degraded, and ``fsync``s the open file every ``fsync_interval_s`` (outside
+    the lock) so a power cut loses little more than that; finished files are fsynced.
+    The constructor never raises for I/O problems: it starts degraded instead.
+    """
+
+    def __init__(
+        self,
+        directory: Path,
+        robot_id: str,
+        *,
+        rotate_bytes: int = 256 * 2**20,
+        rotate_s: float = 3600.0,
+        flush_interval_s: float = 1.0,
+        on_degraded: Callable[[str], None] | None = None,
+        on_recovered: Callable[[Path], None] | None = None,
+        wall_ns: Callable[[], int] = time.time_ns,
+        retry_interval_s: float = 30.0,
+        compression: str = "zstd",
+        chunk_size: int = 256 * 1024,
+        autoflush: bool = True,
+        version: str | None = None,
+        opener: Callable[[Path], IO[bytes]] | None = None,
+        fsync_interval_s: float = 10.0,
+    ) -> None:
+        if rotate_bytes <= 0 or rotate_s <= 0 or flush_interval_s <= 0:
+            raise ValueError("rotate_bytes, rotate_s and flush_interval_s must be positive")
+        self.directory = Path(directory)
+        self.robot_id = robot_id
+        self.rotate_bytes = int(rotate_bytes)
+        self.rotate_s = float(rotate_s)
+        self.flush_interval_s = float(flush_interval_s)
+        self.retry_interval_s = float(retry_interval_s)
+        self.fsync_interval_s = float(fsync_interval_s)
+        self.fsync_errors = 0
+        self.on_degraded = on_degraded
+        self.on_recovered = on_recovered
+        self._wall_ns = wall_ns
+        self._compression = {
+            "zstd": CompressionType.ZSTD,
+            "lz4": CompressionType.LZ4,
+            "none": CompressionType.NONE,
+        }[compression]
+        self._chunk_size = int(chunk_size)
+        self._opener = opener or (lambda path: open(path, "xb"))  # noqa: SIM115 - owned by _File
+        self.version = version or software_version()
+        self._lock = threading.RLock()
+        self._file: _File | None = None
+        self._file_index = 0
+        self._last_flush_ns = 0
+        self._next_retry_ns = 0
+        self._closed = False
+        self._sticky: dict[str, _Sticky] = {}
+        self._schemas: dict[str, bytes] = {}
+        self._meta: dict[str, str] = {"plan_id": "", "map_sha256": ""}
+        self.degraded = False
+        self.last_error = ""
+        self.files: list[Path] = []
+        self.messages_written = 0
+        self.dropped = 0
+        self._pending: list[Callable[[], None]] = []
+        self._stop = threading.Event()
+        self._flusher: threading.Thread | None = None
+        with self._lock:
+            self._open_new_file()
+        self._drain()
+        if autoflush:
+            self._flusher = threading.Thread(
+                target=self._flush_loop, name="mcap-flusher", daemon=True
+            )
+            self._flusher.start()
+
+    # --- public API ---------------------------------------------------------------------
+    @property
+    def current_file(self) -> Path | None:
+        with self._lock:
+            return self._file.path if self._file else None
+
+    def record(self, topic: str, message: BaseModel, *, stamp_s: float | None = None) -> None:
+        """Record a pydantic message as JSON on ``topic`` (schema ``fare.<ClassName>``).
+
+        ``stamp_s`` defaults to the message's own ``stamp_s`` (or ``sim_time_s``) field.
+        """
+        if stamp_s is None:
+            stamp = getattr(message, "stamp_s", getattr(message, "sim_time_s", None))
+            stamp_s = float(stamp) if isinstance(stamp, int | float) else None
+        schema_name = self._model_schema_name(type(message))
+        self._write(topic, schema_name, message.model_dump_json().encode(), _ns(stamp_s))
+
+    def record_json(
+        self, topic: str, schema_name: str, obj: Any, *, stamp_s: float | None = None
+    ) -> None:
+        """Record a JSON object under a schema registered with ``register_schema``."""
+        self._write(topic, schema_name, _dumps(obj), _ns(stamp_s))
+
+    def register_schema(self, name: str, schema: dict[str, Any]) -> None:
+        """Make a JSON schema available to ``record_json`` (idempotent)."""
+        with self._lock:
+            self._schemas.setdefault(name, _dumps(schema))
+
+    def record_map(self, grid: OccupancyGrid, *, stamp_s: float) -> None:
+        """The map as ``foxglove.Grid`` on ``/map`` plus ``fare.MapInfo`` on ``/map/info``."""
+        now = self._wall_ns()
+        info = foxglove.MapInfo(
+            stamp_s=max(0.0, stamp_s),
+            source=str(grid.source),
+            sha256=grid.sha256,
+            rows=grid.rows,
+            cols=grid.cols,
+            resolution_m=grid.resolution_m,
+            origin_x_m=grid.origin.x_m,
+            origin_y_m=grid.origin.y_m,
+            origin_yaw_rad=grid.origin.yaw_rad,
+        )
+        publish = _ns(stamp_s)
+        info_name = self._model_schema_name(foxglove.MapInfo)
+        items = [
+            _Sticky(TOPIC_MAP, "foxglove.Grid", foxglove.grid_json(grid, now), publish),
+            _Sticky(TOPIC_MAP_INFO, info_name, info.model_dump_json().encode(), publish),
+        ]
+        with self._lock:
+            self._meta["map_sha256"] = grid.sha256
+            for item in items:  # both repeated by a file opened while writing either
+                self._sticky[item.topic] = item
+            for item in items:
+                self._write_locked(
+                    item.topic, item.schema_name, item.data, item.publish_time_ns, now
+                )
+        self._drain()
+
+    def record_plan(self, plan: PatrolPlan, plan_id: str, *, stamp_s: float) -> None:
+        """``fare.Plan`` on ``/plan``, ``foxglove.PosesInFrame`` on ``/plan/path`` and a
+        ``foxglove.SceneUpdate`` (waypoints, labels, FoV wedges, loop) on ``/plan/waypoints``."""
+        now = self._wall_ns()
+        message = plan_message(plan, plan_id, self.robot_id, stamp_s)
+        waypoints = [(w.x_m, w.y_m, w.yaw_rad) for w in plan.waypoints]
+        sensor = plan.options.sensor
+        items = [
+            (TOPIC_PLAN, self._model_schema_name(foxglove.Plan), message.to_bytes()),
+            (
+                TOPIC_PLAN_PATH,
+                "foxglove.PosesInFrame",
+                _dumps(foxglove.path_message(plan.path_m, now)),
+            ),
+            (
+                TOPIC_PLAN_WAYPOINTS,
+                "foxglove.SceneUpdate",
+                _dumps(
+                    foxglove.plan_scene(waypoints, plan.path_m, sensor.fov_rad, sensor.range_m, now)
+                ),
+            ),
+        ]
+        publish = _ns(stamp_s)
+        with self._lock:
+            self._meta["plan_id"] = plan_id
+            self._meta["map_sha256"] = plan.grid.sha256 or self._meta["map_sha256"]
+            for topic, schema_name, data in items:
+                self._sticky[topic] = _Sticky(topic, schema_name, data, publish)
+                self._write_locked(topic, schema_name, data, publish, now)
+            if self._file is not None:
+                try:
+                    self._file.writer.add_metadata("plan", self._metadata())
+                except OSError as error:
+                    self._degrade(error)
+        self._drain()
+
+    def record_pose(self, pose: RobotPose) -> None:
+        """``foxglove.PoseInFrame`` on ``/robot/pose`` and ``map -> base_link`` on ``/tf``."""
+        now = self._wall_ns()
+        publish = _ns(pose.stamp_s)
+        pose_data = _dumps(foxglove.pose_in_frame(pose.x_m, pose.y_m, pose.yaw_rad, now))
+        tf_data = _dumps(foxglove.frame_transform(pose.x_m, pose.y_m, pose.yaw_rad, now))
+        with self._lock:
+            self._write_locked(TOPIC_ROBOT_POSE, "foxglove.PoseInFrame", pose_data, publish, now)
+            self._write_locked(TOPIC_TF, "foxglove.FrameTransform", tf_data, publish, now)
+        self._drain()
+
+    def record_log(
+        self, level: str, message: str, *, stamp_s: float, name: str = "fare-patrol"
+    ) -> None:
+        """A ``foxglove.Log`` on ``/log`` (level: debug, info, warning, error, fatal)."""
+        now = self._wall_ns()
+        data = _dumps(foxglove.log_message(level, message, name, now))
+        self._write(TOPIC_LOG, "foxglove.Log", data, _ns(stamp_s), log_ns=now)
+
+    def flush(self) -> None:
+        """Close the open chunk and push everything to the OS (no fsync)."""
+        with self._lock:
+            self._flush_locked(self._wall_ns())
+        self._drain()
+
+    def close(self) -> None:
+        """Finish the open file (summary and index) and stop the flusher; idempotent."""
+        self._stop.set()
+        if self._flusher is not None and self._flusher is not threading.current_thread():
+            self._flusher.join(timeout=5.0)
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            self._finish_file()
+        self._drain()
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # --- internals ------------------------------------------------------------------------
+    def _model_schema_name(self, model: type[BaseModel]) -> str:
+        name = f"fare.{model.__name__}"
+        if name not in self._schemas:
+            data = _dumps({**foxglove.model_schema(model), "title": name})
+            with self._lock:
+                self._schemas.setdefault(name, data)
+        return name
+
+    def _schema_bytes(self, name: str) -> bytes:
+        data = self._schemas.get(name)
+        if data is None:
+            schema = foxglove.FOXGLOVE_SCHEMAS.get(name)
+            if schema is None:
+                raise KeyError(f"no schema registered under {name!r}")
+            data = _dumps(schema)
+            self._schemas[name] = data
+        return data
+
+    def _write(
+        self,
+        topic: str,
+        schema_name: str,
+        data: bytes,
+        publish_ns: int | None,
+        log_ns: int | None = None,
+    ) -> None:
+        with self._lock:
+            self._write_locked(topic, schema_name, data, publish_ns, log_ns)
+        self._drain()
+
+    def _write_locked(
+        self,
+        topic: str,
+        schema_name: str,
+        data: bytes,
+        publish_ns: int | None,
+        log_ns: int | None = None,
+    ) -> None:
+        now = self._wall_ns() if log_ns is None else log_ns
+        if self._closed:
+            self.dropped += 1
+            return
+        if self._file is None and (now < self._next_retry_ns or not self._open_new_file(now)):
+            self.dropped += 1
+            return
+        file = self._file
+        assert file is not None
+        try:
+            self._add(file, topic, schema_name, data, publish_ns, now)
+        except OSError as error:
+            self._degrade(error)
+            self.dropped += 1
+            return
+        self._maintain(now)
+
+    def _add(
+        self,
+        file: _File,
+        topic: str,
+        schema_name: str,
+        data: bytes,
+        publish_ns: int | None,
+        now: int,
+    ) -> None:
+        channel_id = file.channel_ids.get(topic)
+        if channel_id is None:
+            schema_id = file.schema_ids.get(schema_name)
+            if schema_id is None:
+                schema_id = file.writer.register_schema(
+                    name=schema_name,
+                    encoding=SchemaEncoding.JSONSchema,
+                    data=self._schema_bytes(schema_name),
+                )
+                file.schema_ids[schema_name] = schema_id
+            channel_id = file.writer.register_channel(
+                topic=topic,
+                message_encoding=MessageEncoding.JSON,
+                schema_id=schema_id,
+                metadata={"robot_id": self.robot_id},
+            )
+            file.channel_ids[topic] = channel_id
+        file.writer.add_message(
+            channel_id=channel_id,
+            log_time=now,
+            publish_time=now if publish_ns is None else publish_ns,
+            data=data,
+            sequence=file.messages,
+        )
+        file.messages += 1
+        file.dirty = True
+        self.messages_written += 1
+
+    def _maintain(self, now: int) -> None:
+        """Flush when due; rotate when the file is too big or too old (lock held)."""
+        file = self._file
+        if file is None:
+            return
+        if now - self._last_flush_ns >= self.flush_interval_s * 1e9:
+            self._flush_locked(now)
+        if self._file is not file:
+            return
+        try:
+            too_big = file.stream.tell() >= self.rotate_bytes
+        except OSError as error:
+            self._degrade(error)
+            return
+        if too_big or now - file.opened_ns >= self.rotate_s * 1e9:
+            self._finish_file()
+            self._open_new_file(now)
+
+    def _flush_locked(self, now: int) -> None:
+        file = self._file
+        self._last_flush_ns = now
+        if file is None or not file.dirty:
+            return
+        try:
+            file.writer.flush()  # type: ignore[no-untyped-call]
+            file.dirty = False
+        except OSError as error:
+            self._degrade(error)
+
+    def _metadata(self) -> dict[str, str]:
+        return {
+            "robot_id": self.robot_id,
+            "software_version": self.version,
+            "file_index": str(self._file_index - 1),
+            **self._meta,
+        }
+
+    def _open_new_file(self, now: int | None = None) -> bool:
+        """Open the next file; write metadata and the sticky map/plan (lock held)."""
+        now = self._wall_ns() if now is None else now
+        stamp = datetime.fromtimestamp(now / 1e9, tz=UTC).strftime("%Y%m%dT%H%M%S")
+        for _ in range(10_000):  # a restarted daemon may reuse the same second: skip taken names
+            path = self.directory / f"{self.robot_id}-{stamp}-{self._file_index}.mcap"
+            self._file_index += 1
+            if not path.exists():
+                break
+        stream: IO[bytes] | None = None
+        try:
+            self.directory.mkdir(parents=True, exist_ok=True)
+            stream = self._opener(path)
+            writer = Writer(stream, chunk_size=self._chunk_size, compression=self._compression)
+            file = _File(path, stream, writer, now)
+            self._file = file
+            self.files.append(path)
+            writer.start(profile="", library=f"{LIBRARY} {self.version}")
+            writer.add_metadata(METADATA_NAME, self._metadata())
+            for sticky in list(self._sticky.values()):
+                self._add(
+                    file, sticky.topic, sticky.schema_name, sticky.data, sticky.publish_time_ns, now
+                )
+            writer.flush()  # type: ignore[no-untyped-call]
+            file.dirty = False
+            self._last_flush_ns = now
+        except OSError as error:
+            self._degrade(error, stream)
+            return False
+        if self.degraded:
+            self.degraded = False
+            if self.on_recovered is not None:
+                hook = self.on_recovered
+                self._pending.append(lambda: hook(path))
+        return True
+
+    def _finish_file(self) -> None:
+        file = self._file
+        if file is None:
+            return
+        try:
+            file.writer.finish()  # type: ignore[no-untyped-call]
+            file.stream.flush()
+            fd = _fileno(file.stream)
+            if fd >= 0:
+                os.fsync(fd)  # a finished file survives a power cut
+            file.stream.close()
+            self._file = None
+        except OSError as error:
+            self._degrade(error)
+
+    def _degrade(self, error: OSError, stream: IO[bytes] | None = None) -> None:
+        """Abandon the current file after a write error; schedule a retry (lock held)."""
+        broken = self._file.stream if self._file is not None else stream
+        self._file = None
+        if broken is not None:
+            try:
+                broken.close()
+            except OSError:
+                pass  # the buffered tail cannot be written either; flushed data stays valid
+        self.last_error = f"MCAP recording to {self.directory} failed: {error}"
+        self._next_retry_ns = self._wall_ns() + int(self.retry_interval_s * 1e9)
+        if not self.degraded:
+            self.degraded = True
+            if self.on_degraded is not None:
+                hook, text = self.on_degraded, self.last_error
+                self._pending.append(lambda: hook(text))
+
+    def _drain(self) -> None:
+        """Run the hooks queued under the lock, after releasing it (never raises)."""
+        with self._lock:
+            if not self._pending:
+                return
+            pending, self._pending = self._pending, []
+        for callback in pending:
+            try:
+                callback()
+            except Exception:  # noqa: BLE001 - a hook must not break recording
+                pass
+
+    def _flush_loop(self) -> None:
+        # wake 4x per interval, flush data older than 3/4 interval: nothing waits longer
+        # than flush_interval_s unflushed, and chunks stay about one interval long
+        period_s = self.flush_interval_s / 4.0
+        last_sync = time.monotonic()
+        while not self._stop.wait(period_s):
+            fd = -1
+            with self._lock:
+                if self._closed:
+                    return
+                now = self._wall_ns()
+                if self._file is None:
+                    if self.degraded and now >= self._next_retry_ns:
+                        self._open_new_file(now)
+                elif now - self._file.opened_ns >= self.rotate_s * 1e9:
+                    self._finish_file()  # a quiet stream still rotates on time
+                    self._open_new_file(now)
+                elif now - self._last_flush_ns >= 0.75 * self.flush_interval_s * 1e9:
+                    self._flush_locked(now)
+                sync_due = time.monotonic() - last_sync >= self.fsync_interval_s
+                if self._file is not None and sync_due:
+                    fd = _fileno(self._file.stream)
+            if fd >= 0:
+                # outside the lock: a slow disk must not stall the callers
+                last_sync = time.monotonic()
+                try:
+                    os.fsync(fd)
+                except OSError:
+                    self.fsync_errors += 1  # rotated/closed meanwhile, or an I/O error
+            self._drain()
+
+
+def _fileno(stream: IO[bytes]) -> int:
+    try:
+        return int(stream.fileno())
+    except (AttributeError, OSError, ValueError):
+        return -1
+
+
+def plan_message(plan: PatrolPlan, plan_id: str, robot_id: str, stamp_s: float) -> foxglove.Plan:
+    """The ``fare.Plan`` record of a plan (also usable as the wire ``PlanMessage`` body)."""
+    metrics = plan.metrics
+    numbers = {
+        "waypoint_count": float(metrics.waypoint_count),
+        "length_m": metrics.length_m,
+        "rotation_rad": metrics.rotation_rad,
+        "revisit_time_s": metrics.revisit_time_s,
+        "coverage": metrics.coverage,
+        "seen_cells": float(metrics.seen_cells),
+        "floor_cells": float(metrics.floor_cells),
+        "compute_time_s": metrics.compute_time_s,
+        "max_cell_revisit_s": metrics.max_cell_revisit_s,
+        "mean_cell_revisit_s": metrics.mean_cell_revisit_s,
+    }
+    sensor, robot = plan.options.sensor, plan.options.robot
+    return foxglove.Plan(
+        robot_id=robot_id,
+        plan_id=plan_id,
+        map_sha256=plan.grid.sha256,
+        stamp_s=max(0.0, stamp_s),
+        waypoints=[PlanWaypoint(x_m=w.x_m, y_m=w.y_m, yaw_rad=w.yaw_rad) for w in plan.waypoints],
+        path_m=[(float(x), float(y)) for x, y in plan.path_m.reshape(-1, 2).tolist()],
+        leg_times_s=list(metrics.leg_times_s),
+        metrics={k: float(v) for k, v in numbers.items() if math.isfinite(v)},
+        sensor_fov_rad=sensor.fov_rad,
+        sensor_range_m=sensor.range_m,
+        robot_radius_m=robot.radius_m,
+        v_lin_mps=robot.v_lin_mps,
+        v_ang_radps=robot.v_ang_radps,
+        waypoint_path_index=list(plan.waypoint_path_index),
+        notes=list(plan.notes),
+    )
+
+
+class NullRecorder:
+    """The ``Recorder`` API that records nothing (unit tests, recording disabled)."""
+
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        self.degraded = False
+        self.files: list[Path] = []
+        self.messages_written = 0
+        self.dropped = 0
+        self.last_error = ""
+        self.current_file: Path | None = None
+
+    def record(self, topic: str, message: BaseModel, *, stamp_s: float | None = None) -> None:
+        pass
+
+    def record_json(
+        self, topic: str, schema_name: str, obj: Any, *, stamp_s: float | None = None
+    ) -> None:
+        pass
+
+    def register_schema(self, name: str, schema: dict[str, Any]) -> None:
+        pass
+
+    def record_map(self, grid: OccupancyGrid, *, stamp_s: float) -> None:
+        pass
+
+    def record_plan(self, plan: PatrolPlan, plan_id: str, *, stamp_s: float) -> None:
+        pass
+
+    def record_pose(self, pose: RobotPose) -> None:
+        pass
+
+    def record_log(
+        self, level: str, message: str, *, stamp_s: float, name: str = "fare-patrol"
+    ) -> None:
+        pass
+
+    def flush(self) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self) -> NullRecorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        pass

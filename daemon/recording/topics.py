@@ -1,0 +1,52 @@
+"""The MCAP topics the recorder writes and the schema name each must carry (docs/mcap.md).
+
+Topics that start with ``/`` are the recorder's own (map, plan, pose, log, for Foxglove);
+everything sent or received on the bus is recorded under its key, ``fare/<robot_id>/...``,
+with the ``fare.<Message>`` schema of its protocol message.
+"""
+
+from __future__ import annotations
+
+TOPIC_MAP = "/map"
+TOPIC_MAP_INFO = "/map/info"
+TOPIC_PLAN = "/plan"
+TOPIC_PLAN_PATH = "/plan/path"
+TOPIC_PLAN_WAYPOINTS = "/plan/waypoints"
+TOPIC_ROBOT_POSE = "/robot/pose"
+TOPIC_TF = "/tf"
+TOPIC_LOG = "/log"
+
+FOREIGN_PROFILES = frozenset({"ros1", "ros2"})
+SCHEMA_PREFIXES = ("fare.", "foxglove.")
+
+EXPECTED_SCHEMAS: dict[str, str] = {
+    TOPIC_MAP: "foxglove.Grid",
+    TOPIC_MAP_INFO: "fare.MapInfo",
+    TOPIC_PLAN: "fare.Plan",
+    TOPIC_PLAN_PATH: "foxglove.PosesInFrame",
+    TOPIC_PLAN_WAYPOINTS: "foxglove.SceneUpdate",
+    TOPIC_ROBOT_POSE: "foxglove.PoseInFrame",
+    TOPIC_TF: "foxglove.FrameTransform",
+    TOPIC_LOG: "foxglove.Log",
+    "bridge/goal": "fare.Goal",
+    "bridge/cancel": "fare.Cancel",
+    "bridge/status": "fare.GoalStatus",
+    "bridge/pose": "fare.RobotPose",
+    "bridge/clock": "fare.Clock",
+    "patrol/status": "fare.PatrolStatus",
+    "patrol/plan": "fare.PlanMessage",
+    "patrol/revisit": "fare.RevisitReport",
+    "patrol/alert": "fare.Alert",
+    "patrol/event": "fare.PatrolEvent",
+}
+"""Topic (or the part after ``fare/<robot_id>/``) -> the schema name it must carry."""
+
+
+def expected_schema(topic: str) -> str | None:
+    """The schema name a known topic must carry, or ``None`` for topics we do not know."""
+    if topic in EXPECTED_SCHEMAS:
+        return EXPECTED_SCHEMAS[topic]
+    parts = topic.split("/")
+    if len(parts) >= 4 and parts[0] == "fare":
+        return EXPECTED_SCHEMAS.get("/".join(parts[2:]))
+    return None

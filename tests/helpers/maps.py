@@ -1,0 +1,72 @@
+"""Maps for tests: the real maps in ../shared/maps (skipped with a reason when absent), the
+bundled map, and small hand-drawn grids (planning them takes well under a second)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from fare_patrol.planner.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid, Pose
+from fare_patrol.planner.map_io import save_map
+
+ROOT = Path(__file__).resolve().parents[2]
+SHARED_MAPS = ROOT.parent / "shared" / "maps"
+BUNDLED_MAP = ROOT / "configs" / "maps" / "recycling_yard.yaml"
+
+
+def shared_map(name: str) -> Path:
+    """``../shared/maps/<name>/map.yaml``, or skip the test with a reason."""
+    path = SHARED_MAPS / name / "map.yaml"
+    if not path.exists():
+        pytest.skip(f"real map {path} not present (../shared/maps is outside the repo)")
+    return path
+
+
+def room_grid(cols: int = 60, rows: int = 40, pillar: bool = True) -> OccupancyGrid:
+    """A walled room of ``cols x rows`` cells at 0.1 m with an optional pillar in the middle."""
+    occupancy = np.zeros((rows, cols), np.int8)
+    occupancy[0, :] = occupancy[-1, :] = occupancy[:, 0] = occupancy[:, -1] = 100
+    if pillar:
+        occupancy[rows // 2 - 6 : rows // 2 + 6, cols // 2 - 2 : cols // 2 + 2] = 100
+    return OccupancyGrid(occupancy, 0.1)
+
+
+def write_room(directory: Path, name: str = "room", **kwargs: Any) -> Path:
+    """``room_grid(**kwargs)`` saved as ``<directory>/<name>.yaml`` (map_server files)."""
+    directory.mkdir(parents=True, exist_ok=True)
+    return save_map(room_grid(**kwargs), directory / f"{name}.yaml")
+
+
+def two_rooms() -> OccupancyGrid:
+    """Two 4 m x 3 m rooms joined by a 1 m door, 0.05 m cells."""
+    occ = np.full((64, 164), FREE, dtype=np.int8)
+    occ[:2, :] = occ[-2:, :] = occ[:, :2] = occ[:, -2:] = OCCUPIED
+    occ[:, 81:83] = OCCUPIED
+    occ[22:42, 81:83] = FREE  # the door
+    return OccupancyGrid(occ, 0.05, Pose(-1.0, 2.0, 0.0))
+
+
+ROOMS = [
+    "##########################",
+    "#...........#.......#....#",
+    "#...........#.......#....#",
+    "#...........#.......#....#",
+    "#...........#.......#....#",
+    "#...................#....#",
+    "#...................#....#",
+    "#...................#....#",
+    "#...........#.......#....#",
+    "#...........#.......#????#",
+    "#...........#.......#????#",
+    "##########################",
+]
+
+
+def grid_of(rows: list[str], resolution_m: float = 0.1) -> OccupancyGrid:
+    """A grid drawn as text: ``#`` occupied, ``.`` free, ``?`` unknown (row 0 is the top)."""
+    table = {"#": OCCUPIED, ".": FREE, "?": UNKNOWN}
+    occupancy = np.array([[table[ch] for ch in row] for row in rows], dtype=np.int8)
+    return OccupancyGrid(occupancy, resolution_m)
