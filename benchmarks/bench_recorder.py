@@ -32,6 +32,7 @@ sys.path.insert(0, str(ROOT))
 
 from benchmarks._common import load_average, machine, write_section  # noqa: E402
 from fare_patrol.daemon.clock import ManualClock  # noqa: E402
+from fare_patrol.daemon.plans import plan_message  # noqa: E402
 from fare_patrol.daemon.protocol import (  # noqa: E402
     Goal,
     GoalStatus,
@@ -128,7 +129,7 @@ def bytes_per_hour(grid: OccupancyGrid, plan: PatrolPlan) -> dict[str, float]:
             recorder = Recorder(Path(tmp), "r1", wall_ns=wall, autoflush=False, version="bench")
             if with_extras:
                 recorder.record_map(grid, stamp_s=0.0)
-                recorder.record_plan(plan, "plan-1", stamp_s=0.0)
+                recorder.record_plan(plan_message(plan, "plan-1", "r1", grid.sha256, 0.0))
             count = 20 * 3600
             for i in range(count):
                 wall.ns += 50_000_000

@@ -32,6 +32,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from benchmarks._common import machine, write_section  # noqa: E402
+from fare_patrol.daemon.plans import plan_message  # noqa: E402
 from fare_patrol.daemon.protocol import (  # noqa: E402
     Clock,
     Goal,
@@ -92,7 +93,7 @@ def generate(directory: Path, hours: float) -> list[Path]:
     keys = Keys("bench")
     grid, plan = site()
     recorder.record_map(grid, stamp_s=0.0)
-    recorder.record_plan(plan, "p1", stamp_s=0.0)
+    recorder.record_plan(plan_message(plan, "p1", "bench", grid.sha256, 0.0))
     recorder.record(
         keys.patrol_event,
         PatrolEvent(robot_id="bench", stamp_s=0.0, kind="started", data={"plan_id": "p1"}),

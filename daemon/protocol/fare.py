@@ -161,7 +161,14 @@ class PlanWaypoint(BaseModel):
 
 
 class PlanMessage(Message):
-    """The plan the daemon patrols: waypoints in order, the path and the planner's metrics."""
+    """The plan the daemon patrols: waypoints in order, the path and the planner's metrics.
+
+    Built by ``daemon.plans.plan_message`` alone; published on ``patrol/plan``, recorded on
+    ``/plan`` and read back by the report with this model. The sensor and robot model let a
+    reader recompute coverage from driven poses; ``waypoint_path_index[i]`` is the index in
+    ``path_m`` where waypoint ``i`` is reached; ``metrics`` holds the finite
+    ``PlanMetrics`` figures by name.
+    """
 
     robot_id: str
     plan_id: str
@@ -170,7 +177,14 @@ class PlanMessage(Message):
     waypoints: list[PlanWaypoint]
     path_m: list[tuple[Finite, Finite]] = Field(default_factory=list)
     leg_times_s: list[NonNegative] = Field(default_factory=list)
-    metrics: dict[str, float] = Field(default_factory=dict)
+    metrics: dict[str, Finite] = Field(default_factory=dict)
+    sensor_fov_rad: NonNegative = 0.0
+    sensor_range_m: NonNegative = 0.0
+    robot_radius_m: NonNegative = 0.0
+    v_lin_mps: NonNegative = 0.0
+    v_ang_radps: NonNegative = 0.0
+    waypoint_path_index: list[int] = Field(default_factory=list)
+    notes: list[str] = Field(default_factory=list)
 
 
 class RevisitReport(Message):

@@ -29,9 +29,9 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict
 
-from fare_patrol.daemon.protocol import Finite, NonNegative, PlanMessage
+from fare_patrol.daemon.protocol import Finite, NonNegative
 from fare_patrol.planner.grid import OccupancyGrid, Pose
 
 MAP_FRAME = "map"
@@ -367,22 +367,6 @@ class MapInfo(BaseModel):
     origin_x_m: Finite
     origin_y_m: Finite
     origin_yaw_rad: Finite
-
-
-class Plan(PlanMessage):
-    """The ``/plan`` topic: the wire ``PlanMessage`` plus what a log reader needs besides.
-
-    The sensor and robot model let a reader recompute coverage from the driven poses;
-    ``waypoint_path_index[i]`` is the index in ``path_m`` where waypoint ``i`` is reached.
-    """
-
-    sensor_fov_rad: NonNegative
-    sensor_range_m: NonNegative
-    robot_radius_m: NonNegative
-    v_lin_mps: NonNegative
-    v_ang_radps: NonNegative
-    waypoint_path_index: list[int] = Field(default_factory=list)
-    notes: list[str] = Field(default_factory=list)
 
 
 # --- builders --------------------------------------------------------------------------

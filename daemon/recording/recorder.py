@@ -40,13 +40,14 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, Protocol
 
+import numpy as np
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 from pydantic import BaseModel
 
-from fare_patrol.daemon.protocol import PlanWaypoint, RobotPose
+from fare_patrol.daemon.protocol import PlanMessage, RobotPose
 from fare_patrol.daemon.recording import foxglove
 from fare_patrol.daemon.recording.topics import (
     TOPIC_LOG,
@@ -59,8 +60,10 @@ from fare_patrol.daemon.recording.topics import (
     TOPIC_TF,
 )
 from fare_patrol.planner.grid import OccupancyGrid
-from fare_patrol.planner.types import PatrolPlan
 
+PLAN_SCHEMA = "fare.Plan"
+"""The schema name of ``/plan`` (the ``PlanMessage`` schema; ``patrol/plan`` calls it
+``fare.PlanMessage``)."""
 LIBRARY = "fare-patrol"
 METADATA_NAME = "fare-patrol"
 
@@ -192,15 +195,23 @@ class Recorder:
         with self._lock:
             return self._file.path if self._file else None
 
-    def record(self, topic: str, message: BaseModel, *, stamp_s: float | None = None) -> None:
-        """Record a pydantic message as JSON on ``topic`` (schema ``fare.<ClassName>``).
+    def record(
+        self,
+        topic: str,
+        message: BaseModel,
+        *,
+        stamp_s: float | None = None,
+        schema_name: str | None = None,
+    ) -> None:
+        """Record a pydantic message as JSON on ``topic`` (schema ``fare.<ClassName>``, or
+        ``schema_name``).
 
         ``stamp_s`` defaults to the message's own ``stamp_s`` (or ``sim_time_s``) field.
         """
         if stamp_s is None:
             stamp = getattr(message, "stamp_s", getattr(message, "sim_time_s", None))
             stamp_s = float(stamp) if isinstance(stamp, int | float) else None
-        schema_name = self._model_schema_name(type(message))
+        schema_name = self._model_schema_name(type(message), schema_name)
         self._write(topic, schema_name, message.model_dump_json().encode(), _ns(stamp_s))
 
     def record_json(
@@ -244,32 +255,32 @@ class Recorder:
                 )
         self._drain()
 
-    def record_plan(self, plan: PatrolPlan, plan_id: str, *, stamp_s: float) -> None:
-        """``fare.Plan`` on ``/plan``, ``foxglove.PosesInFrame`` on ``/plan/path`` and a
-        ``foxglove.SceneUpdate`` (waypoints, labels, FoV wedges, loop) on ``/plan/waypoints``."""
+    def record_plan(self, message: PlanMessage) -> None:
+        """The plan (``daemon.plans.plan_message``) as ``fare.Plan`` on ``/plan``, with
+        ``foxglove.PosesInFrame`` on ``/plan/path`` and a ``foxglove.SceneUpdate``
+        (waypoints, labels, FoV wedges, loop) on ``/plan/waypoints`` drawn from it."""
         now = self._wall_ns()
-        message = plan_message(plan, plan_id, self.robot_id, stamp_s)
-        waypoints = [(w.x_m, w.y_m, w.yaw_rad) for w in plan.waypoints]
-        sensor = plan.options.sensor
+        waypoints = [(w.x_m, w.y_m, w.yaw_rad) for w in message.waypoints]
+        path_m = np.asarray(message.path_m, dtype=np.float64).reshape(-1, 2)
+        fov_rad, range_m = message.sensor_fov_rad, message.sensor_range_m
         items = [
-            (TOPIC_PLAN, self._model_schema_name(foxglove.Plan), message.to_bytes()),
+            (TOPIC_PLAN, self._model_schema_name(PlanMessage, PLAN_SCHEMA), message.to_bytes()),
             (
                 TOPIC_PLAN_PATH,
                 "foxglove.PosesInFrame",
-                _dumps(foxglove.path_message(plan.path_m, now)),
+                _dumps(foxglove.path_message(path_m, now)),
             ),
             (
                 TOPIC_PLAN_WAYPOINTS,
                 "foxglove.SceneUpdate",
-                _dumps(
-                    foxglove.plan_scene(waypoints, plan.path_m, sensor.fov_rad, sensor.range_m, now)
-                ),
+                _dumps(foxglove.plan_scene(waypoints, path_m, fov_rad, range_m, now)),
             ),
         ]
+        stamp_s, plan_id = message.stamp_s, message.plan_id
         publish = _ns(stamp_s)
         with self._lock:
             self._meta["plan_id"] = plan_id
-            self._meta["map_sha256"] = plan.grid.sha256 or self._meta["map_sha256"]
+            self._meta["map_sha256"] = message.map_sha256 or self._meta["map_sha256"]
             for topic, schema_name, data in items:
                 self._sticky[topic] = _Sticky(topic, schema_name, data, publish)
                 self._write_locked(topic, schema_name, data, publish, now)
@@ -324,8 +335,8 @@ class Recorder:
         self.close()
 
     # --- internals ------------------------------------------------------------------------
-    def _model_schema_name(self, model: type[BaseModel]) -> str:
-        name = f"fare.{model.__name__}"
+    def _model_schema_name(self, model: type[BaseModel], name: str | None = None) -> str:
+        name = name or f"fare.{model.__name__}"
         if name not in self._schemas:
             data = _dumps({**foxglove.model_schema(model), "title": name})
             with self._lock:
@@ -572,53 +583,75 @@ def _fileno(stream: IO[bytes]) -> int:
         return -1
 
 
-def plan_message(plan: PatrolPlan, plan_id: str, robot_id: str, stamp_s: float) -> foxglove.Plan:
-    """The ``fare.Plan`` record of a plan (also usable as the wire ``PlanMessage`` body)."""
-    metrics = plan.metrics
-    numbers = {
-        "waypoint_count": float(metrics.waypoint_count),
-        "length_m": metrics.length_m,
-        "rotation_rad": metrics.rotation_rad,
-        "revisit_time_s": metrics.revisit_time_s,
-        "coverage": metrics.coverage,
-        "seen_cells": float(metrics.seen_cells),
-        "floor_cells": float(metrics.floor_cells),
-        "compute_time_s": metrics.compute_time_s,
-        "max_cell_revisit_s": metrics.max_cell_revisit_s,
-        "mean_cell_revisit_s": metrics.mean_cell_revisit_s,
-    }
-    sensor, robot = plan.options.sensor, plan.options.robot
-    return foxglove.Plan(
-        robot_id=robot_id,
-        plan_id=plan_id,
-        map_sha256=plan.grid.sha256,
-        stamp_s=max(0.0, stamp_s),
-        waypoints=[PlanWaypoint(x_m=w.x_m, y_m=w.y_m, yaw_rad=w.yaw_rad) for w in plan.waypoints],
-        path_m=[(float(x), float(y)) for x, y in plan.path_m.reshape(-1, 2).tolist()],
-        leg_times_s=list(metrics.leg_times_s),
-        metrics={k: float(v) for k, v in numbers.items() if math.isfinite(v)},
-        sensor_fov_rad=sensor.fov_rad,
-        sensor_range_m=sensor.range_m,
-        robot_radius_m=robot.radius_m,
-        v_lin_mps=robot.v_lin_mps,
-        v_ang_radps=robot.v_ang_radps,
-        waypoint_path_index=list(plan.waypoint_path_index),
-        notes=list(plan.notes),
-    )
+class RecordSink(Protocol):
+    """What the daemon records through: ``Recorder`` writes MCAP, ``NullRecorder`` nothing.
+
+    Every method is thread-safe and never raises for an I/O problem (the recorder degrades
+    and says so through its hooks); ``degraded``, ``files``, ``messages_written`` and
+    ``dropped`` describe what happened.
+    """
+
+    degraded: bool
+    files: list[Path]
+    messages_written: int
+    dropped: int
+    last_error: str
+
+    @property
+    def current_file(self) -> Path | None: ...
+
+    def record(
+        self,
+        topic: str,
+        message: BaseModel,
+        *,
+        stamp_s: float | None = None,
+        schema_name: str | None = None,
+    ) -> None: ...
+
+    def record_json(
+        self, topic: str, schema_name: str, obj: Any, *, stamp_s: float | None = None
+    ) -> None: ...
+
+    def register_schema(self, name: str, schema: dict[str, Any]) -> None: ...
+
+    def record_map(self, grid: OccupancyGrid, *, stamp_s: float) -> None: ...
+
+    def record_plan(self, message: PlanMessage) -> None: ...
+
+    def record_pose(self, pose: RobotPose) -> None: ...
+
+    def record_log(
+        self, level: str, message: str, *, stamp_s: float, name: str = "fare-patrol"
+    ) -> None: ...
+
+    def flush(self) -> None: ...
+
+    def close(self) -> None: ...
 
 
 class NullRecorder:
-    """The ``Recorder`` API that records nothing (unit tests, recording disabled)."""
+    """A ``RecordSink`` that records nothing (unit tests, recording disabled)."""
 
-    def __init__(self, *args: object, **kwargs: object) -> None:
+    def __init__(self) -> None:
         self.degraded = False
         self.files: list[Path] = []
         self.messages_written = 0
         self.dropped = 0
         self.last_error = ""
-        self.current_file: Path | None = None
 
-    def record(self, topic: str, message: BaseModel, *, stamp_s: float | None = None) -> None:
+    @property
+    def current_file(self) -> Path | None:
+        return None
+
+    def record(
+        self,
+        topic: str,
+        message: BaseModel,
+        *,
+        stamp_s: float | None = None,
+        schema_name: str | None = None,
+    ) -> None:
         pass
 
     def record_json(
@@ -632,7 +665,7 @@ class NullRecorder:
     def record_map(self, grid: OccupancyGrid, *, stamp_s: float) -> None:
         pass
 
-    def record_plan(self, plan: PatrolPlan, plan_id: str, *, stamp_s: float) -> None:
+    def record_plan(self, message: PlanMessage) -> None:
         pass
 
     def record_pose(self, pose: RobotPose) -> None:
@@ -654,3 +687,8 @@ class NullRecorder:
 
     def __exit__(self, *exc: object) -> None:
         pass
+
+
+def _sinks_satisfy_the_protocol(recorder: Recorder, null: NullRecorder) -> list[RecordSink]:
+    """Never called: mypy checks here that both classes satisfy ``RecordSink``."""
+    return [recorder, null]

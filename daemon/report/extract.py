@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from fare_patrol.daemon.protocol import PlanMessage
 from fare_patrol.daemon.recording.logread import LogFormatError, LogRecord, ReadResult, read_logs
 from fare_patrol.planner.grid import OccupancyGrid
 from fare_patrol.planner.types import SensorModel
@@ -40,24 +41,24 @@ class PlanInfo:
     robot_radius_m: float
 
     @classmethod
-    def from_json(cls, obj: dict[str, Any]) -> PlanInfo:
-        metrics = obj.get("metrics", {}) or {}
+    def from_message(cls, message: PlanMessage) -> PlanInfo:
+        """From the recorded ``PlanMessage`` (``/plan``); a plan recorded without a sensor
+        model gets the default one."""
         default = SensorModel()
+        legs = tuple(float(t) for t in message.leg_times_s)
         return cls(
-            plan_id=str(obj["plan_id"]),
-            stamp_s=float(obj.get("stamp_s", 0.0)),
-            waypoints=tuple(
-                (float(w["x_m"]), float(w["y_m"]), float(w["yaw_rad"])) for w in obj["waypoints"]
-            ),
-            path_m=tuple((float(p[0]), float(p[1])) for p in obj.get("path_m", [])),
-            leg_times_s=tuple(float(t) for t in obj.get("leg_times_s", [])),
-            revisit_time_s=float(metrics.get("revisit_time_s", sum(obj.get("leg_times_s", [])))),
-            coverage=float(metrics.get("coverage", 0.0)),
+            plan_id=message.plan_id,
+            stamp_s=message.stamp_s,
+            waypoints=tuple((w.x_m, w.y_m, w.yaw_rad) for w in message.waypoints),
+            path_m=tuple((float(x), float(y)) for x, y in message.path_m),
+            leg_times_s=legs,
+            revisit_time_s=float(message.metrics.get("revisit_time_s", sum(legs))),
+            coverage=float(message.metrics.get("coverage", 0.0)),
             sensor=SensorModel(
-                float(obj.get("sensor_fov_rad", default.fov_rad)),
-                float(obj.get("sensor_range_m", default.range_m)),
+                message.sensor_fov_rad or default.fov_rad,
+                message.sensor_range_m or default.range_m,
             ),
-            robot_radius_m=float(obj.get("robot_radius_m", 0.15)),
+            robot_radius_m=message.robot_radius_m or 0.15,
         )
 
 
@@ -194,7 +195,7 @@ def extract(result: ReadResult, *, keep_period_s: float = POSE_KEEP_PERIOD_S) ->
             elif suffix == "patrol/alert":
                 data.alerts.append(record.json())
             elif record.topic == "/plan":
-                plan = PlanInfo.from_json(record.json())
+                plan = PlanInfo.from_message(PlanMessage.model_validate_json(record.data))
                 data.plans.setdefault(plan.plan_id, plan)
             elif record.topic == "/map" and data.grid is None:
                 data.grid = grid_from_message(record.json(), source="/map")

@@ -51,6 +51,7 @@ from fare_patrol.daemon import patrol as pm
 from fare_patrol.daemon.bus.base import Bus, Subscription
 from fare_patrol.daemon.clock import BridgeClock, Clock, MonotonicClock
 from fare_patrol.daemon.config import DaemonConfig
+from fare_patrol.daemon.plans import plan_message
 from fare_patrol.daemon.protocol import (
     Alert,
     Cancel,
@@ -63,7 +64,6 @@ from fare_patrol.daemon.protocol import (
     PatrolEvent,
     PatrolStatus,
     PlanMessage,
-    PlanWaypoint,
     RobotPose,
 )
 from fare_patrol.daemon.protocol import Clock as ClockMessage
@@ -387,7 +387,7 @@ class PatrolService:
             self.recorder = self._open_recorder()
         stamp = self.stamp_s()
         self.recorder.record_map(self.active.grid, stamp_s=stamp)
-        self.recorder.record_plan(self.active.plan, self.active.plan_id, stamp_s=stamp)
+        self.recorder.record_plan(self._plan_message(self.active, stamp))
         self.monitor = self._make_monitor(self.active)
         self._restore_monitor()
         now = self.now_s()
@@ -878,28 +878,21 @@ class PatrolService:
         now = self.stamp_s()
         if previous is None or previous.grid is not active.grid:
             self.recorder.record_map(active.grid, stamp_s=now)
-        self.recorder.record_plan(active.plan, active.plan_id, stamp_s=now)
+        self.recorder.record_plan(self._plan_message(active, now))
         self.monitor.swap_plan(active.plan, active.plan_id, active.grid)
         self._save_plan_cache(active)
         self._save_state()
         self._publish_plan()
 
+    def _plan_message(self, active: ActivePlan, stamp_s: float) -> PlanMessage:
+        return plan_message(
+            active.plan, active.plan_id, self.config.robot_id, active.map_sha256, stamp_s
+        )
+
     def _publish_plan(self) -> None:
         active = self.active
         assert active is not None
-        plan = active.plan
-        message = PlanMessage(
-            robot_id=self.config.robot_id,
-            plan_id=active.plan_id,
-            map_sha256=active.map_sha256,
-            stamp_s=self.stamp_s(),
-            waypoints=[
-                PlanWaypoint(x_m=w.x_m, y_m=w.y_m, yaw_rad=w.yaw_rad) for w in plan.waypoints
-            ],
-            path_m=[(float(x), float(y)) for x, y in plan.path_m],
-            leg_times_s=[float(t) for t in plan.metrics.leg_times_s],
-            metrics=_plan_metrics(plan),
-        )
+        message = self._plan_message(active, self.stamp_s())
         self._plan_bytes = message.to_bytes()
         self._publish(self.keys.patrol_plan, message, message.stamp_s)
 
@@ -1153,17 +1146,3 @@ class PatrolService:
             with contextlib.suppress(Exception):
                 self._bus.close()
         log.info("stopped")
-
-
-def _plan_metrics(plan: PatrolPlan) -> dict[str, float]:
-    m = plan.metrics
-    return {
-        "waypoint_count": float(m.waypoint_count),
-        "length_m": float(m.length_m),
-        "rotation_rad": float(m.rotation_rad),
-        "revisit_time_s": float(m.revisit_time_s),
-        "coverage": float(m.coverage),
-        "compute_time_s": float(m.compute_time_s),
-        "max_cell_revisit_s": float(m.max_cell_revisit_s),
-        "mean_cell_revisit_s": float(m.mean_cell_revisit_s),
-    }

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import base64
 import errno
+import inspect
 import io
 import json
 import math
@@ -20,9 +21,10 @@ import numpy as np
 import pytest
 from mcap.reader import NonSeekingReader, make_reader
 
-from fare_patrol.daemon.protocol import Alert, Cancel, Clock, Goal, Keys, RobotPose
+from fare_patrol.daemon.plans import plan_message
+from fare_patrol.daemon.protocol import Alert, Cancel, Clock, Goal, Keys, PlanMessage, RobotPose
 from fare_patrol.daemon.recording import foxglove
-from fare_patrol.daemon.recording.recorder import NullRecorder, Recorder
+from fare_patrol.daemon.recording.recorder import NullRecorder, Recorder, RecordSink
 from fare_patrol.daemon.recording.topics import expected_schema
 from fare_patrol.planner.grid import OccupancyGrid, Pose
 from fare_patrol.planner.types import PatrolPlan, PlanMetrics, PlanOptions, SensorModel, Waypoint
@@ -157,7 +159,7 @@ def test_every_topic_has_its_schema_and_the_json_matches_it(tmp_path: Path) -> N
     keys = Keys("r1")
     recorder = new_recorder(tmp_path, wall)
     recorder.record_map(grid, stamp_s=1.0)
-    recorder.record_plan(make_plan(grid), "plan-1", stamp_s=1.5)
+    recorder.record_plan(plan_message(make_plan(grid), "plan-1", "r1", grid.sha256, 1.5))
     for i in range(5):
         recorder.record_pose(pose(i))
     goal = Goal(goal_id="g1", seq=0, plan_id="plan-1", x_m=1.0, y_m=0.0, yaw_rad=0.0, stamp_s=2.0)
@@ -227,7 +229,7 @@ def test_grid_rows_are_flipped_and_round_trip() -> None:
 
 
 def test_inline_refs_removes_every_ref() -> None:
-    schema = foxglove.model_schema(foxglove.Plan)
+    schema = foxglove.model_schema(PlanMessage)
     text = json.dumps(schema)
     assert "$ref" not in text and "$defs" not in text
     assert schema["properties"]["waypoints"]["items"]["properties"]["x_m"]["type"] == "number"
@@ -238,7 +240,7 @@ def test_rotation_by_size_repeats_map_and_plan_in_every_file(tmp_path: Path) -> 
     grid = make_grid()
     recorder = new_recorder(tmp_path, wall, rotate_bytes=30_000, chunk_size=4096)
     recorder.record_map(grid, stamp_s=0.0)
-    recorder.record_plan(make_plan(grid), "plan-1", stamp_s=0.0)
+    recorder.record_plan(plan_message(make_plan(grid), "plan-1", "r1", grid.sha256, 0.0))
     for i in range(1500):
         wall.advance(0.05)
         recorder.record_pose(pose(i))
@@ -477,10 +479,18 @@ def test_close_is_idempotent_and_later_records_are_dropped(tmp_path: Path) -> No
     assert read_all(recorder.files[0]) == []
 
 
-def test_null_recorder_has_the_same_api() -> None:
-    public = {name for name in dir(Recorder) if not name.startswith("_")}
-    assert public - {"current_file"} <= set(dir(NullRecorder))
-    null = NullRecorder(Path("/nonexistent"), "r1")
+def test_recorder_and_null_recorder_are_record_sinks_with_the_same_signatures() -> None:
+    members = [name for name in dir(RecordSink) if not name.startswith("_")]
+    members += list(RecordSink.__annotations__)
+    for name in members:
+        for sink in (Recorder, NullRecorder):
+            assert hasattr(sink, name) or name in sink.__init__.__code__.co_names, (sink, name)
+        ours = getattr(RecordSink, name, None)
+        if callable(ours):
+            expected = inspect.signature(ours)
+            assert inspect.signature(getattr(Recorder, name)) == expected, name
+            assert inspect.signature(getattr(NullRecorder, name)) == expected, name
+    null = NullRecorder()
     null.record_pose(pose(0))
     null.close()
     assert null.files == [] and not null.degraded

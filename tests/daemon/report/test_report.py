@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 
 from fare_patrol.daemon.cli import main as cli_main
+from fare_patrol.daemon.plans import plan_message
 from fare_patrol.daemon.protocol import Alert, Goal, GoalStatus, Keys, PatrolEvent, RobotPose
 from fare_patrol.daemon.recording.logread import read_logs
 from fare_patrol.daemon.recording.recorder import Recorder
@@ -167,7 +168,7 @@ def record_scripted_patrol(directory: Path, *, rotate_s: float = 3600.0) -> list
     script = Script(recorder, Keys("r1"), clock=clock)
     grid = room_grid()
     recorder.record_map(grid, stamp_s=0.0)
-    recorder.record_plan(room_plan(grid), "p1", stamp_s=0.0)
+    recorder.record_plan(plan_message(room_plan(grid), "p1", "r1", grid.sha256, 0.0))
     script.event("started", plan_id="p1")
     script.tick(0.5, None)
     first = script.goal(0)
