@@ -154,7 +154,7 @@ def main_stall(work: Path) -> dict[str, float]:
     feeder = threading.Thread(target=feed, daemon=True)
     feeder.start()
     time.sleep(2.0)
-    service.stats["pose_latency_max_s"] = 0.0
+    service.loop_stats["pose_latency_max_s"] = 0.0
     before = service.active.plan_id if service.active else ""
     started = time.monotonic()
     service.map_path = WAREHOUSE_LARGE

@@ -1,8 +1,12 @@
 """Clocks: every component takes one, so tests never sleep and sim time can drive the daemon.
 
-``MonotonicClock`` is wall time for production at 1x; ``ManualClock`` is advanced by tests;
-``BridgeClock`` follows the ``Clock`` messages of the motion bridge (like ROS ``use_sim_time``)
-and extrapolates between them with the announced time scale.
+One ``Clock`` protocol every clock satisfies: ``now_s()`` (never decreases), ``synced`` (the
+clock is on the time line it follows) and ``observe(stamp_s, time_scale)`` (a time sample
+from the bridge; clocks that follow nothing ignore it). ``MonotonicClock`` is wall time for
+production at 1x; ``ManualClock`` is advanced by tests; ``BridgeClock`` follows the ``Clock``
+messages of the motion bridge (like ROS ``use_sim_time``) and extrapolates between them with
+the announced time scale. ``PatrolTime`` is the service's view of both time lines: bridge time
+and wall time.
 """
 
 from __future__ import annotations
@@ -13,21 +17,42 @@ from typing import Protocol
 
 
 class Clock(Protocol):
+    """A time line [s]."""
+
     def now_s(self) -> float:
         """Current time [s] on this clock; never decreases."""
         ...
 
+    @property
+    def synced(self) -> bool:
+        """Whether ``now_s`` is on the time line this clock follows (always, for a clock that
+        follows nothing; a ``BridgeClock`` once it has heard the bridge)."""
+        ...
+
+    def observe(self, stamp_s: float, time_scale: float) -> None:
+        """A sample of the followed time line: ``stamp_s`` now, running at ``time_scale``."""
+        ...
+
 
 class MonotonicClock:
+    """Wall time since construction (``time.monotonic``); follows nothing."""
+
+    synced = True
+
     def __init__(self) -> None:
         self._t0 = time.monotonic()
 
     def now_s(self) -> float:
         return time.monotonic() - self._t0
 
+    def observe(self, stamp_s: float, time_scale: float) -> None:
+        pass
+
 
 class ManualClock:
-    """A clock that moves only when told to."""
+    """A clock that moves only when told to (``advance``, ``set``); ``observe`` is ignored."""
+
+    synced = True
 
     def __init__(self, start_s: float = 0.0) -> None:
         self._now_s = start_s
@@ -47,12 +72,16 @@ class ManualClock:
         with self._lock:
             self._now_s = max(self._now_s, now_s)
 
+    def observe(self, stamp_s: float, time_scale: float) -> None:
+        pass
+
 
 class BridgeClock:
-    """Sim time from the bridge: the last ``Clock`` message plus scaled elapsed wall time.
+    """Sim time from the bridge: the last observed stamp plus scaled elapsed wall time.
 
-    Before the first message it reports 0. It never goes backwards (a restarted bridge
-    that starts its clock at 0 again is handled by ``offset``: time keeps increasing).
+    Before the first sample it reports 0 and ``synced`` is false. It never goes backwards (a
+    restarted bridge that starts its clock at 0 again is handled by ``offset``: time keeps
+    increasing).
 
     A restart is recognised by the bridge's *own* stamps going back (by more than
     ``RESTART_BACK_S``), never by a message being behind the extrapolation: a message that
@@ -73,21 +102,25 @@ class BridgeClock:
         self._offset_s = 0.0
         self._last_reported_s = 0.0
         self._last_stamp_s = 0.0
-        self.synced = False
+        self._synced = False
 
-    def update(self, sim_time_s: float, time_scale: float) -> None:
+    @property
+    def synced(self) -> bool:
+        return self._synced
+
+    def observe(self, stamp_s: float, time_scale: float) -> None:
         with self._lock:
             now_wall = self._wall.now_s()
-            if self.synced and sim_time_s < self._last_stamp_s - self.RESTART_BACK_S:
+            if self._synced and stamp_s < self._last_stamp_s - self.RESTART_BACK_S:
                 # the bridge restarted its clock: keep our time line monotonic
-                self._offset_s = self._extrapolate(now_wall) - sim_time_s
-            elif self.synced and sim_time_s <= self._last_stamp_s:
+                self._offset_s = self._extrapolate(now_wall) - stamp_s
+            elif self._synced and stamp_s <= self._last_stamp_s:
                 return  # a reordered (older) or repeated stamp: nothing new
-            self._last_stamp_s = sim_time_s
-            self._sim_s = sim_time_s + self._offset_s
+            self._last_stamp_s = stamp_s
+            self._sim_s = stamp_s + self._offset_s
             self._wall_at_s = now_wall
             self._scale = time_scale
-            self.synced = True
+            self._synced = True
 
     def _extrapolate(self, now_wall: float) -> float:
         return self._sim_s + (now_wall - self._wall_at_s) * self._scale
@@ -99,6 +132,40 @@ class BridgeClock:
 
     def now_s(self) -> float:
         with self._lock:
-            value = self._extrapolate(self._wall.now_s()) if self.synced else 0.0
+            value = self._extrapolate(self._wall.now_s()) if self._synced else 0.0
             self._last_reported_s = max(self._last_reported_s, value)
             return self._last_reported_s
+
+
+class PatrolTime:
+    """The service's two time lines: ``clock`` (bridge time) and ``wall`` (monotonic wall time,
+    used only so that a fast sim's jitter is never taken for an outage).
+
+    ``now_s`` is the state machine's time: bridge time once the clock is synced, before that
+    wall seconds since this object was made (it times the start-up ``bridge_lost`` alert).
+    ``stamp_s`` is the stamp of everything published and recorded: bridge time, and 0 before
+    the clock is synced (bridge time is unknown then), so stamps never run backwards across
+    the first clock sample.
+    """
+
+    def __init__(self, clock: Clock, wall: Clock) -> None:
+        self.clock = clock
+        self.wall = wall
+        self._t0_wall_s = wall.now_s()
+
+    @property
+    def synced(self) -> bool:
+        return self.clock.synced
+
+    def now_s(self) -> float:
+        if not self.clock.synced:
+            return self.wall.now_s() - self._t0_wall_s
+        return self.clock.now_s()
+
+    def stamp_s(self) -> float:
+        if not self.clock.synced:
+            return 0.0
+        return max(0.0, self.clock.now_s())
+
+    def wall_s(self) -> float:
+        return self.wall.now_s()

@@ -46,6 +46,7 @@ from dataclasses import dataclass, field, replace
 from enum import StrEnum
 from typing import Any
 
+from fare_patrol.daemon.protocol import AlertKind
 from fare_patrol.planner.types import PatrolPlan
 
 
@@ -309,7 +310,7 @@ class CancelGoal:
 
 @dataclass(frozen=True, slots=True)
 class RaiseAlert:
-    kind: str
+    kind: AlertKind
     alert_id: str
     message: str
     waypoint_index: int | None = None
@@ -317,7 +318,7 @@ class RaiseAlert:
 
 @dataclass(frozen=True, slots=True)
 class ClearAlert:
-    kind: str
+    kind: AlertKind
     alert_id: str
     message: str
     waypoint_index: int | None = None

@@ -393,6 +393,14 @@ class RevisitMonitor:
                 overdue_waypoints=[int(i) for i in overdue],
             )
 
+    def worst_idleness_s(self) -> float:
+        """The worst waypoint idleness since the plan started (``report().worst_idleness_s``;
+        0 when it cannot be computed, so a status is always answerable)."""
+        try:
+            return float(self.report().worst_idleness_s)
+        except Exception:  # noqa: BLE001 - a status must always be answerable
+            return 0.0
+
     def _alert(self, index: int, active: bool, now: float, message: str) -> Alert:
         return Alert(
             robot_id=self.robot_id,

@@ -12,7 +12,8 @@ import sys
 from pathlib import Path
 
 from fare_patrol.daemon.config import ConfigError, load_config
-from fare_patrol.daemon.service.service import PatrolService, ServiceError
+from fare_patrol.daemon.service.service import PatrolService
+from fare_patrol.daemon.service.startup import ServiceError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

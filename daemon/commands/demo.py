@@ -21,7 +21,7 @@ from typing import Any
 
 from fare_patrol.daemon.commands.rig import DemoRig
 from fare_patrol.daemon.config import ConfigError, DaemonConfig, load_config
-from fare_patrol.daemon.service.service import ServiceError
+from fare_patrol.daemon.service.startup import ServiceError
 from fare_patrol.planner.errors import PlanningError
 from fare_patrol.planner.map_io import load_map
 

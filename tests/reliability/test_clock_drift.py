@@ -32,7 +32,7 @@ def _run(
         sim_s += PERIOD_SIM_S
         sent_wall = sim_s / SCALE
         wall.set(max(wall.now_s(), sent_wall + rng.uniform(0.0, jitter_wall_s)))
-        clock.update(sim_s, SCALE)
+        clock.observe(sim_s, SCALE)
     return clock, wall, sim_s
 
 
@@ -52,10 +52,10 @@ def test_delivery_jitter_does_not_push_the_clock_ahead() -> None:
 def test_a_restarted_bridge_clock_keeps_time_monotonic() -> None:
     wall = ManualClock(0.0)
     clock = BridgeClock(wall=wall)
-    clock.update(500.0, 1.0)
+    clock.observe(500.0, 1.0)
     wall.advance(1.0)
     before = clock.now_s()
-    clock.update(0.5, 1.0)  # the bridge came back with its clock at 0
+    clock.observe(0.5, 1.0)  # the bridge came back with its clock at 0
     assert clock.now_s() >= before
     wall.advance(1.0)
     assert clock.now_s() == pytest.approx(before + 1.0, abs=0.6)

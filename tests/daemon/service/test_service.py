@@ -145,9 +145,9 @@ def test_bad_messages_are_counted_never_raised_and_alerted(rig: Any) -> None:
     service.pump()
     assert service.decoders["pose"].rejected_total == 6
     assert service.decoders["status"].rejected_total == 5
-    service._handle_job("status")
+    service._on_job("status")
     assert "bad_input" in service.active_alerts
-    service._handle_job("status")
+    service._on_job("status")
     assert "bad_input" not in service.active_alerts
     assert other.callback_errors == 0
 
@@ -249,7 +249,7 @@ class _Trap:
 def test_the_plan_cache_is_json_and_no_pickle_is_ever_loaded(tmp_path: Path) -> None:
     import pickle
 
-    from fare_patrol.daemon.service.service import LEGACY_PLAN_CACHE, PLAN_CACHE
+    from fare_patrol.daemon.service.state_store import LEGACY_PLAN_CACHE, PLAN_CACHE
 
     hub = InMemoryHub()
     clock = ManualClock()
@@ -294,8 +294,8 @@ def test_the_nearest_waypoint_is_nearest_by_path_not_straight_line(rig: Any) -> 
 
     import numpy as np
 
-    from fare_patrol.daemon.service.service import GeodesicNearest
     from fare_patrol.planner.grid import OccupancyGrid, Pose
+    from fare_patrol.planner.nearest import GeodesicNearest
     from fare_patrol.planner.types import Waypoint
 
     service = rig[0]

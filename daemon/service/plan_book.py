@@ -1,0 +1,116 @@
+"""The plans the service knows: the one being patrolled and those waiting to be swapped in.
+
+A finished replan becomes an ``ActivePlan`` (``from_result``) and waits in ``pending`` until
+the state machine says to activate it (``ActivatePlan``, at a goal boundary); activating one
+plan drops older pending ones. ``requests`` numbers the ``PlanRequest``s sent to the
+replanner.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+from fare_patrol.daemon import patrol as pm
+from fare_patrol.daemon.service.replanner import PlanRequest, PlanResult
+from fare_patrol.daemon.service.uploads import AcceptedUpload
+from fare_patrol.planner.grid import OccupancyGrid
+from fare_patrol.planner.nearest import GeodesicNearest
+from fare_patrol.planner.types import PatrolPlan, PlanOptions
+
+log = logging.getLogger("fare-patrol")
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class ActivePlan:
+    """A plan with what is needed to publish, record and persist it."""
+
+    plan_id: str
+    plan: PatrolPlan
+    grid: OccupancyGrid
+    map_sha256: str
+    content_digest: str
+    map_path: str
+    nearest: GeodesicNearest | None = None
+
+    @property
+    def ref(self) -> pm.PlanRef:
+        """What the state machine needs of it (with the geodesic nearest-waypoint rule)."""
+        return pm.PlanRef.from_plan(self.plan, self.plan_id, self.nearest)
+
+
+class PlanBook:
+    """``active`` (patrolled now) and ``pending`` plans; numbered ``PlanRequest``s."""
+
+    def __init__(self, options: PlanOptions, planner: str | None = None) -> None:
+        self.options = options
+        self.planner = planner
+        self.active: ActivePlan | None = None
+        self.pending: dict[str, ActivePlan] = {}
+        self._requests = 0
+        self.plans_made = 0
+
+    def request(
+        self,
+        reason: str,
+        *,
+        map_path: str | None = None,
+        yaml_text: str | None = None,
+        image: bytes | None = None,
+        label: str = "<uploaded map>",
+        save_to: str | None = None,
+    ) -> PlanRequest:
+        """The next ``PlanRequest`` (a map file, or an upload's YAML text and image)."""
+        self._requests += 1
+        extra = {"planner": self.planner} if self.planner else {}
+        return PlanRequest(
+            self._requests,
+            self.options,
+            reason,
+            map_path=map_path,
+            yaml_text=yaml_text,
+            image=image,
+            label=label,
+            save_to=save_to,
+            **extra,
+        )
+
+    def upload_request(self, upload: AcceptedUpload) -> PlanRequest:
+        """The request that plans an accepted upload and saves its map in the state dir."""
+        return self.request(
+            "upload",
+            yaml_text=upload.yaml_text,
+            image=upload.image,
+            label=f"upload:{upload.name}",
+            save_to=str(upload.target),
+        )
+
+    def from_result(self, result: PlanResult, default_map_path: str) -> ActivePlan:
+        """The ``ActivePlan`` of a successful job (its plan's warnings are logged)."""
+        assert result.plan is not None and result.grid is not None
+        self.plans_made += 1
+        for note in result.plan.notes:
+            if note.startswith("warning: "):  # e.g. walls greyed into unknown (docs/maps.md)
+                log.warning("plan %s: %s", result.plan_id, note.removeprefix("warning: "))
+        return ActivePlan(
+            result.plan_id,
+            result.plan,
+            result.grid,
+            result.map_sha256,
+            result.content_digest,
+            result.map_path or default_map_path,
+            GeodesicNearest(result.plan),
+        )
+
+    def hold(self, plan: ActivePlan) -> None:
+        """Keep ``plan`` until it is activated."""
+        self.pending[plan.plan_id] = plan
+
+    def activate(self, plan_id: str) -> tuple[ActivePlan | None, ActivePlan] | None:
+        """Make pending ``plan_id`` active; ``(previous, new)``, or ``None`` if unknown."""
+        plan = self.pending.pop(plan_id, None)
+        if plan is None:
+            return None
+        self.pending.clear()  # older pending plans were superseded
+        previous, self.active = self.active, plan
+        return previous, plan
