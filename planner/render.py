@@ -22,7 +22,7 @@ Layout contract:
 * Title, figures and legend wrap to the picture's width; the colour bar's label is written
   vertically beside it, so nothing is cut off at the edges.
 
-``write_png`` checks ``cv2.imwrite``'s return value.
+``write_png`` (``planner.figures``) checks ``cv2.imwrite``'s return value.
 """
 
 from __future__ import annotations
@@ -37,6 +37,7 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from fare_patrol.planner.figures import format_tick, nice_step, write_png
 from fare_patrol.planner.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid, Pose
 from fare_patrol.planner.types import PatrolPlan, SensorModel
 from fare_patrol.planner.visibility import seen_from_pose
@@ -268,21 +269,6 @@ def _pack(parts: list[str], separator: str, size: float, width_px: int) -> list[
             current = part
     lines.append(current)
     return lines
-
-
-def _nice_step(span: float, count: int) -> float:
-    """A 1-2-5 step giving about ``count`` intervals over ``span``."""
-    raw = max(span, 1e-9) / max(count, 1)
-    power = 10.0 ** math.floor(math.log10(raw))
-    for factor in (1.0, 2.0, 2.5, 5.0, 10.0):
-        if factor * power >= raw:
-            return factor * power
-    return 10.0 * power
-
-
-def _format_tick(value: float, step: float) -> str:
-    decimals = max(0, -math.floor(math.log10(step))) if step < 1.0 else 0
-    return f"{value:.{decimals}f}"
 
 
 def _scale_bar_m(target_px: float, px_per_m: float) -> float:
@@ -587,9 +573,9 @@ def _draw_map(
 def _colorbar(height: int, vmax: float, label: str) -> NDArray[np.uint8]:
     """A vertical colour bar panel ``height`` px tall: ramp, ticks, vertical label."""
     tick_size = 0.4
-    step = _nice_step(vmax, 5)
+    step = nice_step(vmax, 5)
     ticks = [k * step for k in range(int(vmax / step + 1e-9) + 1)]
-    tick_texts = [_format_tick(value, step) for value in ticks]
+    tick_texts = [format_tick(value, step) for value in ticks]
     tick_width = max(_text_size(text, tick_size)[0] for text in tick_texts)
     label_size = 0.45
     label_lines = _wrap(label, label_size, max(40, height - 40))
@@ -900,17 +886,3 @@ def render_patrol_plan(
         figures=plan_figures(plan),
         **options,  # type: ignore[arg-type]
     )
-
-
-def write_png(image: NDArray[np.uint8], path: str | Path) -> Path:
-    """Write ``image`` as PNG, creating the folder; raises ``OSError`` with the path on failure."""
-    target = Path(path)
-    if target.suffix.lower() != ".png":
-        raise OSError(f"{target}: the image file name must end in .png")
-    try:
-        target.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as error:
-        raise OSError(f"{target}: cannot create the folder ({error.strerror})") from None
-    if not cv2.imwrite(str(target), image):
-        raise OSError(f"{target}: cannot write the PNG (cv2.imwrite failed)")
-    return target

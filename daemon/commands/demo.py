@@ -74,7 +74,8 @@ def write_trajectory_png(rig: DemoRig, path: Path) -> Path:
     --report``, so the planned and the driven loop look the same."""
     import numpy as np
 
-    from fare_patrol.planner.render import render_patrol_plan, write_png
+    from fare_patrol.planner.figures import write_png
+    from fare_patrol.planner.render import render_patrol_plan
 
     active = rig.service.active
     assert active is not None

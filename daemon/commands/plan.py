@@ -152,10 +152,11 @@ def write_plan_image(plan: object, path: Path) -> None:
     The single hook for pictures of a plan; a report renderer can replace it.
     """
     from fare_patrol.planner import render
+    from fare_patrol.planner.figures import write_png
     from fare_patrol.planner.types import PatrolPlan
 
     assert isinstance(plan, PatrolPlan)
-    render.write_png(render.render_patrol_plan(plan), path)
+    write_png(render.render_patrol_plan(plan), path)
 
 
 def write_plan_report(plan: object, directory: Path, map_path: Path | None = None) -> list[Path]:

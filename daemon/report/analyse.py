@@ -42,6 +42,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from fare_patrol.daemon.protocol import Alert
 from fare_patrol.daemon.report.extract import LogData, PlanInfo, read_log
 from fare_patrol.planner.grid import OccupancyGrid, Pose
 from fare_patrol.planner.types import SensorModel
@@ -159,10 +160,10 @@ def _activations(data: LogData) -> list[tuple[float, str]]:
     """``(stamp_s, plan_id)`` whenever a plan became active, in time order."""
     found: list[tuple[float, str]] = []
     for event in data.events:
-        if event.get("kind") in ("started", "plan_swapped"):
-            plan_id = str(event.get("data", {}).get("plan_id", ""))
+        if event.kind in ("started", "plan_swapped"):
+            plan_id = str(event.data.get("plan_id", ""))
             if plan_id:
-                found.append((float(event["stamp_s"]), plan_id))
+                found.append((event.stamp_s, plan_id))
     if not found:
         found = sorted((plan.stamp_s, plan.plan_id) for plan in data.plans.values())
     return found
@@ -190,16 +191,15 @@ def _visits(data: LogData) -> list[tuple[float, int, str]]:
     """``(stamp_s, waypoint, goal_id)`` of every visit."""
     visits: list[tuple[float, int, str]] = []
     for event in data.events:
-        if event.get("kind") == "goal_reached":
-            info = event.get("data", {})
-            if "seq" in info:
-                visits.append((float(event["stamp_s"]), int(info["seq"]), str(info.get("goal_id"))))
+        if event.kind == "goal_reached" and "seq" in event.data:
+            info = event.data
+            visits.append((event.stamp_s, int(info["seq"]), str(info.get("goal_id"))))
     if visits or data.events:
         return visits
     for status in data.statuses:
-        goal = data.goals.get(str(status.get("goal_id")))
-        if status.get("state") == "reached" and goal is not None:
-            visits.append((float(status["stamp_s"]), int(goal["seq"]), str(goal["goal_id"])))
+        goal = data.goals.get(status.goal_id)
+        if status.state == "reached" and goal is not None:
+            visits.append((status.stamp_s, goal.seq, goal.goal_id))
     return sorted(visits)
 
 
@@ -207,8 +207,8 @@ def _goal_plan(
     data: LogData, goal_id: str, stamp_s: float, segments: Sequence[tuple[str, float, float]]
 ) -> str:
     goal = data.goals.get(goal_id)
-    if goal is not None and goal.get("plan_id"):
-        return str(goal["plan_id"])
+    if goal is not None and goal.plan_id:
+        return goal.plan_id
     for plan_id, start, end in segments:
         if start <= stamp_s <= end:
             return plan_id
@@ -220,12 +220,11 @@ def _first_sent(data: LogData) -> dict[str, float]:
     first: dict[str, float] = {}
     pending_start: float | None = None
     for event in data.events:
-        kind = event.get("kind")
-        info = event.get("data", {})
+        kind = event.kind
         if kind == "goal_sent":
             if pending_start is None:
-                pending_start = float(event["stamp_s"])
-            first[str(info.get("goal_id"))] = pending_start
+                pending_start = event.stamp_s
+            first[str(event.data.get("goal_id"))] = pending_start
         elif kind in ("goal_reached", "goal_skipped", "plan_swapped", "paused", "stopped"):
             pending_start = None
     return first
@@ -280,10 +279,10 @@ def _waypoint_stats(
 def _loops(data: LogData) -> list[LoopStat]:
     loops: list[LoopStat] = []
     for event in data.events:
-        if event.get("kind") != "loop_completed":
+        if event.kind != "loop_completed":
             continue
-        info = event.get("data", {})
-        end = float(event["stamp_s"])
+        info = event.data
+        end = event.stamp_s
         measured = float(info.get("loop_time_s", 0.0))
         plan_id = str(info.get("plan_id", ""))
         plan = data.plans.get(plan_id)
@@ -306,57 +305,54 @@ def _loops(data: LogData) -> list[LoopStat]:
 def _problems(data: LogData) -> list[GoalProblem]:
     out: list[GoalProblem] = []
     for event in data.events:
-        kind = str(event.get("kind"))
-        if kind not in _PROBLEM_KINDS:
+        if event.kind not in _PROBLEM_KINDS:
             continue
-        info = event.get("data", {})
+        info = event.data
         attempt = info.get("attempt", info.get("attempts"))
         out.append(
             GoalProblem(
-                stamp_s=float(event["stamp_s"]),
-                kind=kind,
+                stamp_s=event.stamp_s,
+                kind=event.kind,
                 waypoint=int(info.get("seq", -1)),
                 attempt=int(attempt) if attempt is not None else None,
-                reason=str(info.get("reason") or event.get("message", "")),
+                reason=str(info.get("reason") or event.message),
             )
         )
     return out
 
 
 def _alerts(data: LogData) -> list[AlertSpan]:
-    open_: dict[str, dict[str, Any]] = {}
+    open_: dict[str, Alert] = {}
     spans: list[AlertSpan] = []
     for alert in data.alerts:
-        alert_id = str(alert.get("alert_id"))
-        if alert.get("active"):
-            open_.setdefault(alert_id, alert)
-        elif alert_id in open_:
-            raised = open_.pop(alert_id)
-            spans.append(_span(raised, float(alert["stamp_s"])))
+        if alert.active:
+            open_.setdefault(alert.alert_id, alert)
+        elif alert.alert_id in open_:
+            raised = open_.pop(alert.alert_id)
+            spans.append(_span(raised, alert.stamp_s))
     spans.extend(_span(raised, None) for raised in open_.values())
     return sorted(spans, key=lambda span: span.raised_s)
 
 
-def _span(alert: dict[str, Any], cleared_s: float | None) -> AlertSpan:
-    waypoint = alert.get("waypoint_index")
+def _span(alert: Alert, cleared_s: float | None) -> AlertSpan:
     return AlertSpan(
-        alert_id=str(alert.get("alert_id")),
-        kind=str(alert.get("kind")),
-        raised_s=float(alert["stamp_s"]),
+        alert_id=alert.alert_id,
+        kind=alert.kind,
+        raised_s=alert.stamp_s,
         cleared_s=cleared_s,
-        message=str(alert.get("message", "")),
-        waypoint=int(waypoint) if waypoint is not None else None,
+        message=alert.message,
+        waypoint=alert.waypoint_index,
     )
 
 
 def _replans(data: LogData) -> list[dict[str, Any]]:
     out = []
     for event in data.events:
-        if event.get("kind") == "plan_swapped":
-            info = event.get("data", {})
+        if event.kind == "plan_swapped":
+            info = event.data
             out.append(
                 {
-                    "stamp_s": float(event["stamp_s"]),
+                    "stamp_s": event.stamp_s,
                     "old_plan_id": str(info.get("old_plan_id", "")),
                     "plan_id": str(info.get("plan_id", "")),
                     "start_index": info.get("start_index"),
@@ -384,14 +380,13 @@ def _outstanding_goals(data: LogData) -> list[tuple[float, float, int, tuple[flo
     ended: dict[str, float] = {}
     order: list[str] = []
     for event in data.events:
-        info = event.get("data", {})
+        info = event.data
         goal_id = str(info.get("goal_id", ""))
-        kind = event.get("kind")
-        if kind == "goal_sent" and goal_id:
-            sent[goal_id] = (float(event["stamp_s"]), int(info.get("seq", -1)))
+        if event.kind == "goal_sent" and goal_id:
+            sent[goal_id] = (event.stamp_s, int(info.get("seq", -1)))
             order.append(goal_id)
-        elif kind in _TERMINAL_KINDS and goal_id:
-            ended.setdefault(goal_id, float(event["stamp_s"]))
+        elif event.kind in _TERMINAL_KINDS and goal_id:
+            ended.setdefault(goal_id, event.stamp_s)
     out = []
     end = data.end_s
     for index, goal_id in enumerate(order):
@@ -399,8 +394,8 @@ def _outstanding_goals(data: LogData) -> list[tuple[float, float, int, tuple[flo
         stop = ended.get(goal_id, end)
         if index + 1 < len(order):  # a newer goal replaces it (cancel, pause, swap)
             stop = min(stop, sent[order[index + 1]][0])
-        goal = data.goals.get(goal_id, {})
-        target = (float(goal.get("x_m", math.nan)), float(goal.get("y_m", math.nan)))
+        goal = data.goals.get(goal_id)
+        target = (goal.x_m, goal.y_m) if goal is not None else (math.nan, math.nan)
         out.append((start, stop, seq, target))
     return out
 

@@ -16,8 +16,9 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from pydantic import ValidationError
 
-from fare_patrol.daemon.protocol import PlanMessage
+from fare_patrol.daemon.protocol import Alert, Goal, GoalStatus, PatrolEvent, PlanMessage
 from fare_patrol.daemon.recording.logread import LogFormatError, LogRecord, ReadResult, read_logs
 from fare_patrol.planner.grid import OccupancyGrid
 from fare_patrol.planner.types import SensorModel
@@ -62,6 +63,15 @@ class PlanInfo:
         )
 
 
+@dataclass(frozen=True, slots=True)
+class LogLine:
+    """A line of the recorded log (``/log``): sim time, ``foxglove.Log`` level, text."""
+
+    stamp_s: float
+    level: int
+    message: str
+
+
 @dataclass
 class LogData:
     """What the report needs from a log, reduced while streaming it."""
@@ -76,23 +86,23 @@ class LogData:
     poses: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 4)))
     """Decoded poses ``(stamp_s, x_m, y_m, yaw_rad)``, at most one per ``POSE_KEEP_PERIOD_S``."""
     pose_topic: str = ""
-    goals: dict[str, dict[str, Any]] = field(default_factory=dict)
-    statuses: list[dict[str, Any]] = field(default_factory=list)
-    events: list[dict[str, Any]] = field(default_factory=list)
-    alerts: list[dict[str, Any]] = field(default_factory=list)
-    logs: list[dict[str, Any]] = field(default_factory=list)
+    goals: dict[str, Goal] = field(default_factory=dict)
+    statuses: list[GoalStatus] = field(default_factory=list)
+    events: list[PatrolEvent] = field(default_factory=list)
+    alerts: list[Alert] = field(default_factory=list)
+    logs: list[LogLine] = field(default_factory=list)
     messages: int = 0
 
     @property
     def start_s(self) -> float:
-        candidates = [e["stamp_s"] for e in self.events[:1]]
+        candidates = [e.stamp_s for e in self.events[:1]]
         if len(self.stamps_s):
             candidates.append(float(self.stamps_s.min()))
         return min(candidates) if candidates else 0.0
 
     @property
     def end_s(self) -> float:
-        candidates = [e["stamp_s"] for e in self.events[-1:]]
+        candidates = [e.stamp_s for e in self.events[-1:]]
         if len(self.stamps_s):
             candidates.append(float(self.stamps_s.max()))
         return max(candidates) if candidates else 0.0
@@ -186,14 +196,14 @@ def extract(result: ReadResult, *, keep_period_s: float = POSE_KEEP_PERIOD_S) ->
             elif record.topic == "/robot/pose":
                 fox.add(record, foxglove=True)
             elif suffix == "patrol/event":
-                data.events.append(record.json())
+                data.events.append(PatrolEvent.model_validate_json(record.data))
             elif suffix == "bridge/goal":
-                goal = record.json()
-                data.goals[str(goal["goal_id"])] = goal
+                goal = Goal.model_validate_json(record.data)
+                data.goals[goal.goal_id] = goal
             elif suffix == "bridge/status":
-                data.statuses.append(record.json())
+                data.statuses.append(GoalStatus.model_validate_json(record.data))
             elif suffix == "patrol/alert":
-                data.alerts.append(record.json())
+                data.alerts.append(Alert.model_validate_json(record.data))
             elif record.topic == "/plan":
                 plan = PlanInfo.from_message(PlanMessage.model_validate_json(record.data))
                 data.plans.setdefault(plan.plan_id, plan)
@@ -203,25 +213,28 @@ def extract(result: ReadResult, *, keep_period_s: float = POSE_KEEP_PERIOD_S) ->
                 data.map_info = record.json()
             elif record.topic == "/log":
                 entry = record.json()
-                data.logs.append(
-                    {
-                        "stamp_s": record.publish_time_ns / 1e9,
-                        "level": entry.get("level", 0),
-                        "message": entry.get("message", ""),
-                    }
-                )
+                level, text = int(entry.get("level", 0)), str(entry.get("message", ""))
+                data.logs.append(LogLine(record.publish_time_ns / 1e9, level, text))
         except (KeyError, TypeError, ValueError) as error:
             path = result.files[0].path if result.files else "<log>"
-            raise LogFormatError(
-                path, f"bad {record.schema_name} message on {record.topic!r}: {error!r}"
-            ) from None
+            problem = f"bad {record.schema_name} message on {record.topic!r}: {_why(error)}"
+            raise LogFormatError(path, problem) from None
     stream = bridge if len(bridge.kept) else fox
     data.pose_topic = "bridge/pose" if stream is bridge else "/robot/pose"
     data.stamps_s = np.frombuffer(stream.stamps, dtype=np.float64).copy()
     data.poses = np.frombuffer(stream.kept, dtype=np.float64).reshape(-1, 4).copy()
-    data.events.sort(key=lambda e: float(e.get("stamp_s", 0.0)))
-    data.alerts.sort(key=lambda e: float(e.get("stamp_s", 0.0)))
+    data.events.sort(key=lambda e: e.stamp_s)
+    data.alerts.sort(key=lambda e: e.stamp_s)
     return data
+
+
+def _why(error: Exception) -> str:
+    """One line: a validation error's first problem (field and message), else the repr."""
+    if isinstance(error, ValidationError) and error.errors():
+        first = error.errors()[0]
+        where = ".".join(str(part) for part in first["loc"]) or "message"
+        return f"{where}: {first['msg']}"
+    return repr(error)
 
 
 def read_log(paths: Sequence[Path | str]) -> LogData:

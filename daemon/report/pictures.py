@@ -13,7 +13,6 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -22,6 +21,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from fare_patrol.planner.figures import format_duration, nice_ticks, write_png
 from fare_patrol.planner.grid import OccupancyGrid
 from fare_patrol.planner.render import render_plan
 from fare_patrol.planner.types import Waypoint
@@ -36,7 +36,6 @@ __all__ = [
     "render_timeline",
     "render_trajectory",
     "write_pictures",
-    "write_png",
 ]
 
 Image = NDArray[np.uint8]
@@ -50,13 +49,6 @@ ORANGE = (0, 140, 255)
 GREEN = (60, 170, 60)
 PURPLE = (160, 60, 140)
 TRAJECTORY = (200, 120, 0)
-
-
-def write_png(path: Path, image: Image) -> Path:
-    """Write ``image``; an OpenCV failure (it returns False, never raises) becomes ``OSError``."""
-    if not cv2.imwrite(str(path), image):
-        raise OSError(f"could not write {path}")
-    return path
 
 
 def idleness_color_bgr(worst_s: float, planned_s: float) -> tuple[int, int, int]:
@@ -148,30 +140,6 @@ def _legend_row(
             cv2.rectangle(image, (x, y - 10), (x + 26, y + 2), color, -1)
         cv2.putText(image, label, (x + 32, y), FONT, 0.48, INK, 1, cv2.LINE_AA)
         x += 32 + cv2.getTextSize(label, FONT, 0.48, 1)[0][0] + 22
-
-
-def _fmt_time(value_s: float) -> str:
-    if value_s >= 7200:
-        return f"{value_s / 3600:.1f} h"
-    if value_s >= 120:
-        return f"{value_s / 60:.0f} min"
-    return f"{value_s:.0f} s"
-
-
-def nice_ticks(low: float, high: float, count: int = 6) -> list[float]:
-    """Round tick values (1, 2, 5 x 10^k steps) covering [low, high]."""
-    if not (math.isfinite(low) and math.isfinite(high)) or high <= low:
-        return [low]
-    raw = (high - low) / max(1, count)
-    magnitude = 10 ** math.floor(math.log10(raw))
-    step = next(m * magnitude for m in (1, 2, 5, 10) if m * magnitude >= raw)
-    first = math.ceil(low / step) * step
-    ticks: list[float] = []
-    value = first
-    while value <= high + 1e-9 * step and len(ticks) < 50:
-        ticks.append(round(value, 10))
-        value += step
-    return ticks
 
 
 class _Panel:
@@ -381,7 +349,7 @@ def write_pictures(
         worst = [w.worst_idleness_s for w in report.waypoints if w.plan_id == plan_id]
         lines = [
             f"{len(report.loops)} loops; coverage seen {100 * (report.coverage_total or 0):.1f} %; "
-            f"planned revisit {_fmt_time(plan.revisit_time_s) if plan else '-'}",
+            f"planned revisit {format_duration(plan.revisit_time_s, 0) if plan else '-'}",
         ]
         image = render_trajectory(
             data.grid,
@@ -391,7 +359,7 @@ def write_pictures(
             title=f"{robot}: driven trajectory, plan {plan_id}",
             lines=lines,
         )
-        written.append(write_png(out_dir / "trajectory.png", image))
+        written.append(write_png(image, out_dir / "trajectory.png"))
         if (
             arrays.worst_cell_s is not None
             and arrays.floor is not None
@@ -405,6 +373,6 @@ def write_pictures(
                 plan.waypoints if plan else (),
                 title=f"{robot}: longest time unseen per place",
             )
-            written.append(write_png(out_dir / "idleness.png", image))
-    written.append(write_png(out_dir / "timeline.png", render_timeline(report)))
+            written.append(write_png(image, out_dir / "idleness.png"))
+    written.append(write_png(render_timeline(report), out_dir / "timeline.png"))
     return written

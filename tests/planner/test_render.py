@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
+from fare_patrol.planner.figures import write_png
 from fare_patrol.planner.grid import FREE, OCCUPIED, UNKNOWN, Cell, OccupancyGrid, Pose
 from fare_patrol.planner.render import (
     CHEVRON_BGR,
@@ -27,7 +28,6 @@ from fare_patrol.planner.render import (
     plan_figures,
     render_patrol_plan,
     render_plan,
-    write_png,
 )
 from fare_patrol.planner.types import SensorModel, Waypoint
 

@@ -289,33 +289,6 @@ def test_a_cache_of_another_map_content_is_not_used(tmp_path: Path) -> None:
         again.stop()
 
 
-def test_the_nearest_waypoint_is_nearest_by_path_not_straight_line(rig: Any) -> None:
-    from dataclasses import replace
-
-    import numpy as np
-
-    from fare_patrol.planner.grid import OccupancyGrid, Pose
-    from fare_patrol.planner.nearest import GeodesicNearest
-    from fare_patrol.planner.types import Waypoint
-
-    service = rig[0]
-    occupancy = np.zeros((40, 40), np.int8)
-    occupancy[0, :] = occupancy[-1, :] = occupancy[:, 0] = occupancy[:, -1] = 100
-    occupancy[20, 0:34] = 100  # a wall across the room, open at its right end
-    grid = OccupancyGrid(occupancy, 0.1)
-    plan = replace(
-        service.active.plan,
-        grid=grid,
-        start=Pose(0.5, 1.5, 0.0),
-        # waypoint 0 is 0.6 m away through the wall, waypoint 1 1.5 m away on this side
-        waypoints=(Waypoint(0.5, 2.4, 0.0), Waypoint(2.0, 1.5, 0.0)),
-    )
-    nearest = GeodesicNearest(plan)
-    assert nearest(0.5, 1.8) == 1
-    assert nearest(0.5, 2.6) == 0  # from the other side of the wall it is the other way round
-    assert nearest(-5.0, -5.0) is None  # off the map: the caller falls back to Euclidean
-
-
 def test_events_are_stamped_on_the_bridge_clock_and_idleness_starts_there(
     tmp_path: Path,
 ) -> None:

@@ -35,7 +35,6 @@ Poses with NaN/inf or outside the map are ignored and counted in ``ignored``.
 
 from __future__ import annotations
 
-import base64
 import math
 import threading
 import zlib
@@ -47,27 +46,16 @@ from numpy.typing import NDArray
 
 from fare_patrol.daemon.clock import Clock
 from fare_patrol.daemon.protocol import Alert, RevisitReport, RobotPose
+from fare_patrol.daemon.revisit.sight import Sight
+from fare_patrol.daemon.revisit.snapshot import decode_cells, encode_cells
 from fare_patrol.planner.grid import Cell, OccupancyGrid, Pose, wrap_angle
 from fare_patrol.planner.types import PatrolPlan
-from fare_patrol.planner.visibility import sector_mask, visible_disk
 
 SNAPSHOT_VERSION = 1
 ALERT_KIND = "waypoint_overdue"
 
 FloatArray = NDArray[np.float64]
 IndexArray = NDArray[np.intp]
-
-
-def _encode_floats(values: FloatArray) -> str:
-    return base64.b64encode(zlib.compress(values.astype("<f8").tobytes(), 1)).decode("ascii")
-
-
-def _decode_floats(text: str, count: int) -> FloatArray:
-    raw = zlib.decompress(base64.b64decode(text))
-    values = np.frombuffer(raw, dtype="<f8").astype(np.float64)
-    if values.size != count:
-        raise ValueError(f"expected {count} values, got {values.size}")
-    return values
 
 
 class RevisitMonitor:
@@ -120,58 +108,28 @@ class RevisitMonitor:
         if plan.waypoints:
             # warm the visibility kernel's per-range cache here, not on the first pose
             first = plan.waypoints[0]
-            self._visible_cells(first.x_m, first.y_m, first.yaw_rad, snap=True)
+            self._sight_cells(first.x_m, first.y_m, first.yaw_rad, snap=True)
 
     # --- setup --------------------------------------------------------------------------
     def _set_grid(self, grid: OccupancyGrid) -> None:
         self.grid = grid
-        self._occupied = grid.occupied
         self._scratch = np.zeros(grid.rows * grid.cols, dtype=np.bool_)
         self._last_visible: IndexArray = np.zeros(0, dtype=np.intp)
         self._visible_until_s = -math.inf  # the last pose time the last visible set held
         self._visible_stamped_s = -math.inf  # ... and the time written into _cell_last
         self._last_pose: Pose | None = None
         self._last_compute_s = -math.inf
-        self._template: _SectorTemplate | None = None
+        self._sight: Sight | None = None
 
-    def _visible_cells(self, x_m: float, y_m: float, yaw_rad: float, snap: bool) -> IndexArray:
-        """Flat indices of the cells visible from a world pose.
+    def _sight_for(self) -> Sight:
+        """The visibility sets of the current map and sensor (rebuilt when either changes)."""
+        sight = self._sight
+        if sight is None or sight.grid is not self.grid or sight.sensor != self.sensor:
+            sight = self._sight = Sight(self.grid, self.sensor)
+        return sight
 
-        ``snap``: the position is snapped to its cell centre and the FoV sector is taken
-        from a precomputed template (cost proportional to the cells in the sector);
-        otherwise the exact continuous position and ``sector_mask`` are used.
-        """
-        grid = self.grid
-        range_cells = self.sensor.range_m / grid.resolution_m
-        if snap:
-            cell = grid.world_to_cell((x_m, y_m))
-            center = (cell.row + 0.5, cell.col + 0.5)
-        else:
-            center = grid.world_to_rc((x_m, y_m))
-        window = visible_disk(self._occupied, center, range_cells)
-        if window.mask.size == 0:
-            return np.zeros(0, dtype=np.intp)
-        yaw_grid = grid.yaw_to_grid(yaw_rad)
-        if not snap:
-            mask = window.mask & sector_mask(window, center, yaw_grid, self.sensor.fov_rad)
-            rows, cols = np.nonzero(mask)
-            return ((rows + window.row0) * grid.cols + (cols + window.col0)).astype(np.intp)
-        template = self._template
-        if template is None or template.range_cells != range_cells:
-            template = self._template = _SectorTemplate(range_cells)
-        d_rows, d_cols = template.select(yaw_grid, self.sensor.fov_rad)
-        rows = d_rows + cell.row
-        cols = d_cols + cell.col
-        win_rows, win_cols = window.shape
-        inside = (
-            (rows >= window.row0)
-            & (rows < window.row0 + win_rows)
-            & (cols >= window.col0)
-            & (cols < window.col0 + win_cols)
-        )
-        rows, cols = rows[inside], cols[inside]
-        seen = window.mask[rows - window.row0, cols - window.col0]
-        return (rows[seen] * grid.cols + cols[seen]).astype(np.intp)
+    def _sight_cells(self, x_m: float, y_m: float, yaw_rad: float, snap: bool) -> IndexArray:
+        return self._sight_for().cells(x_m, y_m, yaw_rad, snap)
 
     def _stamp_visible(self) -> None:
         """Write the time up to which the last visible set stayed in view (lazy re-stamp)."""
@@ -218,7 +176,7 @@ class RevisitMonitor:
         footprint = self._footprints[index]
         if footprint is None:
             waypoint = self.plan.waypoints[index]
-            footprint = self._visible_cells(waypoint.x_m, waypoint.y_m, waypoint.yaw_rad, True)
+            footprint = self._sight_cells(waypoint.x_m, waypoint.y_m, waypoint.yaw_rad, True)
             self._footprints[index] = footprint
         return footprint
 
@@ -232,10 +190,7 @@ class RevisitMonitor:
         self._stamp_visible()
         quantile = 1.0 - self.footprint_fraction
         grid = self.grid
-        template = self._template
-        range_cells = self.sensor.range_m / grid.resolution_m
-        if template is None or template.range_cells != range_cells:
-            template = self._template = _SectorTemplate(range_cells)
+        template = self._sight_for().template()
         plan_seen = self.plan.seen.reshape(-1)
         stride = max(1, template.sector_size(self.sensor.fov_rad) // 2048)
         result = np.full(len(self.plan.waypoints), self._start_s, dtype=np.float64)
@@ -273,7 +228,7 @@ class RevisitMonitor:
             self.poses_used += 1
             if self._needs_compute(x_m, y_m, yaw_rad, now):
                 self._stamp_visible()
-                visible = self._visible_cells(x_m, y_m, yaw_rad, snap=True)
+                visible = self._sight_cells(x_m, y_m, yaw_rad, snap=True)
                 self._last_visible = visible
                 self._last_pose = Pose(x_m, y_m, yaw_rad)
                 self._last_compute_s = now
@@ -509,48 +464,16 @@ class RevisitMonitor:
                 "waypoint_integral_closed": [float(v) for v in self._integral_closed],
                 "worst_closed_s": self._worst_closed,
                 "visits": [int(v) for v in self.visits],
-                "cell_block": self._snapshot_block(),
-                "cell_last_seen_s": _encode_floats(self._cell_blocks(self._snapshot_block())),
-                "cell_ever_seen": base64.b64encode(
-                    zlib.compress(np.packbits(self._cell_ever).tobytes(), 1)
-                ).decode("ascii"),
+                **encode_cells(grid, self._cell_last, self._cell_ever, self._start_s),
                 "overdue": sorted(self._overdue),
             }
-
-    def _snapshot_block(self) -> int:
-        """Block size for persisting cell times: at most ~150k blocks."""
-        cells = self.grid.rows * self.grid.cols
-        return max(1, math.ceil(math.sqrt(cells / 150_000)))
-
-    def _cell_blocks(self, block: int) -> FloatArray:
-        """Per ``block x block`` square: the oldest last-seen time of its ever-seen cells.
-
-        Taking the oldest is conservative (idleness is never understated after a restore);
-        squares with no ever-seen cell get the monitor's start.
-        """
-        grid = self.grid
-        block_rows, block_cols = -(-grid.rows // block), -(-grid.cols // block)
-        pad_cols = block_cols * block - grid.cols
-        values = self._cell_last.reshape(grid.shape)
-        ever = self._cell_ever.reshape(grid.shape)
-        blocks = np.empty((block_rows, block_cols), dtype=np.float64)
-        # one band of block rows at a time: small temporaries, no map-sized allocation
-        for band_index in range(block_rows):
-            top = band_index * block
-            band = np.where(ever[top : top + block], values[top : top + block], np.inf)
-            if pad_cols:
-                band = np.pad(band, ((0, 0), (0, pad_cols)), constant_values=np.inf)
-            blocks[band_index] = band.reshape(band.shape[0], block_cols, block).min(axis=(0, 2))
-        blocks[~np.isfinite(blocks)] = self._start_s
-        flat: FloatArray = blocks.reshape(-1)
-        return flat
 
     def restore(self, snapshot: dict[str, Any]) -> bool:
         """Resume from ``snapshot()``; ``True`` if applied, ``False`` if it does not fit.
 
         Cell history is restored when the map geometry matches (at the snapshot's block
         granularity: each seen cell gets the oldest time of its block, see
-        ``_cell_blocks``); waypoint history when the
+        ``daemon.revisit.snapshot``); waypoint history when the
         plan id and waypoint count match too (else it restarts from the cells). Times are
         kept on the clock's time line if the clock has not gone back (downtime counts as
         idleness); if it has (a restarted bridge clock), they are shifted so that the ages
@@ -578,22 +501,8 @@ class RevisitMonitor:
         now = self._clock.now_s()
         then = float(snapshot["now_s"])
         shift = 0.0 if now >= then else now - then
-        count = grid.rows * grid.cols
-        block = int(snapshot["cell_block"])
-        if not 1 <= block <= 64:
-            raise ValueError(f"cell_block {block} out of range")
-        block_rows, block_cols = -(-grid.rows // block), -(-grid.cols // block)
-        blocks = _decode_floats(snapshot["cell_last_seen_s"], block_rows * block_cols)
-        blocks = blocks.reshape(block_rows, block_cols) + shift
-        packed = np.frombuffer(
-            zlib.decompress(base64.b64decode(snapshot["cell_ever_seen"])), np.uint8
-        )
-        cell_ever = np.unpackbits(packed)[:count].astype(np.bool_)
-        if cell_ever.size != count:
-            raise ValueError("cell_ever_seen has the wrong size")
         start = float(snapshot["start_s"]) + shift
-        per_cell = np.repeat(np.repeat(blocks, block, axis=0), block, axis=1)
-        cell_last = np.where(cell_ever, per_cell[: grid.rows, : grid.cols].reshape(-1), start)
+        cell_last, cell_ever = decode_cells(grid, snapshot, shift, start)
         self._cell_last = np.minimum(cell_last, now)
         self._cell_ever = cell_ever
         self._start_s = float(snapshot["start_s"]) + shift
@@ -612,56 +521,6 @@ class RevisitMonitor:
         else:
             self._wp_last = np.minimum(self._footprint_last_seen(), now)
         return True
-
-
-class _SectorTemplate:
-    """Cell offsets within ``range_cells`` of a cell centre, sorted by bearing.
-
-    Selecting a FoV sector is then a ``searchsorted`` range (two when it wraps at +-pi).
-    Same rule as ``planner.visibility.sector_mask``: bearing (grid frame, x = +col,
-    y = -row) within +-fov/2 of the yaw. The centre cell (no bearing) is always included,
-    as ``seen_from_pose`` does for a position a rounding error off the centre.
-    """
-
-    def __init__(self, range_cells: float) -> None:
-        self.range_cells = range_cells
-        half = math.ceil(range_cells) + 1
-        d_rows, d_cols = np.mgrid[-half : half + 1, -half : half + 1]
-        d_rows, d_cols = d_rows.ravel(), d_cols.ravel()
-        keep = (d_rows**2 + d_cols**2 <= range_cells**2) & ((d_rows != 0) | (d_cols != 0))
-        d_rows, d_cols = d_rows[keep], d_cols[keep]
-        bearing = np.arctan2(-d_rows.astype(np.float64), d_cols.astype(np.float64))
-        order = np.argsort(bearing, kind="stable")
-        self.bearing = bearing[order]
-        self.d_rows = d_rows[order].astype(np.intp)
-        self.d_cols = d_cols[order].astype(np.intp)
-
-    def select(
-        self, yaw_grid_rad: float, fov_rad: float, stride: int = 1
-    ) -> tuple[IndexArray, IndexArray]:
-        """Offsets in the sector (every ``stride``-th), plus the centre cell (the floor the
-        robot stands on)."""
-        if fov_rad >= 2.0 * math.pi:
-            picks = np.arange(0, len(self.bearing), stride)
-        else:
-            low = wrap_angle(yaw_grid_rad - fov_rad / 2.0)
-            high = low + fov_rad
-            first = int(np.searchsorted(self.bearing, low, side="left"))
-            if high < math.pi:
-                last = int(np.searchsorted(self.bearing, high, side="right"))
-                picks = np.arange(first, last, stride)
-            else:
-                wrapped = int(np.searchsorted(self.bearing, high - 2.0 * math.pi, side="right"))
-                picks = np.r_[first : len(self.bearing), 0:wrapped][::stride]
-        zero = np.zeros(1, dtype=np.intp)
-        return (
-            np.concatenate([zero, self.d_rows[picks]]),
-            np.concatenate([zero, self.d_cols[picks]]),
-        )
-
-    def sector_size(self, fov_rad: float) -> int:
-        """About how many offsets a sector of ``fov_rad`` selects."""
-        return int(len(self.bearing) * min(1.0, fov_rad / (2.0 * math.pi))) + 1
 
 
 def _same_geometry(a: OccupancyGrid, b: OccupancyGrid) -> bool:

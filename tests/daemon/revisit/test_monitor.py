@@ -11,6 +11,7 @@ import pytest
 from fare_patrol.daemon.clock import ManualClock
 from fare_patrol.daemon.protocol import RobotPose
 from fare_patrol.daemon.revisit import RevisitMonitor
+from fare_patrol.daemon.revisit import snapshot as revisit_snapshot
 from fare_patrol.planner.grid import Cell, OccupancyGrid, Pose
 from fare_patrol.planner.types import PatrolPlan, PlanMetrics, PlanOptions, SensorModel, Waypoint
 from fare_patrol.planner.visibility import sector_mask, seen_by_poses, visible_disk
@@ -287,7 +288,7 @@ def test_sector_template_matches_the_exact_sector_mask() -> None:
             row, col = int(rng.integers(0, 40)), int(rng.integers(0, 50))
             yaw = float(rng.uniform(-math.pi, math.pi))
             x_m, y_m = grid.cell_to_world(Cell(row, col))
-            fast = np.sort(mon._visible_cells(x_m, y_m, yaw, snap=True))
+            fast = np.sort(mon._sight_cells(x_m, y_m, yaw, snap=True))
             center = (row + 0.5, col + 0.5)
             window = visible_disk(grid.occupied, center, sensor.range_m / grid.resolution_m)
             mask = window.mask & sector_mask(window, center, grid.yaw_to_grid(yaw), sensor.fov_rad)
@@ -302,7 +303,7 @@ def test_sector_template_matches_the_exact_sector_mask() -> None:
 def test_cells_stay_seen_while_standing_still() -> None:
     clock = ManualClock()
     mon = monitor(clock)
-    footprint = mon._visible_cells(*WP0, snap=True)
+    footprint = mon._sight_cells(*WP0, snap=True)
     for _ in range(40):
         clock.advance(0.05)
         mon.on_pose(at(WP0))
@@ -324,7 +325,7 @@ def test_cell_history_is_persisted_per_block_conservatively(
     clock.advance(10.0)
     mon.on_pose(at(WP1))
     clock.advance(1.0)
-    monkeypatch.setattr(RevisitMonitor, "_snapshot_block", lambda self: block)
+    monkeypatch.setattr(revisit_snapshot, "snapshot_block", lambda grid: block)
     state = json.loads(json.dumps(mon.snapshot()))
     resumed = monitor(ManualClock(21.0))
     assert resumed.restore(state)
