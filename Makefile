@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 PYTEST_ARGS ?=
 
-.PHONY: demo test test-all check lint format typecheck layers test-fast test-slow bench map clean
+.PHONY: demo test test-all check lint format typecheck layers shape test-fast test-slow bench map clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -29,7 +29,7 @@ test-fast: $(STAMP)
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -m "slow and not extended" $(PYTEST_ARGS)
 
-check: lint typecheck layers
+check: lint typecheck layers shape
 
 lint: $(STAMP)
 	$(BIN)/ruff format --check .
@@ -49,6 +49,9 @@ typecheck: $(STAMP)
 
 layers: $(STAMP)
 	$(BIN)/python .ci/check_layers.py
+
+shape: $(STAMP)
+	$(BIN)/python .ci/check_shape.py
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run_all.py

@@ -11,6 +11,7 @@ including the lazy ones inside functions (only ``if TYPE_CHECKING:`` blocks are 
   or ``sim``.
 * no import cycle: neither between modules nor between packages (a package's own modules,
   without its sub-packages, are one node).
+* tests import shared helpers from ``tests/helpers/`` only, never another test module.
 
 Prints one line per violation (``file:line: what``) and exits 1 if there is any.
 """
@@ -186,8 +187,19 @@ def package_graph(graph: dict[str, set[str]]) -> dict[str, set[str]]:
     return collapsed
 
 
+def _test_problems() -> list[str]:
+    problems: list[str] = []
+    for path in sorted((ROOT / "tests").rglob("*.py")):
+        rel = path.relative_to(ROOT).as_posix()
+        for line, name in imports(path):
+            if _within(name, "tests") and not _within(name, "tests.helpers") and name != "tests":
+                problems.append(f"{rel}:{line}: import test helpers from tests.helpers, not {name}")
+    return problems
+
+
 def violations() -> list[str]:
     graph, problems = _graph()
+    problems += _test_problems()
     for component in cycles(graph):
         problems.append(f"import cycle between modules: {' <-> '.join(component)}")
     for component in cycles(package_graph(graph)):

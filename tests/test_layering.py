@@ -80,3 +80,20 @@ def test_checker_catches_module_and_package_cycles(
     assert "import cycle between modules: daemon.a <-> daemon.b" in problems
     assert "import cycle between packages: daemon.recording <-> daemon.report" in problems
     assert not any("daemon.c" in p or "daemon.typed" in p for p in problems)
+
+
+def test_checker_catches_a_test_importing_another_test(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    checker = _load_checker()
+    _tree(
+        tmp_path,
+        {
+            "tests/a/test_one.py": "from tests.a.test_two import helper\n",
+            "tests/a/test_two.py": "from tests.helpers.maps import ROOT\n",
+        },
+    )
+    monkeypatch.setattr(checker, "ROOT", tmp_path)
+    problems = checker.violations()
+    assert any("tests/a/test_one.py" in p and "tests.a.test_two" in p for p in problems)
+    assert not any("test_two.py" in p for p in problems)

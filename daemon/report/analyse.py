@@ -43,6 +43,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fare_patrol.daemon.protocol import Alert
+from fare_patrol.daemon.recording.logread import LogFile
 from fare_patrol.daemon.report.extract import LogData, PlanInfo, read_log
 from fare_patrol.planner.grid import OccupancyGrid, Pose
 from fare_patrol.planner.types import SensorModel
@@ -618,6 +619,32 @@ def _timeline(
     return {"t_s": times.tolist(), "worst_idleness_s": worst.tolist()}
 
 
+def _file_entry(info: LogFile) -> dict[str, Any]:
+    return {
+        "path": str(info.path),
+        "complete": info.complete,
+        "messages": info.messages,
+        "size_bytes": info.size_bytes,
+        "lost_bytes": info.lost_bytes,
+        "lost_span_s": info.lost_span_s,
+        "lost_wall_span_s": info.lost_wall_span_s,
+        "problem": info.problem,
+        "summary": info.summary(),
+    }
+
+
+def _plan_entry(plan: PlanInfo) -> dict[str, Any]:
+    return {
+        "plan_id": plan.plan_id,
+        "stamp_s": plan.stamp_s,
+        "waypoints": len(plan.waypoints),
+        "revisit_time_s": plan.revisit_time_s,
+        "coverage": plan.coverage,
+        "fov_deg": math.degrees(plan.sensor.fov_rad),
+        "range_m": plan.sensor.range_m,
+    }
+
+
 def analyse(
     data: LogData,
     *,
@@ -660,38 +687,14 @@ def analyse(
     timeline = _timeline(data, segments, visits)
     report = Report(
         robot_ids=data.robot_ids,
-        files=[
-            {
-                "path": str(f.path),
-                "complete": f.complete,
-                "messages": f.messages,
-                "size_bytes": f.size_bytes,
-                "lost_bytes": f.lost_bytes,
-                "lost_span_s": f.lost_span_s,
-                "lost_wall_span_s": f.lost_wall_span_s,
-                "problem": f.problem,
-                "summary": f.summary(),
-            }
-            for f in result.files
-        ],
+        files=[_file_entry(f) for f in result.files],
         salvaged=result.salvaged,
         lost_bytes=result.lost_bytes,
         lost_span_s=result.lost_span_s,
         messages=data.messages,
         start_s=data.start_s,
         end_s=data.end_s,
-        plans=[
-            {
-                "plan_id": p.plan_id,
-                "stamp_s": p.stamp_s,
-                "waypoints": len(p.waypoints),
-                "revisit_time_s": p.revisit_time_s,
-                "coverage": p.coverage,
-                "fov_deg": math.degrees(p.sensor.fov_rad),
-                "range_m": p.sensor.range_m,
-            }
-            for p in data.plans.values()
-        ],
+        plans=[_plan_entry(p) for p in data.plans.values()],
         loops=loops,
         waypoints=_waypoint_stats(data, segments, visits),
         problems=_problems(data),

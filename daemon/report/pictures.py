@@ -282,22 +282,7 @@ def render_timeline(report: Report, *, width: int = 1400, height: int = 860) -> 
             panel.span(stall.start_s - t0, stall.start_s - t0 + stall.duration_s, (190, 190, 190))
         for replan in report.replans:
             panel.vline(replan["stamp_s"] - t0, BLUE, dashed=True)
-    # loop bars first, so lines stay on top
-    for loop in report.loops:
-        x0, x1 = low.x(loop.start_s - t0), low.x(loop.end_s - t0)
-        y = low.y(min(loop.measured_s, loop_max))
-        over = loop.planned_s > 0 and loop.measured_s > 1.1 * loop.planned_s
-        color = (120, 120, 235) if over else (235, 190, 140)
-        cv2.rectangle(image, (x0 + 1, y), (max(x0 + 2, x1 - 1), low.bottom - 1), color, -1)
-        cv2.rectangle(image, (x0 + 1, y), (max(x0 + 2, x1 - 1), low.bottom - 1), TRAJECTORY, 1)
-        if loop.planned_s > 0:
-            yp = low.y(min(loop.planned_s, loop_max))
-            for start in range(x0, x1, 12):
-                cv2.line(image, (start, yp), (min(start + 7, x1), yp), GREEN, 2, cv2.LINE_AA)
-    if not report.loops:
-        cv2.putText(
-            image, "no loop completed", (left + 20, low.top + 30), FONT, 0.55, INK, 1, cv2.LINE_AA
-        )
+    _loop_bars(image, low, report, loop_max)
     for alert in report.alerts:
         x = top.x(alert.raised_s - t0)
         top.vline(alert.raised_s - t0, RED)
@@ -311,6 +296,39 @@ def render_timeline(report: Report, *, width: int = 1400, height: int = 860) -> 
         cv2.drawMarker(
             image, (x, top.bottom - 8), ORANGE, cv2.MARKER_TILTED_CROSS, 11, 2, cv2.LINE_AA
         )
+    _timeline_legends(image, left)
+    return image
+
+
+def _loop_bars(image: Image, low: _Panel, report: Report, loop_max: float) -> None:
+    """One bar per loop (red when over 1.1 x planned) with its planned time dashed over it;
+    drawn before the lines so they stay on top."""
+    t0 = report.start_s
+    for loop in report.loops:
+        x0, x1 = low.x(loop.start_s - t0), low.x(loop.end_s - t0)
+        y = low.y(min(loop.measured_s, loop_max))
+        over = loop.planned_s > 0 and loop.measured_s > 1.1 * loop.planned_s
+        color = (120, 120, 235) if over else (235, 190, 140)
+        cv2.rectangle(image, (x0 + 1, y), (max(x0 + 2, x1 - 1), low.bottom - 1), color, -1)
+        cv2.rectangle(image, (x0 + 1, y), (max(x0 + 2, x1 - 1), low.bottom - 1), TRAJECTORY, 1)
+        if loop.planned_s > 0:
+            yp = low.y(min(loop.planned_s, loop_max))
+            for start in range(x0, x1, 12):
+                cv2.line(image, (start, yp), (min(start + 7, x1), yp), GREEN, 2, cv2.LINE_AA)
+    if not report.loops:
+        cv2.putText(
+            image,
+            "no loop completed",
+            (low.left + 20, low.top + 30),
+            FONT,
+            0.55,
+            INK,
+            1,
+            cv2.LINE_AA,
+        )
+
+
+def _timeline_legends(image: Image, left: int) -> None:
     _legend_row(
         image,
         [
@@ -333,7 +351,6 @@ def render_timeline(report: Report, *, width: int = 1400, height: int = 860) -> 
         ],
         (left, 522),
     )
-    return image
 
 
 # --- all pictures --------------------------------------------------------------------------

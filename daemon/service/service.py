@@ -82,7 +82,13 @@ from fare_patrol.daemon.service.map_watch import MapWatcher
 from fare_patrol.daemon.service.plan_book import ActivePlan, PlanBook
 from fare_patrol.daemon.service.remote import declare_commands
 from fare_patrol.daemon.service.replanner import PlanResult, Replanner
-from fare_patrol.daemon.service.startup import ServiceError, initial_plan, open_bus, open_recorder
+from fare_patrol.daemon.service.startup import (
+    ServiceError,
+    initial_plan,
+    open_bus,
+    open_recorder,
+    revisit_monitor,
+)
 from fare_patrol.daemon.service.state_store import PersistedState, StateStore
 from fare_patrol.daemon.service.status import Publications, build_status, status_line
 from fare_patrol.daemon.service.systemd import Watchdog
@@ -252,17 +258,7 @@ class PatrolService:
     def _install_monitor(self, active: ActivePlan) -> None:
         """A fresh revisit monitor for ``active`` on the clock's time line, with the persisted
         snapshot applied when it is of this plan."""
-        self.monitor = RevisitMonitor(
-            active.grid,
-            active.plan,
-            active.plan_id,
-            deadline_factor=self.config.revisit.deadline_factor,
-            clock=self.clock,
-            robot_id=self.config.robot_id,
-        )
-        persisted = self._persisted
-        if persisted is not None and persisted.plan_id == active.plan_id and persisted.revisit:
-            self.monitor.restore(persisted.revisit)
+        self.monitor = revisit_monitor(self.config, active, self.clock, self._persisted)
 
     def _declare(self, bus: Bus) -> None:
         self._handles.append(bus.declare_token(self.keys.alive_daemon))
@@ -301,10 +297,6 @@ class PatrolService:
     def request_stop(self) -> None:
         """Ask ``run()`` to return (safe from a signal handler: only sets a flag)."""
         self._stop_flag.set()
-
-    @property
-    def stopping(self) -> bool:
-        return self._stop_flag.is_set()
 
     def pause(self) -> None:
         self.inbox.put(CommandReceived("pause"))

@@ -1,4 +1,4 @@
-"""What ``PatrolService.start`` opens: the bus, the recorder and the first plan.
+"""What ``PatrolService.start`` opens: the bus, the recorder, the first plan and its monitor.
 
 Each failure is a ``ServiceError`` whose message is one line naming the config file or the
 field and what is wrong (the daemon command prints it and exits non-zero).
@@ -10,8 +10,10 @@ import logging
 from pathlib import Path
 
 from fare_patrol.daemon.bus.base import Bus
+from fare_patrol.daemon.clock import Clock
 from fare_patrol.daemon.config import DaemonConfig
 from fare_patrol.daemon.recording.recorder import RecordSink
+from fare_patrol.daemon.revisit import RevisitMonitor
 from fare_patrol.daemon.service.inbox import Inbox, RecordingDegraded, RecordingRecovered
 from fare_patrol.daemon.service.plan_book import ActivePlan, PlanBook
 from fare_patrol.daemon.service.replanner import Replanner
@@ -79,3 +81,21 @@ def initial_plan(
     active = plans.from_result(result, str(map_path))
     store.save_plan(active)
     return active
+
+
+def revisit_monitor(
+    config: DaemonConfig, active: ActivePlan, clock: Clock, persisted: PersistedState | None
+) -> RevisitMonitor:
+    """A fresh revisit monitor for ``active`` on ``clock``'s time line, with the persisted
+    snapshot applied when it is of this plan."""
+    monitor = RevisitMonitor(
+        active.grid,
+        active.plan,
+        active.plan_id,
+        deadline_factor=config.revisit.deadline_factor,
+        clock=clock,
+        robot_id=config.robot_id,
+    )
+    if persisted is not None and persisted.plan_id == active.plan_id and persisted.revisit:
+        monitor.restore(persisted.revisit)
+    return monitor
