@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 PYTEST_ARGS ?=
 
-.PHONY: demo test test-all check lint format typecheck layers shape test-fast test-slow bench map clean
+.PHONY: demo test test-all check lint format typecheck layers shape docs test-fast test-slow bench map clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -52,6 +52,9 @@ layers: $(STAMP)
 
 shape: $(STAMP)
 	$(BIN)/python .ci/check_shape.py
+
+docs: $(STAMP)
+	$(BIN)/python .ci/import_graph.py
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run_all.py

@@ -97,3 +97,21 @@ def test_checker_catches_a_test_importing_another_test(
     problems = checker.violations()
     assert any("tests/a/test_one.py" in p and "tests.a.test_two" in p for p in problems)
     assert not any("test_two.py" in p for p in problems)
+
+
+def test_the_architecture_picture_and_page_name_every_package(tmp_path: Path) -> None:
+    spec = importlib.util.spec_from_file_location("import_graph", ROOT / ".ci" / "import_graph.py")
+    assert spec and spec.loader
+    graph = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(graph)
+    edges, _modules = graph.package_edges()
+    assert graph.main(["import_graph", str(tmp_path / "g.png")]) == 0
+    page = (ROOT / "docs" / "architecture.md").read_text()
+    for package in edges:
+        folder = package.replace(".", "/").removeprefix("daemon/") + "/"
+        assert package in ("daemon", "planner", "sim") or folder in page, package
+    # the committed picture is the code's graph now (``make docs`` redraws it)
+    drawn = graph.render(*graph.package_edges())
+    committed = graph.cv2.imread(str(ROOT / "docs" / "architecture-imports.png"))
+    assert committed is not None and committed.shape == drawn.shape
+    assert (committed == drawn).all(), "docs/architecture-imports.png is stale: run make docs"
