@@ -60,7 +60,7 @@ class SimProcess:
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
         command = [
             sys.executable, "-m", "fare_patrol.daemon.cli", "sim", "--map", str(map_yaml),
-            "--time-scale", str(time_scale), "--listen", self.endpoint,
+            "--time-scale", str(time_scale), "--listen", self.endpoint, "--robot-id", "r1",
         ]  # fmt: skip
         self.proc = subprocess.Popen(
             command,

@@ -119,11 +119,14 @@ class FailureConfig(_Section):
 
 
 class BridgeConfig(_Section):
-    """Bridge loss: liveliness token gone, or no pose for ``lost_after_s`` [bridge s] (and at
-    least ``lost_after_wall_s`` [wall s], so a fast sim's jitter is no outage)."""
+    """Bridge loss: no pose for ``lost_after_s`` [bridge s] (and at least ``lost_after_wall_s``
+    [wall s], so a fast sim's jitter is no outage), or the liveliness token gone and no pose
+    for ``presence_grace_wall_s`` [wall s] (a starved process may miss its lease while its
+    poses still flow)."""
 
     lost_after_s: Positive = 5.0
     lost_after_wall_s: NonNegative = 0.5
+    presence_grace_wall_s: NonNegative = 0.25
     use_bridge_clock: bool = True
 
 

@@ -12,7 +12,8 @@ not listed for a state changes nothing but the bookkeeping of the last pose and 
     patrolling ──reached──▶ patrolling (next waypoint; loop counted at the loop's first waypoint)
     patrolling ──failed / canceled / timeout──▶ patrolling (same waypoint again, ``retries``
                  times; then skipped with a ``goal_skipped`` alert and the next waypoint)
-    patrolling ──bridge lost (liveliness gone, or no pose for lost_after_s)──▶ paused(bridge)
+    patrolling ──bridge lost (no pose for lost_after_s, or the liveliness token gone and no
+                 pose for presence_grace_wall_s)──▶ paused(bridge)
     patrolling ──Pause──▶ paused(operator)
     paused ──bridge back / Resume──▶ patrolling, at the waypoint nearest the robot
     any ──Stop──▶ stopped (terminal; the outstanding goal is cancelled)
@@ -147,6 +148,9 @@ class Policy:
     ack_timeout_wall_s: float = 0.1
     max_resends: int = 3
     arrival_from_pose: bool = True
+    presence_grace_wall_s: float = 0.25
+    """A gone liveliness token pauses only once no pose came for this long (wall): a starved
+    process can miss its lease while its poses still flow."""
 
     @classmethod
     def from_config(cls, config: Any) -> Policy:
@@ -164,6 +168,7 @@ class Policy:
             ack_timeout_wall_s=config.failure.ack_timeout_wall_s,
             max_resends=config.failure.max_resends,
             arrival_from_pose=config.patrol.arrival_from_pose,
+            presence_grace_wall_s=config.bridge.presence_grace_wall_s,
         )
 
     def goal_timeout_s(self, planned_leg_s: float) -> float:
@@ -257,6 +262,7 @@ class Tick:
 class BridgeLiveliness:
     now_s: float
     alive: bool
+    wall_s: float | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -718,6 +724,8 @@ def _patrolling_pose(p: Patrol, e: Pose) -> Outcome:
 def _patrolling_tick(p: Patrol, e: Tick) -> Outcome:
     if p.last_pose is not None and _silent(p, e.now_s, e.wall_s):
         return _pause(p, BRIDGE, f"no pose for {e.now_s - p.last_pose_s:.1f} s")
+    if _presence_gone(p, e.wall_s):
+        return _pause(p, BRIDGE, "bridge liveliness token gone")
     if e.now_s >= p.goal_deadline_s and p.goal_id:
         cancel = CancelGoal(p.goal_id, "timeout")
         p, commands = _goal_failed(p, e.now_s, "goal_timeout", "timeout")
@@ -728,10 +736,16 @@ def _patrolling_tick(p: Patrol, e: Tick) -> Outcome:
     return p, ()
 
 
+def _presence_gone(p: Patrol, wall_s: float) -> bool:
+    """The liveliness token is gone and no pose came within the grace (wall time)."""
+    return p.bridge_alive is False and wall_s - p.last_pose_wall_s > p.policy.presence_grace_wall_s
+
+
 def _liveliness(p: Patrol, e: BridgeLiveliness) -> Outcome:
     if not e.alive:
-        if p.state == PatrolState.WAITING_FOR_BRIDGE:
-            return p, ()
+        wall_s = e.wall_s if e.wall_s is not None else p.last_wall_s
+        if p.state == PatrolState.WAITING_FOR_BRIDGE or not _presence_gone(p, wall_s):
+            return p, ()  # poses still flow: the next tick decides
         return _pause(p, BRIDGE, "bridge liveliness token gone")
     fresh = p.last_pose is not None and e.now_s - p.last_pose_s <= p.policy.lost_after_s
     if BRIDGE in p.pause_reasons and fresh:
@@ -817,7 +831,8 @@ def _bookkeeping(p: Patrol, event: Event) -> Patrol:
     if isinstance(event, GoalUpdate) and event.wall_s is not None:
         return replace(p, last_wall_s=max(p.last_wall_s, event.wall_s))
     if isinstance(event, BridgeLiveliness):
-        return replace(p, bridge_alive=event.alive)
+        wall_s = max(p.last_wall_s, event.wall_s) if event.wall_s is not None else p.last_wall_s
+        return replace(p, bridge_alive=event.alive, last_wall_s=wall_s)
     return p
 
 

@@ -75,6 +75,18 @@ class GeodesicNearest:
         self._graph = graph_of(free.reachable)
         self._nodes = [self._node(w.x_m, w.y_m) for w in plan.waypoints]
 
+    def reachable(self) -> NDArray[np.bool_]:
+        """The plan's reachable free space (built at the first use)."""
+        if self._mask is None:
+            self._build()
+        assert self._mask is not None
+        return self._mask
+
+    def on_free_space(self, x_m: float, y_m: float) -> bool:
+        """Whether ``(x_m, y_m)`` is on the reachable free space, or within ``SNAP_CELLS`` of it."""
+        self.reachable()
+        return self._node(x_m, y_m) >= 0
+
     def __call__(self, x_m: float, y_m: float) -> int | None:
         from scipy.sparse.csgraph import dijkstra
 

@@ -2,7 +2,8 @@
 
 ``SimBridge(bus, grid, robot_id, config)`` subscribes to ``Keys.goal`` / ``Keys.cancel``,
 publishes ``RobotPose`` (``pose_rate_hz`` of sim time, default 20), ``Clock``
-(``clock_rate_hz``, default 10) and a ``GoalStatus`` on every transition, and holds the
+(``clock_rate_hz``, default 10) and a ``GoalStatus`` on every transition, each with the run's
+``session`` id (a fresh one at start and after every injected death), and holds the
 liveliness token ``Keys.alive_bridge`` while it runs. Payloads are decoded with
 ``daemon.protocol.Decoder``: malformed, oversized and wrong-version messages are counted (see
 ``stats()``) and otherwise ignored, so the bridge keeps working whatever it is sent.
@@ -27,6 +28,7 @@ not preempt anything; its current status is published again (``stats()['duplicat
 from __future__ import annotations
 
 import math
+import secrets
 import threading
 import time
 from collections import deque
@@ -151,6 +153,8 @@ class SimBridge:
         self.ignored_while_dead = 0
         self.deaths = 0
         self.slipped_wall_s = 0.0
+        self.session = secrets.token_hex(4)
+        """This run's id, in every pose, status and clock message: new after each death."""
         self.status_log: deque[GoalStatus] = deque(maxlen=1000)
         """The latest statuses the bridge produced (sent or not), newest last."""
 
@@ -259,6 +263,7 @@ class SimBridge:
 
     def _send_status(self, events: list[GoalStatus]) -> None:
         for event in events:
+            event = event.model_copy(update={"session": self.session})
             self.status_log.append(event)
             self._send(self.keys.status, event, "status")
 
@@ -320,6 +325,7 @@ class SimBridge:
 
     def _revive(self) -> None:
         self.dead = False
+        self.session = secrets.token_hex(4)  # a bridge that comes back is a new run
         try:
             self._attach()
         except Exception:  # noqa: BLE001 - retried at the next step
@@ -346,12 +352,15 @@ class SimBridge:
                     yaw_rad=state.yaw_rad,
                     v_mps=state.v_mps,
                     w_radps=state.w_radps,
+                    session=self.session,
                 )
                 self._send(self.keys.pose, pose, "pose")
             self._next_pose_s = _next_tick(self._next_pose_s, now, 1.0 / self.config.pose_rate_hz)
         if now + 1e-9 >= self._next_clock_s:
             if not quiet:
-                clock = Clock(sim_time_s=now, time_scale=self.config.time_scale)
+                clock = Clock(
+                    sim_time_s=now, time_scale=self.config.time_scale, session=self.session
+                )
                 self._send(self.keys.clock, clock, "clock")
             self._next_clock_s = _next_tick(
                 self._next_clock_s, now, 1.0 / self.config.clock_rate_hz

@@ -43,6 +43,11 @@ class BridgeSink(Protocol):
 
     def on_presence(self, alive: bool) -> None: ...
 
+    def on_conflict(self, detail: str) -> None:
+        """Messages of a second bridge for this robot were refused (at most about once a
+        second while it lasts)."""
+        ...
+
 
 class RejectionCounter(Protocol):
     """A decoder's count of rejected inputs and the latest reason (``Decoder`` satisfies it)."""

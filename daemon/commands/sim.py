@@ -1,6 +1,6 @@
 """``fare-patrol sim``: the kinematic simulator as a standalone motion bridge over Zenoh.
 
-``fare-patrol sim --map MAP.yaml [--robot-id r1] [--time-scale 10] [--zenoh-config F]
+``fare-patrol sim --map MAP.yaml [--robot-id sim] [--time-scale 10] [--zenoh-config F]
 [--listen ENDPOINT] [--connect ENDPOINT] [--faults FAULTS.yaml]`` loads the map, opens a Zenoh
 session (``daemon.zenoh_config`` rules: loopback only, no multicast scouting), starts
 ``sim.bridge.SimBridge`` and runs until SIGINT or SIGTERM (the handlers only set a flag).
@@ -23,7 +23,11 @@ DEFAULT_LISTEN = "tcp/127.0.0.1:7448"
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--map", required=True, help="ROS map_server YAML of the map to drive on")
-    parser.add_argument("--robot-id", default="r1", help="robot id in fare/<id>/... (default r1)")
+    parser.add_argument(
+        "--robot-id",
+        default="sim",
+        help="robot id in fare/<id>/... (default sim: no daemon config uses it by accident)",
+    )
     parser.add_argument(
         "--time-scale", type=float, default=1.0, help="sim seconds per wall second (1 to 50+)"
     )

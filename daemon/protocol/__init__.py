@@ -7,10 +7,13 @@
 ``sim`` may import this package and nothing else of ``daemon`` (``.ci/check_layers.py``).
 """
 
-from fare_patrol.daemon.protocol.decoder import Decoder
+from fare_patrol.daemon.protocol.decoder import Decoder, Rejections
 from fare_patrol.daemon.protocol.fare import (
+    MAX_COORDINATE_M,
     MAX_MAP_UPLOAD_BYTES,
     MAX_MESSAGE_BYTES,
+    MAX_STAMP_S,
+    MAX_TIME_SCALE,
     PROTOCOL_VERSION,
     ROBOT_ID_PATTERN,
     Alert,
@@ -32,11 +35,16 @@ from fare_patrol.daemon.protocol.fare import (
     PlanWaypoint,
     RevisitReport,
     RobotPose,
+    Session,
+    Stamp,
 )
 
 __all__ = [
+    "MAX_COORDINATE_M",
     "MAX_MAP_UPLOAD_BYTES",
     "MAX_MESSAGE_BYTES",
+    "MAX_STAMP_S",
+    "MAX_TIME_SCALE",
     "PROTOCOL_VERSION",
     "ROBOT_ID_PATTERN",
     "Alert",
@@ -57,6 +65,9 @@ __all__ = [
     "PatrolStatus",
     "PlanMessage",
     "PlanWaypoint",
+    "Rejections",
     "RevisitReport",
     "RobotPose",
+    "Session",
+    "Stamp",
 ]

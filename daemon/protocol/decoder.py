@@ -94,3 +94,25 @@ class Decoder(Generic[M]):
                 "rejected": dict(self.rejected),
                 "last_error": self.last_error,
             }
+
+
+class Rejections:
+    """Counts inputs refused after decoding (implausible, out of turn, from a stranger) by
+    reason, with the latest one in ``last_error`` (the shape of ``Decoder``'s counters, so
+    the daemon's ``bad_input`` alert reads both). Thread-safe."""
+
+    def __init__(self, what: str) -> None:
+        self.what = what
+        self.rejected: Counter[str] = Counter()
+        self.last_error = ""
+        self._lock = threading.Lock()
+
+    @property
+    def rejected_total(self) -> int:
+        with self._lock:
+            return sum(self.rejected.values())
+
+    def reject(self, reason: str, detail: str) -> None:
+        with self._lock:
+            self.rejected[reason] += 1
+            self.last_error = f"{self.what}: {reason}: {detail}"[:300]

@@ -24,8 +24,21 @@ MAX_MAP_UPLOAD_BYTES = 16 * 1024 * 1024
 ROBOT_ID_PATTERN = r"^[A-Za-z0-9_\-]{1,64}$"
 _ROBOT_ID_RE = re.compile(ROBOT_ID_PATTERN)
 
+MAX_STAMP_S = 1e9
+"""Upper bound of every time on the wire [s] (~31.7 years of bridge time): a stamp beyond it
+is a rejected message, never a clock that overflows a log record's nanoseconds."""
+MAX_TIME_SCALE = 1000.0
+"""Upper bound of a bridge clock's ``time_scale`` (sim seconds per wall second)."""
+MAX_COORDINATE_M = 1e6
+"""Upper bound of the magnitude of a map coordinate [m]."""
+
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 NonNegative = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
+Stamp = Annotated[float, Field(ge=0.0, le=MAX_STAMP_S, allow_inf_nan=False)]
+"""A time on the bridge clock [s]: finite, 0 .. ``MAX_STAMP_S``."""
+Coordinate = Annotated[float, Field(ge=-MAX_COORDINATE_M, le=MAX_COORDINATE_M, allow_inf_nan=False)]
+Session = Annotated[str, Field(max_length=64, pattern=r"^[A-Za-z0-9_\-.:]*$")]
+"""A bridge's session (boot) id: new every time the bridge starts; empty if it sends none."""
 
 
 class Keys:
@@ -86,12 +99,12 @@ class Goal(Message):
     goal_id: str = Field(min_length=1, max_length=128)
     seq: int = Field(ge=0)
     plan_id: str = Field(min_length=1, max_length=128)
-    x_m: Finite
-    y_m: Finite
+    x_m: Coordinate
+    y_m: Coordinate
     yaw_rad: Finite
     xy_tolerance_m: NonNegative = 0.10
     yaw_tolerance_rad: NonNegative = 0.10
-    stamp_s: NonNegative = 0.0
+    stamp_s: Stamp = 0.0
 
 
 class Cancel(Message):
@@ -106,34 +119,44 @@ GoalState = Literal["accepted", "active", "reached", "failed", "canceled"]
 
 
 class GoalStatus(Message):
+    """A goal's state as the bridge reports it (``session``: the bridge's session id)."""
+
     goal_id: str = Field(min_length=1, max_length=128)
     state: GoalState
     reason: str = Field(default="", max_length=512)
-    stamp_s: NonNegative = 0.0
+    stamp_s: Stamp = 0.0
+    session: Session = ""
 
 
 class RobotPose(Message):
-    """The robot's pose and velocities at ``stamp_s`` (bridge clock)."""
+    """The robot's pose and velocities at ``stamp_s`` (bridge clock); ``session``: the bridge's
+    session id."""
 
-    stamp_s: NonNegative
-    x_m: Finite
-    y_m: Finite
+    stamp_s: Stamp
+    x_m: Coordinate
+    y_m: Coordinate
     yaw_rad: Finite
     v_mps: Finite = 0.0
     w_radps: Finite = 0.0
+    session: Session = ""
 
 
 class Clock(Message):
-    """The bridge's clock: ``sim_time_s`` now, running at ``time_scale`` x real time."""
+    """The bridge's clock: ``sim_time_s`` now, running at ``time_scale`` x real time.
 
-    sim_time_s: NonNegative
-    time_scale: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] = 1.0
+    ``session`` names the bridge's run: a new session id is a restart (its clock may start
+    again from 0); without one, a restart is known by the bridge's presence going and coming
+    back (``daemon.bridges.fare``)."""
+
+    sim_time_s: Stamp
+    time_scale: Annotated[float, Field(gt=0.0, le=MAX_TIME_SCALE, allow_inf_nan=False)] = 1.0
+    session: Session = ""
 
 
 # --- daemon -> monitors ----------------------------------------------------------------
 class PatrolStatus(Message):
     robot_id: str
-    stamp_s: NonNegative
+    stamp_s: Stamp
     state: str
     plan_id: str = ""
     map_sha256: str = ""
@@ -173,7 +196,7 @@ class PlanMessage(Message):
     robot_id: str
     plan_id: str
     map_sha256: str
-    stamp_s: NonNegative
+    stamp_s: Stamp
     waypoints: list[PlanWaypoint]
     path_m: list[tuple[Finite, Finite]] = Field(default_factory=list)
     leg_times_s: list[NonNegative] = Field(default_factory=list)
@@ -197,7 +220,7 @@ class RevisitReport(Message):
 
     robot_id: str
     plan_id: str
-    stamp_s: NonNegative
+    stamp_s: Stamp
     planned_revisit_s: NonNegative
     deadline_s: NonNegative
     waypoint_idleness_s: list[NonNegative]
@@ -214,7 +237,11 @@ AlertKind = Literal[
     "waypoint_overdue",
     "goal_skipped",
     "bridge_lost",
+    "bridge_conflict",
+    "implausible_motion",
     "replan_failed",
+    "map_rejected",
+    "state_problem",
     "logging_degraded",
     "bad_input",
 ]
@@ -227,7 +254,7 @@ class Alert(Message):
     alert_id: str
     kind: AlertKind
     active: bool
-    stamp_s: NonNegative
+    stamp_s: Stamp
     message: str = Field(max_length=2048)
     waypoint_index: int | None = None
 
@@ -236,7 +263,7 @@ class PatrolEvent(Message):
     """Something that happened: a goal sent/reached/failed, a loop completed, a plan swapped."""
 
     robot_id: str
-    stamp_s: NonNegative
+    stamp_s: Stamp
     kind: str
     message: str = Field(default="", max_length=2048)
     data: dict[str, Any] = Field(default_factory=dict)

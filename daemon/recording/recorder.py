@@ -82,10 +82,28 @@ def _dumps(obj: Any) -> bytes:
     return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
 
 
+MAX_TIME_NS = 2**64 - 1
+"""An MCAP record's times are uint64 nanoseconds."""
+
+
 def _ns(stamp_s: float | None) -> int | None:
+    """Nanoseconds of a stamp; ``None`` (use the log time) when it has none or it is out of
+    the uint64 range, so no stamp can overflow a record half-way through writing it."""
     if stamp_s is None or not math.isfinite(stamp_s) or stamp_s < 0:
         return None
-    return round(stamp_s * 1e9)
+    ns = round(stamp_s * 1e9)
+    return ns if ns <= MAX_TIME_NS else None
+
+
+def _record_fits(channel_id: int, sequence: int, log_ns: int, publish_ns: int) -> bool:
+    """Every field of a Message record is in its range: checked before a byte is written, so
+    a record is written whole or not at all (a half-written one would corrupt the chunk)."""
+    return (
+        0 <= channel_id < 2**16
+        and 0 <= sequence < 2**32
+        and 0 <= log_ns <= MAX_TIME_NS
+        and 0 <= publish_ns <= MAX_TIME_NS
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -416,12 +434,17 @@ class Recorder:
                 metadata={"robot_id": self.robot_id},
             )
             file.channel_ids[topic] = channel_id
+        publish = now if publish_ns is None else publish_ns
+        sequence = file.messages % 2**32
+        if not _record_fits(channel_id, sequence, now, publish):
+            self.dropped += 1
+            return
         file.writer.add_message(
             channel_id=channel_id,
             log_time=now,
-            publish_time=now if publish_ns is None else publish_ns,
+            publish_time=publish,
             data=data,
-            sequence=file.messages,
+            sequence=sequence,
         )
         file.messages += 1
         file.dirty = True

@@ -180,3 +180,26 @@ def goal_message(command: pm.SendGoal, stamp_s: float) -> Goal:
         yaw_tolerance_rad=command.yaw_tolerance_rad,
         stamp_s=stamp_s,
     )
+
+
+class QuietingAlert:
+    """An alert raised at each occurrence (the latest detail) and cleared once ``quiet_s`` of
+    wall time passed without one (``settle`` is called periodically)."""
+
+    def __init__(self, alerts: Alerts, kind: AlertKind, quiet_s: float = 10.0) -> None:
+        self._alerts = alerts
+        self.kind: AlertKind = kind
+        self.quiet_s = quiet_s
+        self._last_wall_s: float | None = None
+
+    def occurred(self, detail: str, wall_s: float) -> None:
+        first = self._last_wall_s is None
+        self._last_wall_s = wall_s
+        if first:
+            self._alerts.raise_alert(self.kind, self.kind, detail)
+
+    def settle(self, wall_s: float) -> None:
+        last = self._last_wall_s
+        if last is not None and wall_s - last >= self.quiet_s:
+            self._last_wall_s = None
+            self._alerts.clear(self.kind, self.kind, f"none for {self.quiet_s:.0f} s")

@@ -1,8 +1,9 @@
 """The service's inbox: what bus threads, jobs and the replanner hand to the loop thread.
 
 Every item is a frozen dataclass (``InboxItem`` is their union); the service dispatches them
-with ``match``. Producers never block: ``Inbox.put`` drops an item when the queue is full
-(counted in ``full``), and goal statuses and liveliness go ahead of the poses
+with ``match``. Producers never block and the inbox is bounded: ``Inbox.put`` drops an item
+when the queue is full (counted in ``full``), and goal statuses and liveliness go ahead of the
+poses on an urgent lane that is bounded too
 (``put_urgent``): under load a status must not wait behind a burst of poses while the robot
 stands idle at its goal.
 """
@@ -63,6 +64,13 @@ class PresenceChanged:
 
 
 @dataclass(frozen=True, slots=True)
+class ConflictReported:
+    """A second bridge for this robot was heard (its messages refused)."""
+
+    detail: str
+
+
+@dataclass(frozen=True, slots=True)
 class PlanFinished:
     """The replanner finished a job (a plan, or the error that stopped it)."""
 
@@ -111,6 +119,7 @@ InboxItem = (
     PoseReceived
     | StatusReceived
     | PresenceChanged
+    | ConflictReported
     | PlanFinished
     | MapChanged
     | CommandReceived
@@ -124,11 +133,12 @@ InboxItem = (
 class Inbox:
     """A bounded queue for the loop thread plus an urgent lane served first (thread-safe)."""
 
-    def __init__(self, max_items: int = 100_000) -> None:
+    def __init__(self, max_items: int = 20_000, max_urgent: int = 4096) -> None:
         self._queue: queue.Queue[InboxItem] = queue.Queue(maxsize=max_items)
         self._urgent: deque[InboxItem] = deque()
+        self._max_urgent = max_urgent
         self.full = 0
-        """Items dropped because the queue was full."""
+        """Items dropped because the queue (or the urgent lane) was full."""
 
     def put(self, item: InboxItem) -> None:
         try:
@@ -137,7 +147,11 @@ class Inbox:
             self.full += 1
 
     def put_urgent(self, item: InboxItem) -> None:
-        """Queue ``item`` ahead of everything ``put`` (and wake the loop)."""
+        """Queue ``item`` ahead of everything ``put`` (and wake the loop); a full urgent lane
+        drops the item (counted: a flood costs CPU, never memory)."""
+        if len(self._urgent) >= self._max_urgent:
+            self.full += 1
+            return
         self._urgent.append(item)
         with contextlib.suppress(queue.Full):  # a full queue: the loop is awake anyway
             self._queue.put_nowait(Wake())
@@ -185,3 +199,6 @@ class BridgeEvents:
 
     def on_presence(self, alive: bool) -> None:
         self._inbox.put_urgent(PresenceChanged(alive))
+
+    def on_conflict(self, detail: str) -> None:
+        self._inbox.put_urgent(ConflictReported(detail))

@@ -60,11 +60,13 @@ from fare_patrol.daemon.service.effects import (
     Events,
     Listener,
     Outbox,
+    QuietingAlert,
     goal_message,
 )
 from fare_patrol.daemon.service.inbox import (
     BridgeEvents,
     CommandReceived,
+    ConflictReported,
     Inbox,
     InboxItem,
     JobDue,
@@ -79,6 +81,7 @@ from fare_patrol.daemon.service.inbox import (
 )
 from fare_patrol.daemon.service.jobs import Jobs, Scheduler
 from fare_patrol.daemon.service.map_watch import MapWatcher
+from fare_patrol.daemon.service.motion import PoseScreen
 from fare_patrol.daemon.service.plan_book import ActivePlan, PlanBook
 from fare_patrol.daemon.service.remote import declare_commands
 from fare_patrol.daemon.service.replanner import PlanResult, Replanner
@@ -148,6 +151,8 @@ class PatrolService:
         self.alerts = Alerts(self.outbox, self.keys, self.time.stamp_s)
         self.events = Events(self.outbox, self.keys, self.time.stamp_s)
         self.bad_input = BadInputWatch(self.alerts)
+        self.conflict = QuietingAlert(self.alerts, "bridge_conflict")
+        self.poses = PoseScreen(self.alerts, config.robot.v_lin_mps)
         self.publications = Publications(self.outbox, self.keys)
         self.jobs = Jobs(scheduler)
         self.systemd = Watchdog()
@@ -185,7 +190,7 @@ class PatrolService:
     def decoders(self) -> Mapping[str, RejectionCounter]:
         """Every input's rejection counter: the bridge's and the map upload's."""
         counters = dict(self.bridge.counters()) if self.bridge is not None else {}
-        return {**counters, "map": self.map_decoder}
+        return {**counters, "pose_motion": self.poses.refused, "map": self.map_decoder}
 
     @property
     def stats(self) -> dict[str, float]:
@@ -211,15 +216,8 @@ class PatrolService:
 
     def status(self) -> PatrolStatus:
         """The current ``PatrolStatus`` (what ``patrol/status`` publishes)."""
-        worst = self.monitor.worst_idleness_s() if self.monitor is not None else 0.0
         return build_status(
-            self.config.robot_id,
-            self.stamp_s(),
-            self.patrol,
-            self.active,
-            deadline_factor=self.config.revisit.deadline_factor,
-            worst_idleness_s=worst,
-            active_alerts=self.alerts.active,
+            self.config, self.stamp_s(), self.patrol, self.active, self.monitor, self.alerts.active
         )
 
     # --- start ------------------------------------------------------------------------------
@@ -262,7 +260,7 @@ class PatrolService:
 
     def _declare(self, bus: Bus) -> None:
         self._handles.append(bus.declare_token(self.keys.alive_daemon))
-        bridge = FareBridge(bus, self.keys, self.outbox)
+        bridge = FareBridge(bus, self.keys, self.outbox, self.time.wall)
         bridge.open(BridgeEvents(self.inbox, self.time.wall), self.clock)
         self.bridge = bridge
         self._handles += self.publications.declare(bus)
@@ -361,7 +359,9 @@ class PatrolService:
             case StatusReceived():
                 self._on_status(item)
             case PresenceChanged(alive=alive):
-                self._apply(pm.BridgeLiveliness(self.now_s(), alive))
+                self._apply(pm.BridgeLiveliness(self.now_s(), alive, self.time.wall_s()))
+            case ConflictReported(detail=detail):
+                self.conflict.occurred(detail, self.time.wall_s())
             case PlanFinished(result=result):
                 self._on_plan_result(result)
             case MapChanged(path=path):
@@ -380,8 +380,10 @@ class PatrolService:
 
     def _on_pose(self, item: PoseReceived) -> None:
         pose = item.pose
+        if not self.poses.admit(pose, self.time.wall_s()):
+            return
         if not self.clock.synced:
-            self.clock.observe(pose.stamp_s, 1.0)  # until the bridge's clock is heard
+            self.clock.observe(pose.stamp_s, 1.0, pose.session)  # until its clock is heard
         if not self._monitor_synced and self.clock.synced:
             # the monitor was built before bridge time was known (a baseline of 0): start it
             # afresh on the bridge's time line, or every place would read idle since 0
@@ -404,16 +406,12 @@ class PatrolService:
 
     def _on_status(self, item: StatusReceived) -> None:
         status = item.status
-        wall_s = self.time.wall_s()
-        latency = wall_s - item.wall_s
-        self.loop_stats["status_latency_max_s"] = max(
-            self.loop_stats["status_latency_max_s"], latency
-        )
+        wall_s, stats = self.time.wall_s(), self.loop_stats
+        stats["status_latency_max_s"] = max(stats["status_latency_max_s"], wall_s - item.wall_s)
         if item.topic is not None:
             self.outbox.record(item.topic, status, status.stamp_s)
-        self._apply(
-            pm.GoalUpdate(self.now_s(), status.goal_id, status.state, status.reason, wall_s)
-        )
+        update = pm.GoalUpdate(self.now_s(), status.goal_id, status.state, status.reason, wall_s)
+        self._apply(update)
 
     def _on_job(self, name: str) -> None:
         match name:
@@ -424,6 +422,8 @@ class PatrolService:
                 self.outbox.publish(self.keys.patrol_revisit, report, report.stamp_s)
             case "status":
                 self.bad_input.check(self.decoders)
+                self.conflict.settle(self.time.wall_s())
+                self.poses.settle(self.time.wall_s())
                 self._publish_status()
             case "save":
                 self._save_state()
@@ -445,10 +445,10 @@ class PatrolService:
             case "map":
                 ok, text = self._accept_upload(item.payload)
         if item.reply is not None:
-            body = CommandReply(
-                ok=ok, command=item.name, state=self.patrol.state.value, message=text
+            state = self.patrol.state.value
+            item.reply.send(
+                CommandReply(ok=ok, command=item.name, state=state, message=text).to_bytes()
             )
-            item.reply.send(body.to_bytes())
 
     def _accept_upload(self, payload: bytes) -> tuple[bool, str]:
         limit, state_dir = self.config.remote_commands.max_map_bytes, self.store.state_dir

@@ -14,26 +14,27 @@ from collections.abc import Collection
 
 from fare_patrol.daemon import patrol as pm
 from fare_patrol.daemon.bus.base import Bus, Subscription
+from fare_patrol.daemon.config import DaemonConfig
 from fare_patrol.daemon.protocol import Keys, PatrolStatus, PlanMessage
+from fare_patrol.daemon.revisit import RevisitMonitor
 from fare_patrol.daemon.service.effects import Outbox
 from fare_patrol.daemon.service.plan_book import ActivePlan
 
 
 def build_status(
-    robot_id: str,
+    config: DaemonConfig,
     stamp_s: float,
     patrol: pm.Patrol,
     active: ActivePlan | None,
-    *,
-    deadline_factor: float,
-    worst_idleness_s: float,
+    monitor: RevisitMonitor | None,
     active_alerts: Collection[str],
 ) -> PatrolStatus:
     """The ``PatrolStatus`` of the patrol now (a non-finite worst idleness is sent as 0)."""
     planned = float(active.plan.metrics.revisit_time_s) if active else 0.0
-    worst = worst_idleness_s if math.isfinite(worst_idleness_s) else 0.0
+    worst = monitor.worst_idleness_s() if monitor is not None else 0.0
+    worst = worst if math.isfinite(worst) else 0.0
     return PatrolStatus(
-        robot_id=robot_id,
+        robot_id=config.robot_id,
         stamp_s=stamp_s,
         state=patrol.state.value,
         plan_id=active.plan_id if active else "",
@@ -45,7 +46,7 @@ def build_status(
         last_loop_time_s=patrol.last_loop_time_s,
         planned_revisit_s=planned,
         worst_idleness_s=worst,
-        deadline_s=planned * deadline_factor,
+        deadline_s=planned * config.revisit.deadline_factor,
         bridge_alive=patrol.bridge_alive is not False and patrol.last_pose is not None,
         active_alerts=sorted(active_alerts),
         detail=", ".join(sorted(patrol.pause_reasons)),

@@ -190,7 +190,7 @@ def test_the_wall_clock_guard_prevents_false_loss_under_a_fast_sim() -> None:
 
 def test_liveliness_loss_pauses_and_the_return_of_token_and_pose_resumes() -> None:
     p, _ = started()
-    p, commands = step(p, BridgeLiveliness(2.0, False))
+    p, commands = step(p, BridgeLiveliness(2.0, False, 2.0))  # 1 s wall without a pose
     assert p.state == S.PAUSED and kinds(commands, RaiseAlert)
     # a late pose while the token is gone does not resume
     p, commands = step(p, Pose(2.1, 2.1, 3.9, 0.2, 0.0))
@@ -200,9 +200,21 @@ def test_liveliness_loss_pauses_and_the_return_of_token_and_pose_resumes() -> No
     assert goal(commands).seq == 1
 
 
+def test_a_gone_token_while_poses_still_flow_pauses_only_when_they_stop() -> None:
+    p, _ = started()
+    p, commands = step(p, Pose(2.0, 2.0, 0.5, 0.5, 0.0))
+    p, commands = step(p, BridgeLiveliness(2.05, False, 2.05))  # a starved lease, poses flow
+    assert p.state == S.PATROLLING and commands == ()
+    p, commands = step(p, Pose(2.1, 2.1, 0.6, 0.5, 0.0))
+    p, commands = step(p, Tick(2.3, 2.3))
+    assert p.state == S.PATROLLING and commands == ()
+    p, commands = step(p, Tick(2.4, 2.4))  # 0.3 s wall without a pose: the bridge is gone
+    assert p.state == S.PAUSED and kinds(commands, RaiseAlert)
+
+
 def test_liveliness_back_without_a_fresh_pose_waits_for_one() -> None:
     p, _ = started()
-    p, _ = step(p, BridgeLiveliness(2.0, False))
+    p, _ = step(p, BridgeLiveliness(2.0, False, 2.0))
     p, commands = step(p, BridgeLiveliness(20.0, True))
     assert p.state == S.PAUSED and commands == ()
     p, commands = step(p, Pose(21.0, 21.0, 0.0, 0.0, 0.0))

@@ -211,7 +211,7 @@ def spawn_sim(tmp_path: Path, endpoint: str, *extra: str) -> subprocess.Popen[st
     map_yaml = save_map(grid_of(ROOMS), tmp_path / "rooms.yaml")
     command = [
         sys.executable, "-m", "fare_patrol.daemon.cli", "sim", "--map", str(map_yaml),
-        "--radius", "0.1", "--listen", endpoint, *extra,
+        "--radius", "0.1", "--listen", endpoint, "--robot-id", "r1", *extra,
     ]  # fmt: skip
     env = dict(os.environ)
     proc = subprocess.Popen(

@@ -55,7 +55,7 @@ def test_a_restarted_bridge_clock_keeps_time_monotonic() -> None:
     clock.observe(500.0, 1.0)
     wall.advance(1.0)
     before = clock.now_s()
-    clock.observe(0.5, 1.0)  # the bridge came back with its clock at 0
+    clock.observe(0.5, 1.0, "run-2")  # the bridge came back (a new run) with its clock at 0
     assert clock.now_s() >= before
     wall.advance(1.0)
     assert clock.now_s() == pytest.approx(before + 1.0, abs=0.6)

@@ -120,9 +120,10 @@ def test_dropped_and_delayed_messages_still_give_a_correct_patrol(rigs: Rigs) ->
     assert stats["delayed"] > 100
 
 
-def _hostile_pose(stamp_s: float, x_m: str, y_m: str) -> bytes:
+def _hostile_pose(stamp_s: float, x_m: str, y_m: str, session: str = "") -> bytes:
     return (
-        f'{{"version": 1, "stamp_s": {stamp_s}, "x_m": {x_m}, "y_m": {y_m}, "yaw_rad": 0.0}}'
+        f'{{"version": 1, "stamp_s": {stamp_s}, "x_m": {x_m}, "y_m": {y_m}, "yaw_rad": 0.0, '
+        f'"session": "{session}"}}'
     ).encode()
 
 
@@ -130,9 +131,11 @@ def test_nan_inf_and_out_of_map_poses_are_ignored_and_counted(
     rigs: Rigs, client_of: Callable[[DemoRig], ZenohBus]
 ) -> None:
     """An attacker (or a broken bridge) publishes NaN/inf and far-out-of-map poses: they are
-    rejected by the decoder (NaN/inf) or ignored by the revisit monitor (out of map), each
-    counted, a ``bad_input`` alert is raised, and the patrol goes on. Fails if one of them
-    raises in a callback, stops the loop, or marks places as seen."""
+    rejected by the decoder (NaN/inf), refused as another bridge run's (no session of the
+    followed run) or, with the run's session forged, as motion the robot cannot make (a
+    teleport far off the map); each counted, ``bad_input`` and ``implausible_motion`` alerts
+    are raised, and the patrol goes on. Fails if one of them raises in a callback, stops the
+    loop, or reaches the revisit monitor."""
     rig = rigs()
     service = rig.service
     assert rig.wait(lambda: _reached(rig) >= 2, 60.0)
@@ -143,10 +146,19 @@ def test_nan_inf_and_out_of_map_poses_are_ignored_and_counted(
         attacker.publish(key, _hostile_pose(now, bad, "1.0"))
     decoder = service.decoders["pose"]
     assert rig.wait(lambda: decoder.rejected["invalid"] >= 4, 5.0)
-    for index in range(5):
+    bridge_refused = service.decoders["bridge"]
+    for index in range(3):
         attacker.publish(key, _hostile_pose(now + index * 0.01, "1e6", "-1e6"))
-    assert rig.wait(lambda: service.monitor.ignored["out_of_map"] >= 5, 5.0)
+    assert rig.wait(lambda: bridge_refused.rejected["conflict"] >= 3, 5.0)
+    assert rig.bridge is not None
+    forged = rig.bridge.session
+    for index in range(3):
+        attacker.publish(key, _hostile_pose(now + index * 0.01, "1e5", "-1e5", forged))
+    motion = service.decoders["pose_motion"]
+    assert rig.wait(lambda: motion.rejected["implausible"] >= 3, 5.0)
+    assert service.monitor.ignored["out_of_map"] == 0  # none reached the monitor
     assert rig.wait(lambda: "bad_input" in service.active_alerts, 5.0)
+    assert rig.wait(lambda: "implausible_motion" in service.active_alerts, 5.0)
     reached = _reached(rig)
     assert rig.wait(lambda: _reached(rig) >= reached + 3, 60.0)
     assert service.patrol.state.value == "patrolling"
