@@ -18,16 +18,26 @@ control is Zenoh's default DROP for every key unless listed in ``block_keys`` (s
 from __future__ import annotations
 
 import threading
+import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
 import zenoh
+from zenoh import ext as zenoh_ext
 
 from fare_patrol.daemon.bus.base import (
     BusClosedError,
+    CachedPublisher,
+    Consolidation,
+    DeferredQueryHandler,
     LivelinessHandler,
     QueryHandler,
+    QueryResult,
+    QueryTarget,
+    Reply,
+    Sample,
+    SampleCallback,
     SampleHandler,
     Subscription,
     key_matches,
@@ -57,6 +67,76 @@ class _ZenohHandle:
             self._reader.join(timeout=2.0)
         self._bus._forget(self)
 
+
+class _ZenohCachedPublisher(_ZenohHandle):
+    """A ``CachedPublisher`` over a zenoh-ext ``AdvancedPublisher`` (cache + detection)."""
+
+    def __init__(self, bus: ZenohBus, publisher: Any) -> None:
+        super().__init__(bus, publisher)
+        self._publisher = publisher
+
+    def put(self, payload: bytes, *, attachment: bytes | None = None) -> None:
+        try:
+            self._publisher.put(bytes(payload), attachment=attachment)
+        except zenoh.ZError as error:
+            raise RuntimeError(f"zenoh put on {self._publisher.key_expr}: {error}") from None
+
+
+class _ZenohQuery:
+    """A ``Query`` over a zenoh ``Query`` from a channel queryable; ``finish`` drops it."""
+
+    def __init__(self, query: zenoh.Query, reply_key: str) -> None:
+        self._query = query
+        self._reply_key = reply_key
+        self.key_expr = str(query.key_expr)
+        self.payload = query.payload.to_bytes() if query.payload is not None else b""
+        self.attachment = query.attachment.to_bytes() if query.attachment is not None else None
+        self.parameters = str(query.parameters)
+        self.finished = False
+        self._lock = threading.Lock()
+
+    def reply(self, payload: bytes, *, attachment: bytes | None = None) -> None:
+        with self._lock:
+            if self.finished:
+                return
+            try:
+                self._query.reply(self._reply_key, bytes(payload), attachment=attachment)
+            except zenoh.ZError:
+                pass  # the querier timed out or the session closed
+
+    def reply_err(self, payload: bytes) -> None:
+        with self._lock:
+            if self.finished:
+                return
+            try:
+                self._query.reply_err(bytes(payload))
+            except zenoh.ZError:
+                pass
+
+    def finish(self) -> None:
+        with self._lock:
+            if self.finished:
+                return
+            self.finished = True
+            try:
+                self._query.drop()  # finalises the query: the querier's get() may return
+            except Exception:  # noqa: BLE001 - already dropped with the session
+                pass
+
+
+_TARGETS = {
+    QueryTarget.BEST_MATCHING: zenoh.QueryTarget.BEST_MATCHING,
+    QueryTarget.ALL: zenoh.QueryTarget.ALL,
+    QueryTarget.ALL_COMPLETE: zenoh.QueryTarget.ALL_COMPLETE,
+}
+_CONSOLIDATIONS = {
+    Consolidation.AUTO: zenoh.ConsolidationMode.AUTO,
+    Consolidation.NONE: zenoh.ConsolidationMode.NONE,
+    Consolidation.MONOTONIC: zenoh.ConsolidationMode.MONOTONIC,
+    Consolidation.LATEST: zenoh.ConsolidationMode.LATEST,
+}
+_DEFERRED_QUEUE = 256
+"""Queries waiting for a deferred queryable's handler (the channel applies backpressure)."""
 
 BLOCK_KEYS: tuple[str, ...] = ()
 """Key patterns published with congestion control BLOCK instead of DROP (default: none).
@@ -162,9 +242,13 @@ class ZenohBus:
     # --- Bus ----------------------------------------------------------------------------
     def publish(self, key_expr: str, payload: bytes) -> None:
         """Put ``payload`` on ``key_expr`` through a publisher declared once per key."""
+        self.put(key_expr, payload)
+
+    def put(self, key_expr: str, payload: bytes, *, attachment: bytes | None = None) -> None:
+        """``publish`` with an optional attachment (same cached publisher per key)."""
         publisher = self._publisher(key_expr)
         try:
-            publisher.put(bytes(payload))
+            publisher.put(bytes(payload), attachment=attachment)
         except zenoh.ZError as error:
             if self.closed:
                 raise BusClosedError("bus closed") from None
@@ -179,24 +263,65 @@ class ZenohBus:
         ``queue_size=N``: a ring of the newest N samples drained by a reader thread, for
         consumers that may be slow (they lose old samples instead of delaying others).
         """
-        self._check_open()
         guarded = self._guard(handler)
 
         def on_sample(sample: zenoh.Sample) -> None:
+            guarded(str(sample.key_expr), sample.payload.to_bytes())
+
+        return self._declare_subscriber(key_expr, on_sample, queue_size, 0)
+
+    def subscribe_samples(
+        self, key_expr: str, handler: SampleCallback, *, queue_size: int = 0, history: int = 0
+    ) -> Subscription:
+        """``handler(Sample)`` per PUT, with the attachment.
+
+        ``history > 0``: a zenoh-ext AdvancedSubscriber that also asks every cached publisher
+        on ``key_expr`` (now or appearing later: ``detect_late_publishers``) for its latest
+        ``history`` samples — transient-local topics. ``queue_size`` as in ``subscribe``.
+        """
+        guarded = self._guard(handler)
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            attachment = sample.attachment
+            guarded(
+                Sample(
+                    str(sample.key_expr),
+                    sample.payload.to_bytes(),
+                    attachment.to_bytes() if attachment is not None else None,
+                )
+            )
+
+        return self._declare_subscriber(key_expr, on_sample, queue_size, history)
+
+    def _declare_subscriber(
+        self,
+        key_expr: str,
+        on_sample: Callable[[zenoh.Sample], None],
+        queue_size: int,
+        history: int,
+    ) -> Subscription:
+        self._check_open()
+
+        def on_put(sample: zenoh.Sample) -> None:
             if sample.kind == zenoh.SampleKind.PUT:
-                guarded(str(sample.key_expr), sample.payload.to_bytes())
+                on_sample(sample)
+
+        def declare(handler: Any) -> Any:
+            if history <= 0:
+                return self.session.declare_subscriber(key_expr, handler)
+            config = zenoh_ext.HistoryConfig(detect_late_publishers=True, max_samples=history)
+            return zenoh_ext.declare_advanced_subscriber(
+                self.session, key_expr, handler, history=config
+            )
 
         if queue_size <= 0:
-            subscriber = self.session.declare_subscriber(key_expr, on_sample)
-            return self._remember(_ZenohHandle(self, subscriber))
-        channel_sub = self.session.declare_subscriber(
-            key_expr, zenoh.handlers.RingChannel(queue_size)
-        )
+            return self._remember(_ZenohHandle(self, declare(on_put)))
+        channel_sub = declare(zenoh.handlers.RingChannel(queue_size))
 
         def drain() -> None:
             try:
                 for sample in channel_sub:
-                    on_sample(sample)
+                    on_put(sample)
             except Exception:  # noqa: BLE001 - the channel ends with the session
                 pass
 
@@ -229,6 +354,112 @@ class ZenohBus:
             if reply.ok is not None:
                 replies.append(reply.ok.payload.to_bytes())
         return replies
+
+    def query(
+        self,
+        selector: str,
+        payload: bytes = b"",
+        *,
+        attachment: bytes | None = None,
+        timeout_s: float,
+        target: QueryTarget = QueryTarget.BEST_MATCHING,
+        consolidation: Consolidation = Consolidation.AUTO,
+    ) -> QueryResult:
+        """Every reply (errors included) within ``timeout_s``; ``timed_out`` when it ended there.
+
+        A Zenoh timeout ends the reply stream without raising (eclipse-zenoh 1.10.2 gives no
+        reply at all, older versions an error reply ``Timeout``); both count as ``timed_out``.
+        """
+        self._check_open()
+        started = time.monotonic()
+        replies: list[Reply] = []
+        timed_out = False
+        stream = self.session.get(
+            selector,
+            payload=payload or None,
+            attachment=attachment,
+            timeout=timeout_s,
+            target=_TARGETS[target],
+            consolidation=_CONSOLIDATIONS[consolidation],
+        )
+        for reply in stream:
+            if reply.ok is not None:
+                sample = reply.ok
+                extra = sample.attachment
+                replies.append(
+                    Reply(
+                        str(sample.key_expr),
+                        sample.payload.to_bytes(),
+                        extra.to_bytes() if extra is not None else None,
+                    )
+                )
+            elif reply.err is not None:
+                error = reply.err.payload.to_bytes()
+                if error == b"Timeout":
+                    timed_out = True
+                    continue
+                replies.append(Reply(selector.split("?", 1)[0], error, None, ok=False))
+        if time.monotonic() - started >= 0.98 * timeout_s:
+            timed_out = True
+        return QueryResult(tuple(replies), timed_out)
+
+    def declare_deferred_queryable(
+        self, key_expr: str, handler: DeferredQueryHandler, *, complete: bool = True
+    ) -> Subscription:
+        """Queries go to ``handler(query)`` on a reader thread of ours; it replies and
+        ``finish()``-es each query whenever it likes (a Zenoh callback queryable finalises
+        the query when the callback returns, so a channel is used). A handler that raises
+        has its query finished at once."""
+        self._check_open()
+        queryable = self.session.declare_queryable(
+            key_expr, zenoh.handlers.FifoChannel(_DEFERRED_QUEUE), complete=complete
+        )
+        concrete = "*" not in key_expr
+
+        def serve() -> None:
+            try:
+                for raw in queryable:
+                    query = _ZenohQuery(raw, key_expr if concrete else str(raw.key_expr))
+                    try:
+                        handler(query)
+                    except Exception as error:  # noqa: BLE001 - never propagate into zenoh
+                        with self._lock:
+                            self.callback_errors += 1
+                            self.last_callback_error = f"{type(error).__name__}: {error}"[:300]
+                        query.finish()
+            except Exception:  # noqa: BLE001 - the channel ends with the session
+                pass
+
+        reader = threading.Thread(target=serve, name=f"bus-query:{key_expr}", daemon=True)
+        handle = self._remember(_ZenohHandle(self, queryable, reader))
+        reader.start()
+        return handle
+
+    def declare_cached_publisher(self, key_expr: str, *, history: int = 1) -> CachedPublisher:
+        """A zenoh-ext AdvancedPublisher keeping ``history`` samples, detectable by late
+        subscribers. Needs ``timestamping/enabled: true`` in this session's config."""
+        self._check_open()
+        try:
+            publisher = zenoh_ext.declare_advanced_publisher(
+                self.session,
+                key_expr,
+                cache=zenoh_ext.CacheConfig(max_samples=max(1, history)),
+                publisher_detection=True,
+            )
+        except zenoh.ZError as error:
+            raise RuntimeError(
+                f"cached publisher on {key_expr}: {' '.join(str(error).split())} "
+                "(a cached publisher needs timestamping/enabled: true in the Zenoh config)"
+            ) from None
+        handle = _ZenohCachedPublisher(self, publisher)
+        self._remember(handle)
+        return handle
+
+    def liveliness_get(self, key_expr: str, timeout_s: float = 2.0) -> list[str]:
+        """Keys of the tokens alive now that match ``key_expr``."""
+        self._check_open()
+        replies = self.session.liveliness().get(key_expr, timeout=timeout_s)
+        return [str(reply.ok.key_expr) for reply in replies if reply.ok is not None]
 
     def declare_token(self, key_expr: str) -> Subscription:
         """A liveliness token held by the bus (so it is not garbage-collected) until undeclared."""

@@ -4,6 +4,7 @@
   parallel test runs never collide (no TCP ports at all).
 * ``listener(endpoint)`` / ``connector(endpoint)``: ``ZenohSettings`` of a peer that listens on
   / connects to ``endpoint`` (multicast scouting off, loopback only, 1 s lease).
+* ``TIMESTAMPING``: the option cached publishers need (``open_pair(..., options=TIMESTAMPING)``).
 * ``open_pair(tmp_path)``: two linked ``ZenohBus`` sessions ``(listening, connecting)``; the
   caller closes them (or uses the ``bus_pair`` fixture pattern shown in tests/daemon/test_bus.py).
 * ``wait_until(cond, timeout_s)``: bounded polling; returns ``True`` as soon as ``cond()`` is
@@ -28,12 +29,28 @@ def unix_endpoint(tmp_path: Path, name: str = "zenoh") -> str:
     return socket_endpoint(tmp_path, name)
 
 
-def listener(endpoint: str, mode: str = "peer") -> ZenohSettings:
-    return ZenohSettings(mode=mode, listen=(endpoint,), connect=(), lease_ms=TEST_LEASE_MS)  # type: ignore[arg-type]
+TIMESTAMPING = {"timestamping/enabled": True}
+"""Session option that cached (transient-local) publishers need (PLATFORM.md §1.8)."""
 
 
-def connector(endpoint: str, mode: str = "peer") -> ZenohSettings:
-    return ZenohSettings(mode=mode, listen=(), connect=(endpoint,), lease_ms=TEST_LEASE_MS)  # type: ignore[arg-type]
+def listener(endpoint: str, mode: str = "peer", options: dict | None = None) -> ZenohSettings:  # type: ignore[type-arg]
+    return ZenohSettings(
+        mode=mode,  # type: ignore[arg-type]
+        listen=(endpoint,),
+        connect=(),
+        lease_ms=TEST_LEASE_MS,
+        options=dict(options or {}),
+    )
+
+
+def connector(endpoint: str, mode: str = "peer", options: dict | None = None) -> ZenohSettings:  # type: ignore[type-arg]
+    return ZenohSettings(
+        mode=mode,  # type: ignore[arg-type]
+        listen=(),
+        connect=(endpoint,),
+        lease_ms=TEST_LEASE_MS,
+        options=dict(options or {}),
+    )
 
 
 def wait_until(cond: Callable[[], object], timeout_s: float, interval_s: float = 0.005) -> bool:
@@ -47,12 +64,17 @@ def wait_until(cond: Callable[[], object], timeout_s: float, interval_s: float =
         time.sleep(interval_s)
 
 
-def open_pair(tmp_path: Path, name: str = "pair") -> tuple[ZenohBus, ZenohBus]:
-    """A listening and a connecting peer, linked (waits up to 5 s for the link)."""
+def open_pair(
+    tmp_path: Path,
+    name: str = "pair",
+    options: dict | None = None,  # type: ignore[type-arg]
+) -> tuple[ZenohBus, ZenohBus]:
+    """A listening and a connecting peer, linked (waits up to 5 s for the link); ``options``
+    are extra Zenoh keys for both (e.g. ``TIMESTAMPING``)."""
     endpoint = unix_endpoint(tmp_path, name)
-    first = ZenohBus.open(listener(endpoint))
+    first = ZenohBus.open(listener(endpoint, options=options))
     try:
-        second = ZenohBus.open(connector(endpoint))
+        second = ZenohBus.open(connector(endpoint, options=options))
     except Exception:
         first.close()
         raise

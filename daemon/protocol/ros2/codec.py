@@ -422,7 +422,9 @@ def encode_tf(distro: Distro, transforms: Sequence[TransformStamped]) -> bytes:
                     x=item.transform.x_m, y=item.transform.y_m, z=item.transform.z_m
                 ),
                 rotation=t.geometry_msgs__msg__Quaternion(
-                    x=item.transform.qx, y=item.transform.qy, z=item.transform.qz,
+                    x=item.transform.qx,
+                    y=item.transform.qy,
+                    z=item.transform.qz,
                     w=item.transform.qw,
                 ),
             ),
@@ -439,7 +441,9 @@ def decode_tf(distro: Distro, payload: bytes) -> tuple[TransformStamped, ...]:
         pose = _checked_pose(defs.TF_MESSAGE, item.transform.translation, item.transform.rotation)
         items.append(
             TransformStamped(
-                str(item.header.frame_id), str(item.child_frame_id), pose,
+                str(item.header.frame_id),
+                str(item.child_frame_id),
+                pose,
                 _stamp(item.header.stamp),
             )
         )

@@ -29,7 +29,7 @@ import threading
 from enum import StrEnum
 from typing import Any
 
-from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.base import Nodetype
 from rosbags.typesys.store import Typestore
 
@@ -170,7 +170,9 @@ def hash_store(distro: Distro) -> Typestore:
     """
     base = typestore(distro)
     store = Typestore()
-    store.fielddefs.update({_ros_name(name): _renamed(defs) for name, defs in base.fielddefs.items()})
+    store.fielddefs.update(
+        {_ros_name(name): _renamed(defs) for name, defs in base.fielddefs.items()}
+    )
     info = "service_msgs/msg/ServiceEventInfo"
     if info in store.fielddefs:
         consts, fields = store.fielddefs[info]
