@@ -65,7 +65,7 @@ def resolve_name(namespace: str, name: str) -> str:
 
 
 def dds_type(ros_type: str) -> str:
-    """``nav2_msgs/action/NavigateToPose_SendGoal`` -> ``nav2_msgs::action::dds_::..._SendGoal_``."""
+    """The DDS type name: ``pkg/kind/Name`` -> ``pkg::kind::dds_::Name_``."""
     package, kind, name = ros_type.split("/")
     return f"{package}::{kind}::dds_::{name}_"
 
@@ -198,7 +198,7 @@ class Nav2Wire:
         return self._endpoint("status", defs.GOAL_STATUS_ARRAY, QOS_TRANSIENT_LOCAL_1)
 
     def topic(self, name: str, ros_type: str, *, transient_local: bool = False) -> Endpoint:
-        """A plain topic (``amcl_pose``, ``map``, ``tf``, ``/clock``) resolved under the namespace."""
+        """A plain topic (``amcl_pose``, ``map``, ``tf``, ``/clock``) under the namespace."""
         ros_name = resolve_name(self.namespace, name)
         qos = QOS_TRANSIENT_LOCAL_1 if transient_local else QOS_DEFAULT
         return Endpoint(ros_name, ros_type, self.key_of(ros_name, ros_type), qos)
