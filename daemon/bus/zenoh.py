@@ -119,7 +119,7 @@ class _ZenohQuery:
                 return
             self.finished = True
             try:
-                self._query.drop()  # finalises the query: the querier's get() may return
+                self._query.drop()  # type: ignore[no-untyped-call]  # finalises the query: the querier's get() may return
             except Exception:  # noqa: BLE001 - already dropped with the session
                 pass
 

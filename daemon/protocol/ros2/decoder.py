@@ -49,17 +49,21 @@ class CdrDecoder(Generic[T]):
     def decode(self, payload: object) -> T | None:
         try:
             if not isinstance(payload, bytes | bytearray | memoryview):
-                return self._reject("invalid", f"payload of type {type(payload).__name__}")
+                self._reject("invalid", f"payload of type {type(payload).__name__}")
+                return None
             if len(payload) > self.max_bytes:
-                return self._reject("oversized", f"{len(payload)} bytes > {self.max_bytes}")
+                self._reject("oversized", f"{len(payload)} bytes > {self.max_bytes}")
+                return None
             value = self.parse(bytes(payload))
         except CdrError as error:
             if error.reason == "distro_mismatch":
                 with self._lock:
                     self.mismatch = str(error)
-            return self._reject(error.reason, error.detail)
+            self._reject(error.reason, error.detail)
+            return None
         except Exception as error:  # noqa: BLE001 - a decoder must never raise into a callback
-            return self._reject("invalid", f"{type(error).__name__}: {error}")
+            self._reject("invalid", f"{type(error).__name__}: {error}")
+            return None
         with self._lock:
             self.accepted += 1
         return value
@@ -68,7 +72,6 @@ class CdrDecoder(Generic[T]):
         with self._lock:
             self.rejected[reason] += 1
             self.last_error = f"{self.name}: {reason}: {detail}"[:300]
-        return None
 
     def stats(self) -> dict[str, Any]:
         with self._lock:
