@@ -7,6 +7,11 @@ session (``daemon.zenoh_config`` rules: loopback only, no multicast scouting), s
 Without ``--zenoh-config`` the session is a peer listening on ``--listen`` (default
 ``tcp/127.0.0.1:7448``). It prints one ``ready`` line on stdout once its token is declared.
 Bad input (map, config, faults, start pose) is one line on stderr and exit code 2.
+
+``--face nav2-ros2dds | nav2-rmw-zenoh`` runs the fake Nav2 (``sim.nav2.FakeNav2``) instead:
+NavigateToPose, ``/amcl_pose``, ``/tf``, ``/map`` and ``/clock`` as zenoh-bridge-ros2dds or
+rmw_zenoh put them on the wire (``--distro``, ``--namespace``, ``--domain-id``,
+``--feedback-rate``); its session has timestamping on (cached, transient-local publishers).
 """
 
 from __future__ import annotations
@@ -16,9 +21,13 @@ import gc
 import signal
 import sys
 import threading
+from collections.abc import Callable
+from dataclasses import replace
 from types import FrameType
+from typing import Any
 
 DEFAULT_LISTEN = "tcp/127.0.0.1:7448"
+FACES = ("fare", "nav2-ros2dds", "nav2-rmw-zenoh")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -42,6 +51,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--radius", type=float, default=0.15, help="robot radius [m]")
     parser.add_argument(
         "--start", type=float, nargs=3, metavar=("X", "Y", "YAW"), help="start pose [m m rad]"
+    )
+    parser.add_argument(
+        "--face", choices=FACES, default="fare", help="wire face: fare (default) or a fake Nav2"
+    )
+    parser.add_argument(
+        "--distro", choices=("humble", "jazzy", "kilted"), default="jazzy", help="Nav2 distro"
+    )
+    parser.add_argument("--namespace", default="/", help="ROS namespace of the Nav2 nodes")
+    parser.add_argument("--domain-id", type=int, default=0, help="ROS domain id (rmw_zenoh)")
+    parser.add_argument(
+        "--feedback-rate", type=float, default=10.0, help="Nav2 feedback rate [Hz sim time]"
     )
 
 
@@ -73,6 +93,8 @@ def run(args: argparse.Namespace) -> int:
             listen=tuple(args.listen) if args.listen else None,
             connect=tuple(args.connect) if args.connect else None,
         )
+        if args.face != "fare":  # cached (transient-local) publishers need timestamps
+            settings = replace(settings, options={**settings.options, "timestamping/enabled": True})
         zconfig = build_config(settings)
         start = Pose(*args.start) if args.start else None
         config = SimConfig(
@@ -93,7 +115,10 @@ def run(args: argparse.Namespace) -> int:
     except zenoh.ZError as error:
         return _fail(f"cannot open the Zenoh session: {' '.join(str(error).split())}")
     try:
-        bridge = SimBridge(bus, grid, args.robot_id, config, bus_factory=open_bus)
+        if args.face == "fare":
+            bridge: Any = SimBridge(bus, grid, args.robot_id, config, bus_factory=open_bus)
+        else:
+            bridge = _fake_nav2(args, bus, grid, config, open_bus)
     except (PlanningError, ValueError) as error:
         bus.close()
         return _fail(" ".join(str(error).split()))
@@ -114,10 +139,11 @@ def run(args: argparse.Namespace) -> int:
     try:
         bridge.start()
         pose = bridge.state
+        face = "" if args.face == "fare" else f" face={args.face} distro={args.distro}"
         print(
             f"fare-patrol sim: ready robot={args.robot_id} map={args.map} "
             f"time_scale={config.time_scale:g} start=({pose.x_m:.2f}, {pose.y_m:.2f}, "
-            f"{pose.yaw_rad:.2f}) zid={bus.zid}",
+            f"{pose.yaw_rad:.2f}) zid={bus.zid}{face}",
             flush=True,
         )
         while not stop.wait(0.5):
@@ -127,9 +153,30 @@ def run(args: argparse.Namespace) -> int:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     stats = bridge.stats()
+    goals = stats.get("goals_received", stats.get("goals_accepted", 0))
     print(
-        f"fare-patrol sim: stopped at sim t={stats['sim_time_s']:.1f} s, "
-        f"{stats['goals_received']} goals, {stats['rejected_total']} rejected messages",
-        flush=True,
+        f"fare-patrol sim: stopped at sim t={stats['sim_time_s']:.1f} s, {goals} goals", flush=True
     )
     return 0
+
+
+def _fake_nav2(
+    args: argparse.Namespace, bus: Any, grid: Any, config: Any, open_bus: Callable[[], Any]
+) -> Any:
+    """The fake Nav2 of ``--face`` with the simulator settings of ``config``."""
+    from fare_patrol.daemon.protocol.ros2 import Distro, Flavour
+    from fare_patrol.sim.nav2 import FakeNav2, Nav2SimConfig
+
+    flavour = Flavour.ROS2DDS if args.face == "nav2-ros2dds" else Flavour.RMW_ZENOH
+    nav2_config = Nav2SimConfig(
+        flavour=flavour,
+        distro=Distro(args.distro),
+        namespace=args.namespace,
+        domain_id=args.domain_id,
+        time_scale=config.time_scale,
+        feedback_rate_hz=args.feedback_rate,
+        robot_radius_m=config.robot_radius_m,
+        start=config.start,
+        blocked=tuple(config.faults.blocked),
+    )
+    return FakeNav2(bus, grid, nav2_config, bus_factory=open_bus)
