@@ -174,6 +174,7 @@ def _fake_nav2(
         namespace=args.namespace,
         domain_id=args.domain_id,
         time_scale=config.time_scale,
+        dt_s=min(config.dt_s, 1.0 / args.feedback_rate) if args.feedback_rate > 0 else config.dt_s,
         feedback_rate_hz=args.feedback_rate,
         robot_radius_m=config.robot_radius_m,
         start=config.start,

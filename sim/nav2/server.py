@@ -118,6 +118,11 @@ class Nav2SimConfig:
                 raise ValueError(f"Nav2SimConfig.{name} must be finite and > 0, got {value}")
         if self.feedback_rate_hz > MAX_FEEDBACK_RATE_HZ:
             raise ValueError(f"Nav2SimConfig.feedback_rate_hz must be <= {MAX_FEEDBACK_RATE_HZ}")
+        if self.feedback_rate_hz * self.dt_s > 1.0 + 1e-9:
+            raise ValueError(
+                f"Nav2SimConfig.feedback_rate_hz {self.feedback_rate_hz:g} needs dt_s <= "
+                f"{1.0 / self.feedback_rate_hz:g} (one feedback per step at most)"
+            )
         if not self.result_timeout_s > 0.0:
             raise ValueError("Nav2SimConfig.result_timeout_s must be > 0")
 
