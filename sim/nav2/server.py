@@ -5,9 +5,10 @@ The robot is ``sim.world.World`` (it really drives the map); the wire is ``face.
 bt_navigator and rclcpp_action:
 
 * ``SendGoal``: refused (``accepted: false``) while the lifecycle is inactive
-  (``set_active(False)``) and for a goal id the server still knows; otherwise accepted, then
-  EXECUTING once a path exists (or ABORTED at once: off the map, in an obstacle, blocked,
-  unreachable). A goal in a frame other than ``map`` is ABORTED with ``TF_ERROR``.
+  (``set_active(False)``) and for a goal id the server still knows; otherwise accepted at
+  once, then — at the next step, planning never delays the reply — EXECUTING once a path
+  exists, or ABORTED (off the map, in an obstacle, blocked, unreachable). A goal in a frame
+  other than ``map`` is ABORTED with ``TF_ERROR``.
 * A newer goal preempts the current one, which ends ABORTED with ``error_code`` NONE (Nav2's
   ``acceptPendingGoal``) — unless it asks for another behaviour tree than the running one:
   then the newer goal is ABORTED and the current one goes on (``onPreempt``).
@@ -20,8 +21,9 @@ bt_navigator and rclcpp_action:
   or TIMEOUT (9003) and the world's reason as ``error_msg`` (Jazzy and later; Humble results
   carry no code). The fake's choice of codes: real Nav2 reports the failing BT node's code.
 * Feedback at ``feedback_rate_hz`` (up to 100 Hz) while EXECUTING; status (transient local)
-  on every change; ``/amcl_pose`` (transient local) on AMCL updates; ``/tf`` map->odom and
-  odom->base_link with odometry drift; ``/map`` (transient local); ``/clock``.
+  after every change (published by the loop: the transitions of one step come as one array);
+  ``/amcl_pose`` (transient local) on AMCL updates; ``/tf`` map->odom and odom->base_link
+  with odometry drift; ``/map`` (transient local); ``/clock``.
 
 Faults: ``set_active``, ``set_hang`` (goals never end), ``set_blocked`` (goals there are
 ABORTED), ``disappear`` / ``reappear`` (the server and its tokens go away and come back with
@@ -179,6 +181,7 @@ class FakeNav2:
         self._canceling: set[bytes] = set()
         self._cancel_pending: list[bytes] = []
         self._amcl_forced = True
+        self._status_dirty = False
         self._next = {"feedback": 0.0, "tf": 0.0, "clock": 0.0}
         self.active = True
         self.hang = False
@@ -226,7 +229,8 @@ class FakeNav2:
         self.present = True
         self._amcl_forced = True
         self.face.publish_map(from_planner_grid(self.grid, self._stamp()))
-        self._publish_status()
+        self._status_dirty = True
+        self._flush_status()
         self._publish_localization(force_clock=True)
 
     def _vanish(self) -> None:
@@ -334,11 +338,16 @@ class FakeNav2:
             self.config.yaw_goal_tolerance_rad,
         )
         self._current = goal_id
+        self._on_world(self.world.accept(world_goal))  # planning waits for the loop
+
+    def _activate(self) -> None:
+        """Plan the accepted goal: EXECUTING or ABORTED (the loop does it, not the reply)."""
+        if not self.world.has_pending:
+            return
         if not self.hang:
             self.world.stall_until_s = -1.0  # a hung goal's stall ends with it
-        self._on_world(self.world.accept(world_goal))
         self._on_world(self.world.activate())
-        if self.hang and self._current == goal_id:
+        if self.hang and self.world.goal is not None:
             self.world.stall(1e12)
 
     def on_cancel(self, info: GoalInfo) -> CancelReply:
@@ -420,7 +429,13 @@ class FakeNav2:
         return Stamp.from_s(self.config.stamp_epoch_s + self.world.time_s)
 
     def _publish_status(self) -> None:
-        if self.face is not None and self.present:
+        """Mark the status array changed; the loop publishes it (never on a reply's path)."""
+        self._status_dirty = True
+        self._wake.set()
+
+    def _flush_status(self) -> None:
+        if self._status_dirty and self.face is not None and self.present:
+            self._status_dirty = False
             self.face.publish_status(self.goals.status_entries())
 
     def _map_pose(self) -> Pose3:
@@ -495,6 +510,8 @@ class FakeNav2:
 
     # --- stepping -----------------------------------------------------------------------
     def _step_once(self) -> None:
+        self._flush_status()  # transitions made by requests since the last step (CANCELING)
+        self._activate()
         if self.present:
             for goal_id in self._cancel_pending:
                 if goal_id == self._current:
@@ -511,6 +528,7 @@ class FakeNav2:
         self._publish_localization()
         if self.goals.expire(self.world.time_s):
             self._publish_status()
+        self._flush_status()
 
     def advance(self, sim_s: float) -> None:
         """Manual mode: step ``sim_s`` of sim time now."""
@@ -537,6 +555,11 @@ class FakeNav2:
                 slip = lag - self.config.max_lag_s * scale
                 sim0 -= slip
                 target -= slip
+            with self._lock:
+                self._flush_status()
+                self._activate()  # plan a new goal at once, not at the next step
+                self._flush_status()
+            self._flush()
             while self.world.time_s + dt <= target + 1e-12 and not self._stop.is_set():
                 with self._lock:
                     self._step_once()

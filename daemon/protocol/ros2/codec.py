@@ -121,11 +121,15 @@ def _types(distro: Distro) -> Any:
 
 
 class _TypeNamespace:
+    """Resolves ``pkg__kind__Name`` once, then serves it as a plain attribute."""
+
     def __init__(self, distro: Distro) -> None:
         self._types = typestore(distro).types
 
     def __getattr__(self, name: str) -> Any:
-        return self._types[name.replace("__", "/")]
+        cls = self._types[name.replace("__", "/")]
+        setattr(self, name, cls)  # later lookups skip __getattr__
+        return cls
 
 
 # --- building blocks -----------------------------------------------------------------------
@@ -146,7 +150,7 @@ def _uuid(distro: Distro, goal_id: bytes) -> Any:
     if len(goal_id) != UUID_BYTES:
         raise ValueError(f"a goal id is {UUID_BYTES} bytes, got {len(goal_id)}")
     return _types(distro).unique_identifier_msgs__msg__UUID(
-        uuid=np.frombuffer(bytes(goal_id), dtype=np.uint8).copy()
+        uuid=np.frombuffer(bytes(goal_id), dtype=np.uint8)  # read-only is fine to serialise
     )
 
 

@@ -18,16 +18,27 @@ OCCUPIED_THRESHOLD_PCT = 65.0
 FREE_THRESHOLD_PCT = 19.6
 
 
+def _classes() -> np.ndarray:
+    """Cell class by the int8 value's byte (a lookup table: no float compare per cell)."""
+    table = np.full(256, UNKNOWN, dtype=np.int8)
+    for value in range(101):
+        if value < FREE_THRESHOLD_PCT:
+            table[value] = FREE
+        elif value > OCCUPIED_THRESHOLD_PCT:
+            table[value] = OCCUPIED
+    return table
+
+
+_CLASSES = _classes()
+
+
 def to_planner_grid(message: GridMessage, source: str = "<ros map>") -> OccupancyGrid:
     """The planner's grid of a received map (cells classified by the thresholds above)."""
-    data = np.asarray(message.data, dtype=np.int8)
-    occupancy = np.full(data.shape, UNKNOWN, dtype=np.int8)
-    known = data >= 0
-    occupancy[known & (data < FREE_THRESHOLD_PCT)] = FREE
-    occupancy[known & (data > OCCUPIED_THRESHOLD_PCT)] = OCCUPIED
+    data = np.ascontiguousarray(message.data, dtype=np.int8)
+    occupancy = _CLASSES[np.flipud(data).view(np.uint8)]
     origin = message.origin
     return OccupancyGrid(
-        np.flipud(occupancy),
+        occupancy,
         float(message.resolution_m),
         Pose(origin.x_m, origin.y_m, origin.yaw_rad),
         source,

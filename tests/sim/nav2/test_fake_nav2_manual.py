@@ -111,6 +111,7 @@ def test_preemption_with_another_behavior_tree_aborts_the_newcomer(
     fake, _ = world
     running = goal(4.8, 1.0, "navigate.xml")
     fake.on_send_goal(running)
+    fake.advance(0.01)
     other = goal(2.0, 1.0, "other.xml")
     assert fake.on_send_goal(other).accepted
     assert fake.status_of(other.goal_id) == GoalStatusCode.ABORTED
