@@ -8,12 +8,17 @@
   ``update_min_d_m`` or turned ``update_min_a_rad`` since its last update (AMCL's
   ``update_min_d`` 0.25 m and ``update_min_a`` 0.2 rad by default), or when asked.
 
+* ``remaining_path_m``: what Nav2's feedback calls ``distance_remaining``: the length of the
+  planned path from the robot's closest point on it to the goal.
+
 Pure values over poses; no clock, no bus.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 from fare_patrol.daemon.protocol.ros2 import Pose3
@@ -73,3 +78,20 @@ class AmclGate:
             self._last = (x_m, y_m, yaw_rad)
             self.updates += 1
         return moved
+
+
+def remaining_path_m(x_m: float, y_m: float, path: Sequence[tuple[float, float]]) -> float:
+    """Path length from the point of ``path`` closest to ``(x_m, y_m)`` to its end [m]."""
+    if len(path) < 2:
+        return math.dist((x_m, y_m), path[0]) if path else 0.0
+    best_index, best_d2, best_point = 0, math.inf, path[0]
+    for index, ((ax, ay), (bx, by)) in enumerate(itertools.pairwise(path)):
+        abx, aby = bx - ax, by - ay
+        t = ((x_m - ax) * abx + (y_m - ay) * aby) / max(abx * abx + aby * aby, 1e-12)
+        t = min(max(t, 0.0), 1.0)
+        px, py = ax + t * abx, ay + t * aby
+        d2 = (x_m - px) ** 2 + (y_m - py) ** 2
+        if d2 < best_d2:
+            best_index, best_d2, best_point = index, d2, (px, py)
+    ahead = [best_point, *path[best_index + 1 :]]
+    return float(sum(math.dist(a, b) for a, b in itertools.pairwise(ahead)))

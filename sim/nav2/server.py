@@ -36,7 +36,6 @@ Time: like ``sim.bridge.SimBridge``: a pacing thread at ``time_scale`` x wall ti
 
 from __future__ import annotations
 
-import itertools
 import math
 import threading
 import time
@@ -74,7 +73,7 @@ from fare_patrol.sim.kinematics import Limits, RobotState
 from fare_patrol.sim.nav2.bus import Nav2Bus
 from fare_patrol.sim.nav2.face import Nav2Face, Respond
 from fare_patrol.sim.nav2.goals import GoalTable
-from fare_patrol.sim.nav2.localization import AmclGate, Odometry
+from fare_patrol.sim.nav2.localization import AmclGate, Odometry, remaining_path_m
 from fare_patrol.sim.world import GoalRequest as WorldGoal
 from fare_patrol.sim.world import World
 
@@ -489,24 +488,8 @@ class FakeNav2:
         self.face.publish_feedback(feedback)
 
     def _distance_remaining_m(self) -> float:
-        goal = self.world.goal
-        if goal is None:
-            return 0.0
-        state, path = self.world.state, goal.path_m
-        best_index, best_d2, best_point = 0, math.inf, path[0]
-        for index in range(len(path) - 1):
-            (ax, ay), (bx, by) = path[index], path[index + 1]
-            abx, aby = bx - ax, by - ay
-            t = ((state.x_m - ax) * abx + (state.y_m - ay) * aby) / max(abx**2 + aby**2, 1e-12)
-            t = min(max(t, 0.0), 1.0)
-            px, py = ax + t * abx, ay + t * aby
-            d2 = (state.x_m - px) ** 2 + (state.y_m - py) ** 2
-            if d2 < best_d2:
-                best_index, best_d2, best_point = index, d2, (px, py)
-        rest = math.dist(best_point, path[best_index + 1]) if len(path) > 1 else 0.0
-        ahead = path[best_index + 1 :]
-        later = sum(math.dist(a, b) for a, b in itertools.pairwise(ahead))
-        return float(rest + later)
+        goal, state = self.world.goal, self.world.state
+        return remaining_path_m(state.x_m, state.y_m, goal.path_m) if goal is not None else 0.0
 
     # --- stepping -----------------------------------------------------------------------
     def _step_once(self) -> None:

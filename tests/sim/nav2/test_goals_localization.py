@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from fare_patrol.daemon.protocol.ros2 import GoalResult, GoalStatusCode, Pose3, Stamp
 from fare_patrol.sim.nav2.goals import GoalTable
-from fare_patrol.sim.nav2.localization import AmclGate, Odometry
+from fare_patrol.sim.nav2.localization import AmclGate, Odometry, remaining_path_m
 
 A, B = b"a" * 16, b"b" * 16
 
@@ -83,3 +83,11 @@ def test_amcl_updates_only_on_motion_thresholds_or_when_asked() -> None:
     assert gate.due(0.26, 0.0, 0.21)
     assert gate.due(0.26, 0.0, 0.21, forced=True)
     assert gate.updates == 4
+
+
+def test_remaining_path_is_measured_along_the_path() -> None:
+    path = [(0.0, 0.0), (2.0, 0.0), (2.0, 3.0)]
+    assert remaining_path_m(0.0, 0.0, path) == pytest.approx(5.0)
+    assert remaining_path_m(1.0, 0.1, path) == pytest.approx(4.0)  # 1 m to the corner + 3 m
+    assert remaining_path_m(2.0, 3.0, path) == pytest.approx(0.0)
+    assert remaining_path_m(1.0, 1.0, [(4.0, 5.0)]) == pytest.approx(5.0)
