@@ -29,12 +29,22 @@ def pair(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[tuple[Bus, 
         first.close()
 
 
+def settle(first: Bus, second: Bus) -> None:
+    """Wait until what ``first`` and ``second`` declared so far is known to the other side:
+    declarations travel in order, so a token declared last and seen means the rest is too."""
+    for one, other in ((first, second), (second, first)):
+        key = f"settle/{one.zid}/{len(one.liveliness_get('settle/**', 1.0))}"
+        one.declare_token(key)
+        assert wait_until(lambda k=key, o=other: k in o.liveliness_get("settle/**", 1.0), 5.0)
+
+
 def test_put_with_attachment_reaches_sample_and_plain_subscribers(pair: tuple[Bus, Bus]) -> None:
     server, client = pair
     samples: list[Sample] = []
     plain: list[bytes] = []
     client.subscribe_samples("nav/x", samples.append)
     client.subscribe("nav/x", lambda _k, p: plain.append(p))
+    settle(client, server)
     server.put("nav/x", b"\x00\x01", attachment=b"att")
     server.publish("nav/x", b"no-att")
     assert wait_until(lambda: len(samples) == 2 and len(plain) == 2, 5.0)
@@ -59,6 +69,7 @@ def test_deferred_query_is_answered_later_from_another_thread(pair: tuple[Bus, B
         threading.Thread(target=later, args=(query,), daemon=True).start()
 
     server.declare_deferred_queryable("nav/q", on_query)
+    settle(server, client)
     threading.Timer(0.2, release.set).start()
     result = client.query(
         "nav/q",
@@ -82,6 +93,7 @@ def test_query_times_out_and_error_replies_are_kept(pair: tuple[Bus, Bus]) -> No
         query.finish()
 
     server.declare_deferred_queryable("nav/err", refuse)
+    settle(server, client)
     silent = client.query("nav/never", b"x", timeout_s=0.3)
     assert silent.timed_out and silent.ok == ()
     refused = client.query("nav/err", b"x", timeout_s=5.0)
@@ -98,6 +110,7 @@ def test_cached_publisher_serves_late_subscribers(pair: tuple[Bus, Bus]) -> None
     plain: list[Sample] = []
     client.subscribe_samples("nav/status", late.append, history=1)
     client.subscribe_samples("nav/status", plain.append)
+    settle(client, server)
     assert wait_until(lambda: len(late) == 1, 5.0)
     assert (late[0].payload, late[0].attachment) == (b"latest", b"a")
     publisher.put(b"next")
