@@ -24,7 +24,13 @@ import threading
 from collections.abc import Callable
 from dataclasses import replace
 from types import FrameType
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from fare_patrol.daemon.bus.zenoh import ZenohBus
+    from fare_patrol.planner.grid import OccupancyGrid
+    from fare_patrol.sim.bridge import SimConfig
+    from fare_patrol.sim.nav2 import FakeNav2
 
 DEFAULT_LISTEN = "tcp/127.0.0.1:7448"
 FACES = ("fare", "nav2-ros2dds", "nav2-rmw-zenoh")
@@ -161,9 +167,14 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _fake_nav2(
-    args: argparse.Namespace, bus: Any, grid: Any, config: Any, open_bus: Callable[[], Any]
-) -> Any:
-    """The fake Nav2 of ``--face`` with the simulator settings of ``config``."""
+    args: argparse.Namespace,
+    bus: ZenohBus,
+    grid: OccupancyGrid,
+    config: SimConfig,
+    open_bus: Callable[[], ZenohBus],
+) -> FakeNav2:
+    """The fake Nav2 of ``--face`` with the simulator settings of ``config`` (typed, so mypy
+    checks that ``ZenohBus`` satisfies the fake's ``Nav2Bus`` protocol)."""
     from fare_patrol.daemon.protocol.ros2 import Distro, Flavour
     from fare_patrol.sim.nav2 import FakeNav2, Nav2SimConfig
 

@@ -146,3 +146,28 @@ def test_config_is_checked() -> None:
         Nav2SimConfig(feedback_rate_hz=100.0, dt_s=0.025)
     with pytest.raises(ValueError, match="result_timeout_s"):
         Nav2SimConfig(result_timeout_s=0.0)
+
+
+def test_a_changed_map_replaces_the_cached_one_and_amcl_updates_on_request() -> None:
+    hub = InMemoryHub()
+    server, client = InMemoryBus(hub), InMemoryBus(hub)
+    config = Nav2SimConfig(manual=True, start=Pose(1.0, 1.0, 0.0))
+    fake = FakeNav2(server, room_grid(), config).start()
+    try:
+        changed = room_grid(pillar=False)
+        fake.publish_map(changed)
+        late: list[Sample] = []
+        client.subscribe_samples(fake.face.topics["map"].key, late.append, history=1)  # type: ignore[union-attr]
+        grid = codec.decode_grid(Distro.JAZZY, late[-1].payload)
+        assert len(late) == 1 and int((grid.data == 100).sum()) == int(
+            (changed.occupancy == 100).sum()
+        )
+        amcl: list[Sample] = []
+        client.subscribe_samples("amcl_pose", amcl.append)
+        fake.advance(1.0)
+        assert amcl == []  # standing still: AMCL does not publish
+        fake.request_amcl_update()
+        fake.advance(0.1)
+        assert len(amcl) == 1
+    finally:
+        fake.stop()
