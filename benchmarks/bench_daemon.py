@@ -157,7 +157,7 @@ def main_stall(work: Path) -> dict[str, float]:
     service.loop_stats["pose_latency_max_s"] = 0.0
     before = service.active.plan_id if service.active else ""
     started = time.monotonic()
-    service.map_path = WAREHOUSE_LARGE
+    service.replans.map_path = WAREHOUSE_LARGE
     service.replan()
     deadline = time.monotonic() + 900
     while time.monotonic() < deadline:

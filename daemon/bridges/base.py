@@ -1,8 +1,9 @@
 """The motion-bridge seam: what the service needs of a robot's navigation, and what it is told.
 
 A ``MotionBridge`` takes goals and cancellations and reports poses, goal statuses, presence and
-its clock. ``open(sink, clock)`` declares everything on the bus; from then on the bridge calls
-``sink`` from bus threads (the sink only queues: it never blocks) and feeds clock samples to
+its clock (and, for a navigation stack that has one, its map and its own alerts).
+``open(sink, clock)`` declares everything on the bus; from then on the bridge calls ``sink``
+from bus threads (the sink only queues: it never blocks) and feeds clock samples to
 ``clock.observe``. Poses and statuses reach the service as ``daemon.protocol`` messages
 whatever the bridge speaks on the wire, so the state machine, the revisit monitor and the
 recorder see one shape. Inputs that fail to decode are counted by the bridge's
@@ -17,7 +18,8 @@ from typing import Protocol
 from pydantic import BaseModel
 
 from fare_patrol.daemon.clock import Clock
-from fare_patrol.daemon.protocol import Cancel, Goal, GoalStatus, Message, RobotPose
+from fare_patrol.daemon.protocol import AlertKind, Cancel, Goal, GoalStatus, Message, RobotPose
+from fare_patrol.planner.grid import OccupancyGrid
 
 
 class Outbox(Protocol):
@@ -46,6 +48,16 @@ class BridgeSink(Protocol):
     def on_conflict(self, detail: str) -> None:
         """Messages of a second bridge for this robot were refused (at most about once a
         second while it lasts)."""
+        ...
+
+    def on_alert(self, kind: AlertKind, message: str, active: bool) -> None:
+        """A condition of the bridge raised (``active``) or cleared, e.g. navigation not
+        ready or a clock skew; the alert's id is its kind."""
+        ...
+
+    def on_map(self, grid: OccupancyGrid, label: str) -> None:
+        """A map the robot's navigation published (a ROS map source); ``label`` names it
+        (a file-name-safe word)."""
         ...
 
 

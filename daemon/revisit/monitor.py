@@ -45,7 +45,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fare_patrol.daemon.clock import Clock
-from fare_patrol.daemon.protocol import Alert, RevisitReport, RobotPose
+from fare_patrol.daemon.protocol import MAX_STAMP_S, Alert, RevisitReport, RobotPose
 from fare_patrol.daemon.revisit.sight import Sight
 from fare_patrol.daemon.revisit.snapshot import decode_cells, encode_cells
 from fare_patrol.planner.grid import Cell, OccupancyGrid, Pose, wrap_angle
@@ -56,6 +56,22 @@ ALERT_KIND = "waypoint_overdue"
 
 FloatArray = NDArray[np.float64]
 IndexArray = NDArray[np.intp]
+
+
+def _check_times(snapshot: dict[str, Any], then: float) -> None:
+    """Every time in a snapshot is finite, on the bridge clock's range and not after the
+    snapshot itself; a worst idleness no longer than the snapshot's plan has run: a snapshot
+    that broke one of these (a hijacked clock, a hand-edited file) is not restored."""
+    times = [then, float(snapshot["start_s"]), float(snapshot["plan_start_s"])]
+    times += [float(t) for t in snapshot["waypoint_last_seen_s"]]
+    times += [float(t) for t in snapshot["waypoint_integral_from_s"]]
+    if not all(math.isfinite(t) and 0.0 <= t <= MAX_STAMP_S for t in times):
+        raise ValueError("a time outside the bridge clock's range")
+    if max(times) > then + 1e-6:
+        raise ValueError("a time after the snapshot was taken")
+    worst = float(snapshot["worst_closed_s"])
+    if not (math.isfinite(worst) and 0.0 <= worst <= then - float(snapshot["start_s"]) + 1e-6):
+        raise ValueError(f"worst idleness {worst} s longer than the monitor ran")
 
 
 class RevisitMonitor:
@@ -500,6 +516,7 @@ class RevisitMonitor:
             raise ValueError("snapshot is for a map of another size")
         now = self._clock.now_s()
         then = float(snapshot["now_s"])
+        _check_times(snapshot, then)
         shift = 0.0 if now >= then else now - then
         start = float(snapshot["start_s"]) + shift
         cell_last, cell_ever = decode_cells(grid, snapshot, shift, start)

@@ -18,8 +18,10 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from fare_patrol.daemon.clock import Clock
-from fare_patrol.daemon.protocol import GoalStatus, RobotPose
+from fare_patrol.daemon.protocol import AlertKind, GoalStatus, RobotPose
+from fare_patrol.daemon.service.plan_book import ActivePlan
 from fare_patrol.daemon.service.replanner import PlanResult
+from fare_patrol.planner.grid import OccupancyGrid
 
 CommandName = Literal["pause", "resume", "replan", "map"]
 JobName = Literal["revisit", "status", "save"]
@@ -71,10 +73,30 @@ class ConflictReported:
 
 
 @dataclass(frozen=True, slots=True)
+class BridgeAlert:
+    """A condition of the motion bridge raised or cleared (the alert id is its kind)."""
+
+    kind: AlertKind
+    message: str
+    active: bool
+
+
+@dataclass(frozen=True, slots=True)
+class MapReceived:
+    """A map the robot's navigation published (a ROS map source)."""
+
+    grid: OccupancyGrid
+    label: str
+
+
+@dataclass(frozen=True, slots=True)
 class PlanFinished:
-    """The replanner finished a job (a plan, or the error that stopped it)."""
+    """The replanner finished a job (a plan, or the error that stopped it); ``active`` is the
+    plan prepared from it and ``refusal`` why its map must not be swapped in (if so)."""
 
     result: PlanResult
+    active: ActivePlan | None = None
+    refusal: str | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -120,6 +142,8 @@ InboxItem = (
     | StatusReceived
     | PresenceChanged
     | ConflictReported
+    | BridgeAlert
+    | MapReceived
     | PlanFinished
     | MapChanged
     | CommandReceived
@@ -202,3 +226,9 @@ class BridgeEvents:
 
     def on_conflict(self, detail: str) -> None:
         self._inbox.put_urgent(ConflictReported(detail))
+
+    def on_alert(self, kind: AlertKind, message: str, active: bool) -> None:
+        self._inbox.put_urgent(BridgeAlert(kind, message, active))
+
+    def on_map(self, grid: OccupancyGrid, label: str) -> None:
+        self._inbox.put(MapReceived(grid, label))

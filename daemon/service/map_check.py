@@ -7,8 +7,8 @@ A replan (a changed map file, an upload, a new ROS map) is refused, keeping the 
   with the robot in a part the plan does not cover, would fail every goal;
 * less than ``MIN_KEPT_COVERAGE`` of the places the old plan saw are reachable floor of the
   new map: a map that lost most of the site (a wrong file, a half-built SLAM map) is more
-  likely a mistake than a new site; an operator who means it uploads it with
-  ``remote_commands`` after a pause (the check only runs while the robot patrols).
+  likely a mistake than a new site. An operator's upload is exempt from this rule (an
+  operator who uploads a new site means it); the robot rule holds for every map.
 
 ``refusal(new, old, robot_xy)`` returns the reason (one line) or ``None``. It builds the new
 plan's free-space graph (``GeodesicNearest``), which the swap needs anyway.
@@ -62,7 +62,11 @@ def _cells_in(
 
 
 def refusal(
-    new: ActivePlan, old: ActivePlan | None, robot_xy: tuple[float, float] | None
+    new: ActivePlan,
+    old: ActivePlan | None,
+    robot_xy: tuple[float, float] | None,
+    *,
+    check_coverage: bool = True,
 ) -> str | None:
     """Why ``new`` must not replace ``old`` while the robot is at ``robot_xy`` (or ``None``)."""
     assert new.nearest is not None
@@ -72,7 +76,7 @@ def refusal(
             f"the robot at ({x_m:.2f}, {y_m:.2f}) is not on the new map's reachable free space "
             f"(inside a wall, in unknown space, or cut off from the patrolled area)"
         )
-    if old is not None:
+    if old is not None and check_coverage:
         share = _kept_share(old, new)
         if share < MIN_KEPT_COVERAGE:
             return (

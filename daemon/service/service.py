@@ -37,7 +37,7 @@ from pathlib import Path
 
 from fare_patrol.daemon import patrol as pm
 from fare_patrol.daemon.bridges.base import MotionBridge, RejectionCounter
-from fare_patrol.daemon.bridges.fare import FareBridge
+from fare_patrol.daemon.bridges.select import open_bridge
 from fare_patrol.daemon.bus.base import Bus, Subscription
 from fare_patrol.daemon.clock import BridgeClock, Clock, MonotonicClock, PatrolTime
 from fare_patrol.daemon.config import DaemonConfig
@@ -46,9 +46,7 @@ from fare_patrol.daemon.protocol import (
     Alert,
     Cancel,
     CommandReply,
-    Decoder,
     Keys,
-    MapUpload,
     PatrolStatus,
     PlanMessage,
 )
@@ -64,6 +62,7 @@ from fare_patrol.daemon.service.effects import (
     goal_message,
 )
 from fare_patrol.daemon.service.inbox import (
+    BridgeAlert,
     BridgeEvents,
     CommandReceived,
     ConflictReported,
@@ -71,6 +70,7 @@ from fare_patrol.daemon.service.inbox import (
     InboxItem,
     JobDue,
     MapChanged,
+    MapReceived,
     PlanFinished,
     PoseReceived,
     PresenceChanged,
@@ -80,11 +80,10 @@ from fare_patrol.daemon.service.inbox import (
     Wake,
 )
 from fare_patrol.daemon.service.jobs import Jobs, Scheduler
-from fare_patrol.daemon.service.map_watch import MapWatcher
 from fare_patrol.daemon.service.motion import PoseScreen
 from fare_patrol.daemon.service.plan_book import ActivePlan, PlanBook
 from fare_patrol.daemon.service.remote import declare_commands
-from fare_patrol.daemon.service.replanner import PlanResult, Replanner
+from fare_patrol.daemon.service.replans import Replans
 from fare_patrol.daemon.service.startup import (
     ServiceError,
     initial_plan,
@@ -95,7 +94,6 @@ from fare_patrol.daemon.service.startup import (
 from fare_patrol.daemon.service.state_store import PersistedState, StateStore
 from fare_patrol.daemon.service.status import Publications, build_status, status_line
 from fare_patrol.daemon.service.systemd import Watchdog
-from fare_patrol.daemon.service.uploads import AcceptedUpload, check_upload
 
 log = logging.getLogger("fare-patrol")
 
@@ -106,7 +104,6 @@ LOOP_COUNTERS = (
     "loop_iterations",
     "status_latency_max_s",
     "goals_resent",
-    "replans_failed",
     "watchdog_pings",
 )
 DRAIN_BATCH = 256
@@ -158,12 +155,10 @@ class PatrolService:
         self.systemd = Watchdog()
         self.bridge: MotionBridge | None = None
         self.monitor: RevisitMonitor | None = None
-        self.replanner: Replanner | None = None
-        self.watcher: MapWatcher | None = None
-        self.map_path = Path(config.map)
-        self.map_decoder = Decoder(
-            MapUpload, max_bytes=config.remote_commands.max_map_bytes * 4 // 3 + 65536
-        )
+        self.replans = Replans(
+            config, self.plans, self.store.state_dir, self.alerts, self.events, self.inbox,
+            lambda: self.patrol.last_pose[:2] if self.patrol.last_pose is not None else None,
+        )  # fmt: skip
         self._persisted: PersistedState | None = None
         self._monitor_synced = clock.synced
         self._stop_flag = threading.Event()
@@ -190,7 +185,7 @@ class PatrolService:
     def decoders(self) -> Mapping[str, RejectionCounter]:
         """Every input's rejection counter: the bridge's and the map upload's."""
         counters = dict(self.bridge.counters()) if self.bridge is not None else {}
-        return {**counters, "pose_motion": self.poses.refused, "map": self.map_decoder}
+        return {**counters, "pose_motion": self.poses.refused, "map": self.replans.map_decoder}
 
     @property
     def stats(self) -> dict[str, float]:
@@ -202,6 +197,7 @@ class PatrolService:
             "publish_errors": self.outbox.publish_errors,
             "plans": self.plans.plans_made,
             "state_save_errors": self.store.save_errors,
+            "replans_failed": self.replans.failed,
         }
 
     def now_s(self) -> float:
@@ -228,13 +224,15 @@ class PatrolService:
         except OSError as error:
             raise ServiceError(f"state_dir {self.store.state_dir}: {error}") from None
         self._persisted = self.store.load()
-        if self.store.problem:
-            log.warning("persisted state not used: %s", self.store.problem)
-        self.replanner = Replanner(lambda result: self.inbox.put(PlanFinished(result)))
-        active = initial_plan(self.config, self.store, self.plans, self.replanner, self._persisted)
+        state_problem = self.store.problem
+        if state_problem:
+            log.warning("persisted state not used: %s", state_problem)
+        replanner = self.replans.start()
+        active, map_problem = initial_plan(
+            self.config, self.store, self.plans, replanner, self._persisted
+        )
         self.plans.active = active
-        self.map_path = Path(active.map_path)
-        self.watcher = MapWatcher(self.map_path, active.content_digest)
+        self.replans.watch(active)
         recorder = self.recorder or open_recorder(self.config, self.inbox)
         self.recorder = self.outbox.recorder = recorder
         recorder.record_map(active.grid, stamp_s=self.stamp_s())
@@ -244,6 +242,10 @@ class PatrolService:
         self._bus = self._bus or open_bus(self.config)
         self.outbox.bus = self._bus
         self._declare(self._bus)
+        if state_problem:
+            self.alerts.raise_alert("state_problem", "state_problem", f"not used: {state_problem}")
+        if map_problem:
+            self.alerts.raise_alert("map_rejected", "map_rejected", map_problem)
         loops = self._persisted.loop_count if self._persisted else 0
         self._apply(pm.Start(now, self.time.wall_s(), active.ref, loops, self._session))
         self._publish_plan()
@@ -260,7 +262,7 @@ class PatrolService:
 
     def _declare(self, bus: Bus) -> None:
         self._handles.append(bus.declare_token(self.keys.alive_daemon))
-        bridge = FareBridge(bus, self.keys, self.outbox, self.time.wall)
+        bridge = open_bridge(self.config, bus, self.outbox, self.time.wall)
         bridge.open(BridgeEvents(self.inbox, self.time.wall), self.clock)
         self.bridge = bridge
         self._handles += self.publications.declare(bus)
@@ -271,7 +273,7 @@ class PatrolService:
         config, inbox = self.config, self.inbox
         self.jobs.every(config.revisit.check_interval_s, lambda: inbox.put(JobDue("revisit")))
         self.jobs.every(config.status_interval_s, lambda: inbox.put(JobDue("status")))
-        self.jobs.every(config.map_watch_interval_s, self._check_map_file)
+        self.jobs.every(config.map_watch_interval_s, self.replans.check_map_file)
         self.jobs.every(30.0, lambda: inbox.put(JobDue("save")))
         interval = self.systemd.interval_s
         if interval is not None:
@@ -280,11 +282,6 @@ class PatrolService:
         self.jobs.start()
 
     # --- job threads: check and queue ------------------------------------------------------
-    def _check_map_file(self) -> None:
-        watcher = self.watcher
-        if watcher is not None and watcher.check():
-            self.inbox.put(MapChanged(str(watcher.path)))
-
     def _watchdog(self) -> None:
         interval = self.systemd.interval_s or 1.0
         quiet_s = self.time.wall_s() - self._heartbeat_wall_s
@@ -362,11 +359,18 @@ class PatrolService:
                 self._apply(pm.BridgeLiveliness(self.now_s(), alive, self.time.wall_s()))
             case ConflictReported(detail=detail):
                 self.conflict.occurred(detail, self.time.wall_s())
-            case PlanFinished(result=result):
-                self._on_plan_result(result)
+            case BridgeAlert(kind=kind, message=text, active=True):
+                self.alerts.raise_alert(kind, kind, text)
+            case BridgeAlert(kind=kind, message=text, active=False):
+                self.alerts.clear(kind, kind, text)
+            case MapReceived(grid=grid, label=label):
+                self.replans.map_received(grid, label)
+            case PlanFinished():
+                active = self.replans.finished(item)
+                if active is not None:
+                    self._apply(pm.NewPlan(self.now_s(), active.ref))
             case MapChanged(path=path):
-                self.events.emit("map_changed", f"map file {path} changed; replanning")
-                self._submit_replan("map_changed")
+                self.replans.map_changed(path)
             case CommandReceived():
                 self._on_command(item)
             case JobDue(name=name):
@@ -440,26 +444,15 @@ class PatrolService:
                 paused = self.patrol.state == pm.PatrolState.PAUSED
                 text = "still paused" if paused else "resumed"
             case "replan":
-                self._submit_replan("operator")
+                self.replans.submit("operator")
                 text = "replanning"
             case "map":
-                ok, text = self._accept_upload(item.payload)
+                ok, text = self.replans.accept_upload(item.payload)
         if item.reply is not None:
             state = self.patrol.state.value
             item.reply.send(
                 CommandReply(ok=ok, command=item.name, state=state, message=text).to_bytes()
             )
-
-    def _accept_upload(self, payload: bytes) -> tuple[bool, str]:
-        limit, state_dir = self.config.remote_commands.max_map_bytes, self.store.state_dir
-        checked = check_upload(self.map_decoder, payload, max_bytes=limit, state_dir=state_dir)
-        if not isinstance(checked, AcceptedUpload):
-            return False, checked
-        assert self.replanner is not None
-        self.replanner.submit(self.plans.upload_request(checked))
-        size = len(checked.image)
-        self.events.emit("map_uploaded", f"map {checked.name} ({size} bytes) accepted for planning")
-        return True, "accepted; planning"
 
     # --- carrying out what step() says ----------------------------------------------------
     def _apply(self, event: pm.Event) -> None:
@@ -507,31 +500,6 @@ class PatrolService:
         assert self.active is not None
         self.publications.publish_plan(self._plan_message(self.active))
 
-    def _submit_replan(self, reason: str) -> None:
-        assert self.replanner is not None
-        self.replanner.submit(self.plans.request(reason, map_path=str(self.map_path)))
-
-    def _on_plan_result(self, result: PlanResult) -> None:
-        if not result.ok:
-            self.loop_stats["replans_failed"] += 1
-            reason = result.request.reason
-            message = f"replan ({reason}) failed, keeping the old plan: {result.error}"
-            self.alerts.raise_alert("replan_failed", "replan_failed", message)
-            self.events.emit("replan_failed", message)
-            return
-        active = self.plans.from_result(result, str(self.map_path))
-        if result.request.save_to is not None and result.map_path:
-            # an accepted upload becomes the map the daemon watches from now on
-            self.map_path = Path(result.map_path)
-            self.watcher = MapWatcher(self.map_path)
-        self.alerts.clear("replan_failed", "replan_failed", f"new plan {active.plan_id}")
-        self.plans.hold(active)
-        reason = result.request.reason
-        data = {"plan_id": active.plan_id, "map_sha256": active.map_sha256, "reason": reason}
-        text = f"plan {active.plan_id} ({reason}) in {result.compute_s:.1f} s"
-        self.events.emit("plan_ready", text, data)
-        self._apply(pm.NewPlan(self.now_s(), active.ref))
-
     def _activate(self, plan_id: str) -> None:
         swapped = self.plans.activate(plan_id)
         if swapped is None:
@@ -542,17 +510,22 @@ class PatrolService:
         self.outbox.recorder.record_plan(self._plan_message(active))
         if self.monitor is not None:
             self.monitor.swap_plan(active.plan, active.plan_id, active.grid)
-        self.store.save_plan(active)
+        if not self.store.save_plan(active):
+            self.alerts.raise_alert("state_problem", "state_problem", self.store.problem)
         self._save_state()
         self._publish_plan()
 
     # --- persisted state --------------------------------------------------------------------
     def _save_state(self) -> None:
-        if self.active is not None:
-            patrol = self.patrol
-            self.store.save_patrol(
-                self.active, patrol.loop_count, patrol.index, self.stamp_s(), self.monitor
-            )
+        if self.active is None:
+            return
+        patrol = self.patrol
+        if self.store.save_patrol(
+            self.active, patrol.loop_count, patrol.index, self.stamp_s(), self.monitor
+        ):
+            self.alerts.clear("state_problem", "state_problem", "state saved")
+        else:
+            self.alerts.raise_alert("state_problem", "state_problem", self.store.problem)
 
     # --- stop -----------------------------------------------------------------------------
     def stop(self, timeout_s: float | None = None) -> None:
@@ -567,8 +540,7 @@ class PatrolService:
             _quietly(lambda: self._apply(pm.Stop(self.now_s())))
             _quietly(self._publish_status)
         self.jobs.stop()
-        if self.replanner is not None:
-            self.replanner.close(wait=False)
+        self.replans.close()
         if self._started:
             _quietly(self._save_state)
         if self.bridge is not None:

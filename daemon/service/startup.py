@@ -65,22 +65,36 @@ def initial_plan(
     plans: PlanBook,
     replanner: Replanner,
     persisted: PersistedState | None,
-) -> ActivePlan:
-    """The cached plan of the last run when it still fits, else the configured map planned now
-    in the replanner's worker (and cached)."""
+) -> tuple[ActivePlan, str]:
+    """The plan to start with, and a problem to alert on (empty if none).
+
+    The map is the configured one, or the last run's upload or navigation map kept in the
+    state dir. The cached plan of the last run is used when it still fits, else the map is
+    planned now in the replanner's worker (and cached). When that map cannot be planned
+    (gone, unreadable, corrupt) but the plan cache has a copy of the last good map, that is
+    patrolled instead of failing the start: a daemon that exits here would only be restarted
+    into the same failure by systemd."""
     map_path = Path(config.map)
+    kept = Path(persisted.map_path) if persisted is not None and persisted.map_path else None
+    if kept is not None and store.in_state_dir(kept) and kept.is_file():
+        map_path = kept  # an operator's upload or the robot's map: it outlives restarts
     cached = store.load_plan(persisted, map_path)
     if cached is not None:
         log.info("resuming cached plan %s", cached.plan_id)
-        return cached
-    if not map_path.is_file():
-        raise ServiceError(f"{config.source}: map: {map_path} not found")
-    result = replanner.plan_now(plans.request("startup", map_path=str(map_path)))
-    if not result.ok:
-        raise ServiceError(f"{config.source}: map: {result.error}")
-    active = plans.from_result(result, str(map_path))
-    store.save_plan(active)
-    return active
+        return cached, ""
+    error = f"{map_path} not found"
+    if map_path.is_file():
+        result = replanner.plan_now(plans.request("startup", map_path=str(map_path)))
+        if result.ok:
+            active = plans.from_result(result, str(map_path))
+            store.save_plan(active)
+            return active, ""
+        error = result.error
+    last_good = store.load_last_good()
+    if last_good is None:
+        raise ServiceError(f"{config.source}: map: {error}")
+    log.warning("map %s cannot be planned (%s): patrolling its last good copy", map_path, error)
+    return last_good, f"map {map_path}: {error}; patrolling the last good copy until it is fixed"
 
 
 def revisit_monitor(
