@@ -40,6 +40,7 @@ import math
 import threading
 import zlib
 from collections import Counter
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -68,6 +69,19 @@ def _decode_floats(text: str, count: int) -> FloatArray:
     if values.size != count:
         raise ValueError(f"expected {count} values, got {values.size}")
     return values
+
+
+@dataclass(frozen=True, slots=True)
+class CellTimes:
+    """Per map cell (flat, row-major as the grid): when it was last seen [clock s], whether
+    the plan covers it, whether it was seen since the monitor started; at ``now_s``."""
+
+    grid: OccupancyGrid
+    now_s: float
+    deadline_s: float
+    last_seen_s: FloatArray
+    in_plan: NDArray[np.bool_]
+    ever_seen: NDArray[np.bool_]
 
 
 class RevisitMonitor:
@@ -391,6 +405,22 @@ class RevisitMonitor:
                 cell_mean_idleness_s=cell_mean,
                 cells_seen_fraction=min(1.0, max(0.0, seen_fraction)),
                 overdue_waypoints=[int(i) for i in overdue],
+            )
+
+    def cell_idleness(self) -> CellTimes:
+        """A copy of the per-cell bookkeeping, for pictures (the recorder's idleness heat
+        map): last-seen times, the plan's seen cells and the cells seen since the start."""
+        with self._lock:
+            self._stamp_visible()
+            in_plan = np.zeros(self.grid.rows * self.grid.cols, dtype=np.bool_)
+            in_plan[self._plan_cells] = True
+            return CellTimes(
+                grid=self.grid,
+                now_s=self._clock.now_s(),
+                deadline_s=self.deadline_s,
+                last_seen_s=self._cell_last.copy(),
+                in_plan=in_plan,
+                ever_seen=self._cell_ever.copy(),
             )
 
     def _alert(self, index: int, active: bool, now: float, message: str) -> Alert:

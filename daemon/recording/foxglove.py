@@ -1,33 +1,50 @@
-"""Foxglove JSON schemas and message builders for the MCAP recorder.
+"""Foxglove messages for the recorder and the live view: official schemas, our builders.
 
-The MCAP files use ``message_encoding = "json"`` and ``schema encoding = "jsonschema"``.
-Channels that Foxglove should draw without setup carry a schema *named* after the
-Foxglove type (``foxglove.Grid``, ``foxglove.PoseInFrame``, ...) and follow the JSON
-conventions of Foxglove's published JSON schemas: a time is ``{"sec", "nsec"}``, bytes are
-base64 strings, enums are integers. The schemas here are written out by hand, fully
-inlined (no ``$ref``), with the fields we fill in.
+Every ``foxglove.*`` channel is **protobuf** with the official Foxglove schema
+(``foxglove-schemas-protobuf``, compiled from the foxglove-sdk repository's ``.proto``
+files): the channel's schema is the ``FileDescriptorSet`` of the message
+(``schema_data``), named after the Foxglove type (``foxglove.Grid``), as Foxglove Studio,
+Lichtblick and the foxglove-sdk write them. The builders here return the protobuf message;
+``encode(message)`` gives its bytes. Chosen over JSON with the official JSON schemas after
+measuring both (docs/mcap.md, "Size and speed"): a pose is 127 bytes instead of 407 and
+costs a third of the CPU, and the same schema bytes serve the recorder and the live view.
 
-Our own messages get the schema ``fare.<ClassName>``: the pydantic model's JSON schema
-with every ``$ref`` resolved into place (``inline_refs``).
+``to_json_dict(message)`` is the inverse used by readers (``logread.LogRecord.json()``): the
+message as a dict in the conventions of Foxglove's published JSON schemas (a time is
+``{"sec", "nsec"}``, bytes are base64 strings, enums are integers, every field present), so
+code that reads ``/map`` or ``/robot/pose`` is the same for JSON and protobuf logs.
 
 Map frame conventions: ``OccupancyGrid`` row 0 is the *top* of the image, while
 ``foxglove.Grid`` row 0 is at its ``pose`` (the map origin, i.e. the *bottom*), so the rows
 are flipped when building a Grid. Grid cells are 5 bytes: ``red, green, blue, alpha``
-(uint8, the colours Foxglove shows by default) and ``occupancy`` (int8: 0 free,
-100 occupied, -1 unknown, as in nav_msgs). ``grid_from_message`` inverts ``grid_message``.
+(uint8) and ``occupancy`` (int8: 0 free, 100 occupied, -1 unknown, as in nav_msgs).
+``grid_from_message`` inverts ``grid_message``.
 """
 
 from __future__ import annotations
 
 import base64
-import copy
+import functools
 import itertools
-import json
 import math
-from collections.abc import Mapping, Sequence
-from typing import Any
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any, Protocol
 
 import numpy as np
+from foxglove_schemas_protobuf.Color_pb2 import Color
+from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
+from foxglove_schemas_protobuf.Grid_pb2 import Grid
+from foxglove_schemas_protobuf.KeyValuePair_pb2 import KeyValuePair
+from foxglove_schemas_protobuf.Log_pb2 import Log
+from foxglove_schemas_protobuf.Point3_pb2 import Point3
+from foxglove_schemas_protobuf.Pose_pb2 import Pose as PbPose
+from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
+from foxglove_schemas_protobuf.PosesInFrame_pb2 import PosesInFrame
+from foxglove_schemas_protobuf.SceneEntity_pb2 import SceneEntity
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+from google.protobuf import descriptor_pb2
+from google.protobuf.descriptor import Descriptor, FieldDescriptor, FileDescriptor
+from google.protobuf.message import DecodeError, Message
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict
 
@@ -36,6 +53,8 @@ from fare_patrol.planner.grid import OccupancyGrid, Pose
 
 MAP_FRAME = "map"
 ROBOT_FRAME = "base_link"
+ENCODING = "protobuf"
+"""Message and schema encoding of every ``foxglove.*`` channel."""
 
 # Log.level (foxglove.Log.Level)
 LOG_LEVELS: dict[str, int] = {
@@ -65,295 +84,93 @@ GRID_FIELDS: tuple[tuple[str, int, int], ...] = (
     ("alpha", 3, UINT8),
     ("occupancy", 4, INT8),
 )
+HEAT_FIELDS: tuple[tuple[str, int, int], ...] = (
+    ("red", 0, UINT8),
+    ("green", 1, UINT8),
+    ("blue", 2, UINT8),
+    ("alpha", 3, UINT8),
+    ("idleness_pct", 4, UINT8),
+)
+HEAT_MAX_SIDE = 200
+"""The idleness heat map has at most this many cells a side (blocks of map cells)."""
 
-
-# --- JSON schema pieces (plain dicts; json.dumps writes each use out in full) -----------
-def _number(description: str = "") -> dict[str, Any]:
-    return {"type": "number", "description": description} if description else {"type": "number"}
-
-
-def _object(title: str, properties: dict[str, Any], **extra: Any) -> dict[str, Any]:
-    """An object schema; like Foxglove's own schemas every field is required."""
-    schema: dict[str, Any] = {
-        "title": title,
-        "type": "object",
-        "properties": properties,
-        "required": list(properties),
-    }
-    schema.update(extra)
-    return schema
-
-
-TIME_SCHEMA: dict[str, Any] = {
-    "type": "object",
-    "title": "time",
-    "properties": {
-        "sec": {"type": "integer", "minimum": 0},
-        "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999},
-    },
-    "required": ["sec", "nsec"],
+MESSAGE_TYPES: dict[str, type[Message]] = {
+    cls.DESCRIPTOR.full_name: cls
+    for cls in (Grid, PoseInFrame, PosesInFrame, SceneUpdate, Log, FrameTransform)
 }
-DURATION_SCHEMA: dict[str, Any] = {
-    "type": "object",
-    "title": "duration",
-    "properties": {
-        "sec": {"type": "integer"},
-        "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999},
-    },
-    "required": ["sec", "nsec"],
-}
-VECTOR3_SCHEMA = _object("foxglove.Vector3", {k: _number() for k in ("x", "y", "z")})
-VECTOR2_SCHEMA = _object("foxglove.Vector2", {k: _number() for k in ("x", "y")})
-POINT3_SCHEMA = _object("foxglove.Point3", {k: _number() for k in ("x", "y", "z")})
-QUATERNION_SCHEMA = _object("foxglove.Quaternion", {k: _number() for k in ("x", "y", "z", "w")})
-POSE_SCHEMA = _object(
-    "foxglove.Pose", {"position": VECTOR3_SCHEMA, "orientation": QUATERNION_SCHEMA}
-)
-COLOR_SCHEMA = _object("foxglove.Color", {k: _number() for k in ("r", "g", "b", "a")})
-
-POSE_IN_FRAME_SCHEMA = _object(
-    "foxglove.PoseInFrame",
-    {"timestamp": TIME_SCHEMA, "frame_id": {"type": "string"}, "pose": POSE_SCHEMA},
-    description="A timestamped pose for an object or reference frame in 3D space",
-)
-POSES_IN_FRAME_SCHEMA = _object(
-    "foxglove.PosesInFrame",
-    {
-        "timestamp": TIME_SCHEMA,
-        "frame_id": {"type": "string"},
-        "poses": {"type": "array", "items": POSE_SCHEMA},
-    },
-    description="An array of timestamped poses for an object or reference frame in 3D space",
-)
-FRAME_TRANSFORM_SCHEMA = _object(
-    "foxglove.FrameTransform",
-    {
-        "timestamp": TIME_SCHEMA,
-        "parent_frame_id": {"type": "string"},
-        "child_frame_id": {"type": "string"},
-        "translation": VECTOR3_SCHEMA,
-        "rotation": QUATERNION_SCHEMA,
-    },
-    description="A transform between two reference frames in 3D space",
-)
-LOG_SCHEMA = _object(
-    "foxglove.Log",
-    {
-        "timestamp": TIME_SCHEMA,
-        "level": {
-            "title": "foxglove.LogLevel",
-            "oneOf": [
-                {"title": name, "const": value}
-                for name, value in (
-                    ("UNKNOWN", 0),
-                    ("DEBUG", 1),
-                    ("INFO", 2),
-                    ("WARNING", 3),
-                    ("ERROR", 4),
-                    ("FATAL", 5),
-                )
-            ],
-        },
-        "message": {"type": "string"},
-        "name": {"type": "string"},
-        "file": {"type": "string"},
-        "line": {"type": "integer", "minimum": 0},
-    },
-    description="A log message",
-)
-PACKED_ELEMENT_FIELD_SCHEMA = _object(
-    "foxglove.PackedElementField",
-    {
-        "name": {"type": "string"},
-        "offset": {"type": "integer", "minimum": 0},
-        "type": {
-            "title": "foxglove.NumericType",
-            "oneOf": [
-                {"title": name, "const": value}
-                for value, name in enumerate(
-                    (
-                        "UNKNOWN",
-                        "UINT8",
-                        "INT8",
-                        "UINT16",
-                        "INT16",
-                        "UINT32",
-                        "INT32",
-                        "FLOAT32",
-                        "FLOAT64",
-                    )
-                )
-            ],
-        },
-    },
-)
-GRID_SCHEMA = _object(
-    "foxglove.Grid",
-    {
-        "timestamp": TIME_SCHEMA,
-        "frame_id": {"type": "string"},
-        "pose": POSE_SCHEMA,
-        "column_count": {"type": "integer", "minimum": 0},
-        "cell_size": VECTOR2_SCHEMA,
-        "row_stride": {"type": "integer", "minimum": 0},
-        "cell_stride": {"type": "integer", "minimum": 0},
-        "fields": {"type": "array", "items": PACKED_ELEMENT_FIELD_SCHEMA},
-        "data": {"type": "string", "contentEncoding": "base64"},
-    },
-    description="A 2D grid of data",
-)
-_ARROW_SCHEMA = _object(
-    "foxglove.ArrowPrimitive",
-    {
-        "pose": POSE_SCHEMA,
-        "shaft_length": _number(),
-        "shaft_diameter": _number(),
-        "head_length": _number(),
-        "head_diameter": _number(),
-        "color": COLOR_SCHEMA,
-    },
-)
-_SPHERE_SCHEMA = _object(
-    "foxglove.SpherePrimitive", {"pose": POSE_SCHEMA, "size": VECTOR3_SCHEMA, "color": COLOR_SCHEMA}
-)
-_LINE_SCHEMA = _object(
-    "foxglove.LinePrimitive",
-    {
-        "type": {
-            "title": "foxglove.LinePrimitiveLineType",
-            "oneOf": [
-                {"title": "LINE_STRIP", "const": 0},
-                {"title": "LINE_LOOP", "const": 1},
-                {"title": "LINE_LIST", "const": 2},
-            ],
-        },
-        "pose": POSE_SCHEMA,
-        "thickness": _number(),
-        "scale_invariant": {"type": "boolean"},
-        "points": {"type": "array", "items": POINT3_SCHEMA},
-        "color": COLOR_SCHEMA,
-        "colors": {"type": "array", "items": COLOR_SCHEMA},
-        "indices": {"type": "array", "items": {"type": "integer", "minimum": 0}},
-    },
-)
-_TRIANGLES_SCHEMA = _object(
-    "foxglove.TriangleListPrimitive",
-    {
-        "pose": POSE_SCHEMA,
-        "points": {"type": "array", "items": POINT3_SCHEMA},
-        "color": COLOR_SCHEMA,
-        "colors": {"type": "array", "items": COLOR_SCHEMA},
-        "indices": {"type": "array", "items": {"type": "integer", "minimum": 0}},
-    },
-)
-_TEXT_SCHEMA = _object(
-    "foxglove.TextPrimitive",
-    {
-        "pose": POSE_SCHEMA,
-        "billboard": {"type": "boolean"},
-        "font_size": _number(),
-        "scale_invariant": {"type": "boolean"},
-        "color": COLOR_SCHEMA,
-        "text": {"type": "string"},
-    },
-)
-_KEY_VALUE_SCHEMA = _object(
-    "foxglove.KeyValuePair", {"key": {"type": "string"}, "value": {"type": "string"}}
-)
-SCENE_UPDATE_SCHEMA = _object(
-    "foxglove.SceneUpdate",
-    {
-        "deletions": {
-            "type": "array",
-            "items": _object(
-                "foxglove.SceneEntityDeletion",
-                {
-                    "timestamp": TIME_SCHEMA,
-                    "type": {
-                        "title": "foxglove.SceneEntityDeletionType",
-                        "oneOf": [
-                            {"title": "MATCHING_ID", "const": 0},
-                            {"title": "ALL", "const": 1},
-                        ],
-                    },
-                    "id": {"type": "string"},
-                },
-            ),
-        },
-        "entities": {
-            "type": "array",
-            "items": _object(
-                "foxglove.SceneEntity",
-                {
-                    "timestamp": TIME_SCHEMA,
-                    "frame_id": {"type": "string"},
-                    "id": {"type": "string"},
-                    "lifetime": DURATION_SCHEMA,
-                    "frame_locked": {"type": "boolean"},
-                    "metadata": {"type": "array", "items": _KEY_VALUE_SCHEMA},
-                    "arrows": {"type": "array", "items": _ARROW_SCHEMA},
-                    "cubes": {"type": "array"},
-                    "spheres": {"type": "array", "items": _SPHERE_SCHEMA},
-                    "cylinders": {"type": "array"},
-                    "lines": {"type": "array", "items": _LINE_SCHEMA},
-                    "triangles": {"type": "array", "items": _TRIANGLES_SCHEMA},
-                    "texts": {"type": "array", "items": _TEXT_SCHEMA},
-                    "models": {"type": "array"},
-                },
-            ),
-        },
-    },
-    description="An update to the entities displayed in a 3D scene",
-)
-
-FOXGLOVE_SCHEMAS: dict[str, dict[str, Any]] = {
-    schema["title"]: schema
-    for schema in (
-        GRID_SCHEMA,
-        POSE_IN_FRAME_SCHEMA,
-        POSES_IN_FRAME_SCHEMA,
-        SCENE_UPDATE_SCHEMA,
-        LOG_SCHEMA,
-        FRAME_TRANSFORM_SCHEMA,
-    )
-}
-"""Schema name -> JSON schema of every Foxglove type the recorder writes."""
+"""Schema name -> protobuf class of every Foxglove type the recorder writes."""
 
 
-# --- our own messages: pydantic schema with $ref resolved -------------------------------
-def inline_refs(schema: Mapping[str, Any]) -> dict[str, Any]:
-    """A copy of a pydantic JSON schema with every local ``$ref`` replaced by its target.
+# --- schemas, encoding, decoding ------------------------------------------------------------
+@functools.cache
+def schema_data(name: str) -> bytes:
+    """The ``FileDescriptorSet`` (serialised) of Foxglove type ``name``: its ``.proto`` file
+    and every file it imports, dependencies first (what an MCAP protobuf schema holds)."""
+    cls = MESSAGE_TYPES.get(name)
+    if cls is None:
+        raise KeyError(f"no Foxglove type {name!r}")
+    files = descriptor_pb2.FileDescriptorSet()
+    seen: set[str] = set()
 
-    ``$defs`` is dropped. A recursive model (a ``$ref`` to a definition being expanded)
-    cannot be inlined and raises ``ValueError``.
-    """
-    definitions: dict[str, Any] = dict(schema.get("$defs", {}))
+    def add(file: FileDescriptor) -> None:
+        if file.name in seen:
+            return
+        seen.add(file.name)
+        for dependency in file.dependencies:
+            add(dependency)
+        file.CopyToProto(files.file.add())
 
-    def expand(node: Any, stack: tuple[str, ...]) -> Any:
-        if isinstance(node, dict):
-            ref = node.get("$ref")
-            if isinstance(ref, str) and ref.startswith("#/$defs/"):
-                name = ref.removeprefix("#/$defs/")
-                if name in stack:
-                    raise ValueError(f"recursive schema {name!r} cannot be inlined")
-                target = expand(copy.deepcopy(definitions[name]), (*stack, name))
-                siblings = {k: expand(v, stack) for k, v in node.items() if k != "$ref"}
-                return {**target, **siblings}
-            return {k: expand(v, stack) for k, v in node.items() if k != "$defs"}
-        if isinstance(node, list):
-            return [expand(item, stack) for item in node]
-        return node
-
-    result = expand(dict(schema), ())
-    assert isinstance(result, dict)
-    return result
+    add(cls.DESCRIPTOR.file)
+    return files.SerializeToString()
 
 
-def model_schema(model: type[BaseModel]) -> dict[str, Any]:
-    """The inlined JSON schema of a pydantic model (``fare.<ClassName>`` channels)."""
-    return inline_refs(model.model_json_schema(mode="serialization"))
+def encode(message: Message) -> bytes:
+    return message.SerializeToString()
 
 
+def decode(schema_name: str, data: bytes) -> Message:
+    """The protobuf message of a ``foxglove.*`` record; ``ValueError`` when it does not parse."""
+    cls = MESSAGE_TYPES.get(schema_name)
+    if cls is None:
+        raise ValueError(f"no Foxglove type {schema_name!r}")
+    message = cls()
+    try:
+        message.ParseFromString(data)
+    except DecodeError as error:
+        raise ValueError(f"{schema_name} does not parse: {error}") from None
+    return message
+
+
+_TIME_TYPES = frozenset({"google.protobuf.Timestamp", "google.protobuf.Duration"})
+
+
+def _value_to_json(field: FieldDescriptor, value: Any) -> Any:
+    if field.type == FieldDescriptor.TYPE_MESSAGE:
+        return to_json_dict(value)
+    if field.type == FieldDescriptor.TYPE_BYTES:
+        return base64.b64encode(value).decode("ascii")
+    if field.type == FieldDescriptor.TYPE_ENUM:
+        return int(value)
+    return value
+
+
+def to_json_dict(message: Message) -> dict[str, Any]:
+    """``message`` as Foxglove's JSON schemas spell it: every field present, a time or
+    duration ``{"sec", "nsec"}``, bytes base64, enums integers, repeated fields lists."""
+    descriptor: Descriptor = message.DESCRIPTOR
+    if descriptor.full_name in _TIME_TYPES:
+        return {"sec": int(message.seconds), "nsec": int(message.nanos)}  # type: ignore[attr-defined]
+    out: dict[str, Any] = {}
+    for field in descriptor.fields:
+        value = getattr(message, field.name)
+        if field.is_repeated:
+            out[field.name] = [_value_to_json(field, item) for item in value]
+        else:
+            out[field.name] = _value_to_json(field, value)
+    return out
+
+
+# --- our own records -------------------------------------------------------------------------
 class MapInfo(BaseModel):
     """Where the recorded ``/map`` came from and its geometry (the ``/map/info`` topic)."""
 
@@ -369,11 +186,48 @@ class MapInfo(BaseModel):
     origin_yaw_rad: Finite
 
 
-# --- builders --------------------------------------------------------------------------
-def time_of(ns: int) -> dict[str, int]:
-    """A Foxglove time from integer nanoseconds (negative is clamped to 0)."""
+class CellIdleness(Protocol):
+    """What the idleness heat map is drawn from (``revisit.RevisitMonitor.cell_idleness``):
+    per map cell (flat, row-major as ``OccupancyGrid``) the last time it was seen, whether
+    the plan covers it and whether it was seen since the monitor started."""
+
+    @property
+    def grid(self) -> OccupancyGrid: ...
+
+    @property
+    def now_s(self) -> float: ...
+
+    @property
+    def deadline_s(self) -> float: ...
+
+    @property
+    def last_seen_s(self) -> NDArray[np.float64]: ...
+
+    @property
+    def in_plan(self) -> NDArray[np.bool_]: ...
+
+    @property
+    def ever_seen(self) -> NDArray[np.bool_]: ...
+
+
+# --- small builders --------------------------------------------------------------------------
+def _stamp(message: Any, ns: int) -> None:
     ns = max(0, int(ns))
-    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+    message.seconds, message.nanos = divmod(ns, 1_000_000_000)
+
+
+def _set_pose(pose: PbPose, x_m: float, y_m: float, yaw_rad: float, z_m: float = 0.0) -> None:
+    pose.position.x, pose.position.y, pose.position.z = x_m, y_m, z_m
+    half = 0.5 * yaw_rad
+    pose.orientation.z, pose.orientation.w = math.sin(half), math.cos(half)
+
+
+def _color(r: float, g: float, b: float, a: float) -> Color:
+    return Color(r=r, g=g, b=b, a=a)
+
+
+def _point(x_m: float, y_m: float, z_m: float) -> Point3:
+    return Point3(x=x_m, y=y_m, z=z_m)
 
 
 def quaternion_of_yaw(yaw_rad: float) -> dict[str, float]:
@@ -381,48 +235,33 @@ def quaternion_of_yaw(yaw_rad: float) -> dict[str, float]:
     return {"x": 0.0, "y": 0.0, "z": math.sin(half), "w": math.cos(half)}
 
 
-def pose_of(x_m: float, y_m: float, yaw_rad: float, z_m: float = 0.0) -> dict[str, Any]:
-    return {
-        "position": {"x": x_m, "y": y_m, "z": z_m},
-        "orientation": quaternion_of_yaw(yaw_rad),
-    }
+def pose_in_frame(x_m: float, y_m: float, yaw_rad: float, timestamp_ns: int) -> PoseInFrame:
+    message = PoseInFrame(frame_id=MAP_FRAME)
+    _stamp(message.timestamp, timestamp_ns)
+    _set_pose(message.pose, x_m, y_m, yaw_rad)
+    return message
 
 
-def _color(r: float, g: float, b: float, a: float) -> dict[str, float]:
-    return {"r": r, "g": g, "b": b, "a": a}
+def frame_transform(
+    x_m: float, y_m: float, yaw_rad: float, timestamp_ns: int, child_frame_id: str = ROBOT_FRAME
+) -> FrameTransform:
+    """``map -> base_link`` (or ``child_frame_id``) at the robot pose."""
+    message = FrameTransform(parent_frame_id=MAP_FRAME, child_frame_id=child_frame_id)
+    _stamp(message.timestamp, timestamp_ns)
+    message.translation.x, message.translation.y = x_m, y_m
+    half = 0.5 * yaw_rad
+    message.rotation.z, message.rotation.w = math.sin(half), math.cos(half)
+    return message
 
 
-def pose_in_frame(x_m: float, y_m: float, yaw_rad: float, timestamp_ns: int) -> dict[str, Any]:
-    return {
-        "timestamp": time_of(timestamp_ns),
-        "frame_id": MAP_FRAME,
-        "pose": pose_of(x_m, y_m, yaw_rad),
-    }
-
-
-def frame_transform(x_m: float, y_m: float, yaw_rad: float, timestamp_ns: int) -> dict[str, Any]:
-    """``map -> base_link`` at the robot pose."""
-    return {
-        "timestamp": time_of(timestamp_ns),
-        "parent_frame_id": MAP_FRAME,
-        "child_frame_id": ROBOT_FRAME,
-        "translation": {"x": x_m, "y": y_m, "z": 0.0},
-        "rotation": quaternion_of_yaw(yaw_rad),
-    }
-
-
-def log_message(level: str, message: str, name: str, timestamp_ns: int) -> dict[str, Any]:
+def log_message(level: str, message: str, name: str, timestamp_ns: int) -> Log:
     """A ``foxglove.Log``; an unknown level name maps to UNKNOWN (0)."""
-    return {
-        "timestamp": time_of(timestamp_ns),
-        "level": LOG_LEVELS.get(level.lower(), 0),
-        "message": message,
-        "name": name,
-        "file": "",
-        "line": 0,
-    }
+    log = Log(level=LOG_LEVELS.get(level.lower(), 0), message=message, name=name)  # type: ignore[arg-type]
+    _stamp(log.timestamp, timestamp_ns)
+    return log
 
 
+# --- grids -----------------------------------------------------------------------------------
 def _occupancy_rgba_table() -> NDArray[np.uint8]:
     """RGBA per occupancy byte (int8 viewed as uint8): free light, occupied dark, unknown faint."""
     table = np.zeros((256, 4), dtype=np.uint8)
@@ -442,38 +281,41 @@ _RGBA_TABLE = _occupancy_rgba_table()
 _CELL_TABLE = np.concatenate([_RGBA_TABLE, np.arange(256, dtype=np.uint8)[:, None]], axis=1)
 
 
-def grid_message(grid: OccupancyGrid, timestamp_ns: int) -> dict[str, Any]:
+def _grid(
+    origin: Pose,
+    cell_m: float,
+    cells: NDArray[np.uint8],
+    fields: Iterable[tuple[str, int, int]],
+    timestamp_ns: int,
+    z_m: float = 0.0,
+) -> Grid:
+    """A ``foxglove.Grid`` of ``cells`` (rows, cols, stride) with row 0 at ``origin``."""
+    _rows, cols, stride = cells.shape
+    message = Grid(
+        frame_id=MAP_FRAME,
+        column_count=cols,
+        row_stride=cols * stride,
+        cell_stride=stride,
+        data=np.ascontiguousarray(cells).tobytes(),
+    )
+    _stamp(message.timestamp, timestamp_ns)
+    _set_pose(message.pose, origin.x_m, origin.y_m, origin.yaw_rad, z_m)
+    message.cell_size.x = message.cell_size.y = cell_m
+    for name, offset, kind in fields:
+        message.fields.add(name=name, offset=offset, type=kind)  # type: ignore[arg-type]
+    return message
+
+
+def grid_message(grid: OccupancyGrid, timestamp_ns: int) -> Grid:
     """A ``foxglove.Grid`` of ``grid`` in the map frame (rows flipped: row 0 at the origin)."""
     occupancy = np.ascontiguousarray(grid.occupancy[::-1]).view(np.uint8)
     cells = np.take(_CELL_TABLE, occupancy, axis=0)  # (rows, cols, 5): RGBA + occupancy
-    origin = grid.origin
-    return {
-        "timestamp": time_of(timestamp_ns),
-        "frame_id": MAP_FRAME,
-        "pose": pose_of(origin.x_m, origin.y_m, origin.yaw_rad),
-        "column_count": grid.cols,
-        "cell_size": {"x": grid.resolution_m, "y": grid.resolution_m},
-        "row_stride": grid.cols * GRID_CELL_STRIDE,
-        "cell_stride": GRID_CELL_STRIDE,
-        "fields": [{"name": n, "offset": o, "type": t} for n, o, t in GRID_FIELDS],
-        "data": base64.b64encode(cells.tobytes()).decode("ascii"),
-    }
-
-
-def grid_json(grid: OccupancyGrid, timestamp_ns: int) -> bytes:
-    """``grid_message`` serialised as compact JSON, fast for big maps.
-
-    The base64 payload needs no JSON escaping, so it is spliced in rather than passed
-    through ``json.dumps`` (which is slow on a string of tens of megabytes).
-    """
-    message = grid_message(grid, timestamp_ns)
-    data = message.pop("data")
-    head = json.dumps(message, separators=(",", ":"), allow_nan=False)
-    return f'{head[:-1]},"data":"{data}"}}'.encode("ascii")
+    return _grid(grid.origin, grid.resolution_m, cells, GRID_FIELDS, timestamp_ns)
 
 
 def grid_from_message(message: Mapping[str, Any], *, source: str = "<mcap>") -> OccupancyGrid:
-    """The ``OccupancyGrid`` recorded by ``grid_message`` (inverse; rows flipped back).
+    """The ``OccupancyGrid`` recorded by ``grid_message`` (inverse; rows flipped back), from
+    the JSON form (``to_json_dict`` of the protobuf message, or a JSON-encoded log).
 
     Reads the ``occupancy`` field; raises ``ValueError`` naming what is wrong if the
     message is not a grid written by this module.
@@ -504,17 +346,82 @@ def grid_from_message(message: Mapping[str, Any], *, source: str = "<mcap>") -> 
     )
 
 
-def path_message(path_m: NDArray[np.float64], timestamp_ns: int) -> dict[str, Any]:
+# idleness as a share of the deadline -> colour: green (just seen), yellow, red (at the
+# deadline), purple (overdue); translucent so the map shows through
+_HEAT_STOPS = np.array(
+    [
+        (0.0, 40, 180, 80),
+        (0.5, 240, 220, 40),
+        (1.0, 220, 40, 30),
+        (1.5, 150, 30, 170),
+    ],
+    dtype=np.float64,
+)
+HEAT_ALPHA = 150
+NEVER_SEEN_RGBA = (70, 90, 220, 110)
+"""Cells the plan covers that were not seen since the monitor started (the seen area is
+everything else coloured)."""
+
+
+def heat_colours(ratio: NDArray[np.float64]) -> NDArray[np.uint8]:
+    """RGB (uint8, ``(..., 3)``) of idleness / deadline ratios (clipped to the stops)."""
+    stops = _HEAT_STOPS
+    r = np.clip(ratio, stops[0, 0], stops[-1, 0])
+    channels = [np.interp(r, stops[:, 0], stops[:, k]) for k in (1, 2, 3)]
+    return np.stack(channels, axis=-1).round().astype(np.uint8)
+
+
+def heat_block(grid: OccupancyGrid, max_side: int = HEAT_MAX_SIDE) -> int:
+    """Map cells per heat-map cell side: the smallest block keeping both sides <= max_side."""
+    return max(1, math.ceil(max(grid.rows, grid.cols) / max_side))
+
+
+def idleness_grid(cells: CellIdleness, timestamp_ns: int, max_side: int = HEAT_MAX_SIDE) -> Grid:
+    """The idleness heat map: per block of map cells (``heat_block``) the worst time since
+    seen of its plan cells, coloured by share of the deadline (``heat_colours``), in a
+    ``foxglove.Grid`` over the map (z = 5 mm). Fields: RGBA and ``idleness_pct`` (idleness
+    in % of the deadline, 255 = 255 % or more). Blocks without plan cells are transparent;
+    blocks whose plan cells were never seen since the start are ``NEVER_SEEN_RGBA``."""
+    grid = cells.grid
+    rows, cols = grid.rows, grid.cols
+    block = heat_block(grid, max_side)
+    out_rows, out_cols = math.ceil(rows / block), math.ceil(cols / block)
+    pad = ((0, out_rows * block - rows), (0, out_cols * block - cols))
+
+    def blocks(values: NDArray[Any], fill: Any) -> NDArray[Any]:
+        # bottom-up (Grid row 0 at the origin), padded at the top and right, in blocks
+        bottom_up = values.reshape(rows, cols)[::-1]
+        padded = np.pad(bottom_up, pad, constant_values=fill)
+        return padded.reshape(out_rows, block, out_cols, block)
+
+    idle = np.where(cells.in_plan, np.maximum(cells.now_s - cells.last_seen_s, 0.0), -1.0)
+    worst = blocks(idle, -1.0).max(axis=(1, 3))
+    any_plan = blocks(cells.in_plan, False).any(axis=(1, 3))
+    any_seen = blocks(cells.in_plan & cells.ever_seen, False).any(axis=(1, 3))
+    deadline = cells.deadline_s if cells.deadline_s > 0 else max(float(worst.max()), 1.0)
+    ratio = np.maximum(worst, 0.0) / deadline
+    out = np.zeros((out_rows, out_cols, 5), dtype=np.uint8)
+    out[..., :3] = heat_colours(ratio)
+    out[..., 3] = HEAT_ALPHA
+    out[..., 4] = np.clip(np.round(ratio * 100.0), 0, 255).astype(np.uint8)
+    out[any_plan & ~any_seen, :4] = NEVER_SEEN_RGBA
+    out[~any_plan, :] = 0
+    return _grid(grid.origin, grid.resolution_m * block, out, HEAT_FIELDS, timestamp_ns, 0.005)
+
+
+# --- scenes ----------------------------------------------------------------------------------
+def path_message(path_m: NDArray[np.float64], timestamp_ns: int) -> PosesInFrame:
     """``foxglove.PosesInFrame`` of the plan's path; each pose faces the next point."""
     points = np.asarray(path_m, dtype=np.float64).reshape(-1, 2)
-    poses = []
+    message = PosesInFrame(frame_id=MAP_FRAME)
+    _stamp(message.timestamp, timestamp_ns)
     for k in range(len(points)):
         nxt = points[min(k + 1, len(points) - 1)]
         prv = points[max(k - 1, 0)]
         delta = nxt - points[k] if k + 1 < len(points) else points[k] - prv
         yaw = math.atan2(delta[1], delta[0]) if np.any(delta) else 0.0
-        poses.append(pose_of(float(points[k, 0]), float(points[k, 1]), yaw, 0.02))
-    return {"timestamp": time_of(timestamp_ns), "frame_id": MAP_FRAME, "poses": poses}
+        _set_pose(message.poses.add(), float(points[k, 0]), float(points[k, 1]), yaw, 0.02)
+    return message
 
 
 def fov_wedge_points(
@@ -527,8 +434,42 @@ def fov_wedge_points(
     return [(x_m + range_m * math.cos(a), y_m + range_m * math.sin(a)) for a in angles.tolist()]
 
 
-def _point(x_m: float, y_m: float, z_m: float) -> dict[str, float]:
-    return {"x": x_m, "y": y_m, "z": z_m}
+def _entity(entity_id: str, timestamp_ns: int, frame_id: str = MAP_FRAME) -> SceneEntity:
+    entity = SceneEntity(id=entity_id, frame_id=frame_id)
+    _stamp(entity.timestamp, timestamp_ns)
+    return entity
+
+
+def _identity(pose: PbPose) -> None:
+    pose.orientation.w = 1.0
+
+
+def _add_wedge(
+    entity: SceneEntity,
+    pose: tuple[float, float, float],
+    fov_rad: float,
+    range_m: float,
+    fill: Color,
+    outline: Color,
+    step_rad: float,
+    z_m: float = 0.01,
+) -> None:
+    """A FoV sector as a triangle fan plus its outline (a line loop)."""
+    x_m, y_m, yaw_rad = pose
+    arc = fov_wedge_points(x_m, y_m, yaw_rad, fov_rad, range_m, step_rad)
+    centre = _point(x_m, y_m, z_m)
+    triangles = entity.triangles.add(color=fill)
+    _identity(triangles.pose)
+    for (ax, ay), (bx, by) in itertools.pairwise(arc):
+        triangles.points.extend([centre, _point(ax, ay, z_m), _point(bx, by, z_m)])
+    line = entity.lines.add(type=LINE_LOOP, thickness=2.0, scale_invariant=True, color=outline)  # type: ignore[arg-type]
+    _identity(line.pose)
+    line.points.extend([centre, *(_point(px, py, z_m + 0.005) for px, py in arc)])
+
+
+def _delete_all(update: SceneUpdate, timestamp_ns: int) -> None:
+    deletion = update.deletions.add(type=DELETE_ALL)  # type: ignore[arg-type]
+    _stamp(deletion.timestamp, timestamp_ns)
 
 
 def plan_scene(
@@ -539,115 +480,177 @@ def plan_scene(
     timestamp_ns: int,
     *,
     wedge_step_rad: float = math.radians(7.5),
-) -> dict[str, Any]:
+) -> SceneUpdate:
     """``foxglove.SceneUpdate`` of a plan: deletes all earlier entities, then one entity per
     waypoint (``waypoint/<i>``: arrow, sphere, index label, FoV wedge fill and outline) and
     a ``path`` entity (the closed loop as a line strip)."""
-    stamp = time_of(timestamp_ns)
-    identity = pose_of(0.0, 0.0, 0.0)
-    entities: list[dict[str, Any]] = []
+    update = SceneUpdate()
+    _delete_all(update, timestamp_ns)
+    orange = _color(1.0, 0.55, 0.0, 1.0)
     for index, (x_m, y_m, yaw_rad) in enumerate(waypoints):
-        arc = fov_wedge_points(x_m, y_m, yaw_rad, fov_rad, range_m, wedge_step_rad)
-        centre = _point(x_m, y_m, 0.01)
-        fan: list[dict[str, float]] = []
-        for (ax, ay), (bx, by) in itertools.pairwise(arc):
-            fan += [centre, _point(ax, ay, 0.01), _point(bx, by, 0.01)]
-        outline = [centre, *(_point(px, py, 0.015) for px, py in arc)]
-        entities.append(
-            {
-                "timestamp": stamp,
-                "frame_id": MAP_FRAME,
-                "id": f"waypoint/{index}",
-                "lifetime": {"sec": 0, "nsec": 0},
-                "frame_locked": False,
-                "metadata": [
-                    {"key": "index", "value": str(index)},
-                    {"key": "yaw_deg", "value": f"{math.degrees(yaw_rad):.1f}"},
-                ],
-                "arrows": [
-                    {
-                        "pose": pose_of(x_m, y_m, yaw_rad, 0.05),
-                        "shaft_length": 0.35,
-                        "shaft_diameter": 0.06,
-                        "head_length": 0.15,
-                        "head_diameter": 0.15,
-                        "color": _color(1.0, 0.55, 0.0, 1.0),
-                    }
-                ],
-                "cubes": [],
-                "spheres": [
-                    {
-                        "pose": pose_of(x_m, y_m, 0.0, 0.05),
-                        "size": {"x": 0.15, "y": 0.15, "z": 0.15},
-                        "color": _color(1.0, 0.55, 0.0, 1.0),
-                    }
-                ],
-                "cylinders": [],
-                "lines": [
-                    {
-                        "type": LINE_LOOP,
-                        "pose": identity,
-                        "thickness": 2.0,
-                        "scale_invariant": True,
-                        "points": outline,
-                        "color": _color(0.2, 0.6, 1.0, 0.9),
-                        "colors": [],
-                        "indices": [],
-                    }
-                ],
-                "triangles": [
-                    {
-                        "pose": identity,
-                        "points": fan,
-                        "color": _color(0.2, 0.6, 1.0, 0.18),
-                        "colors": [],
-                        "indices": [],
-                    }
-                ],
-                "texts": [
-                    {
-                        "pose": pose_of(x_m, y_m, 0.0, 0.3),
-                        "billboard": True,
-                        "font_size": 14.0,
-                        "scale_invariant": True,
-                        "color": _color(1.0, 1.0, 1.0, 1.0),
-                        "text": str(index),
-                    }
-                ],
-                "models": [],
-            }
+        entity = _entity(f"waypoint/{index}", timestamp_ns)
+        entity.metadata.extend(
+            [
+                KeyValuePair(key="index", value=str(index)),
+                KeyValuePair(key="yaw_deg", value=f"{math.degrees(yaw_rad):.1f}"),
+            ]
         )
+        arrow = entity.arrows.add(
+            shaft_length=0.35,
+            shaft_diameter=0.06,
+            head_length=0.15,
+            head_diameter=0.15,
+            color=orange,
+        )
+        _set_pose(arrow.pose, x_m, y_m, yaw_rad, 0.05)
+        sphere = entity.spheres.add(color=orange)
+        sphere.size.x = sphere.size.y = sphere.size.z = 0.15
+        _set_pose(sphere.pose, x_m, y_m, 0.0, 0.05)
+        _add_wedge(
+            entity,
+            (x_m, y_m, yaw_rad),
+            fov_rad,
+            range_m,
+            _color(0.2, 0.6, 1.0, 0.18),
+            _color(0.2, 0.6, 1.0, 0.9),
+            wedge_step_rad,
+        )
+        text = entity.texts.add(
+            billboard=True,
+            font_size=14.0,
+            scale_invariant=True,
+            color=_color(1.0, 1.0, 1.0, 1.0),
+            text=str(index),
+        )
+        _set_pose(text.pose, x_m, y_m, 0.0, 0.3)
+        update.entities.append(entity)
     points = np.asarray(path_m, dtype=np.float64).reshape(-1, 2)
-    entities.append(
-        {
-            "timestamp": stamp,
-            "frame_id": MAP_FRAME,
-            "id": "path",
-            "lifetime": {"sec": 0, "nsec": 0},
-            "frame_locked": False,
-            "metadata": [],
-            "arrows": [],
-            "cubes": [],
-            "spheres": [],
-            "cylinders": [],
-            "lines": [
-                {
-                    "type": LINE_STRIP,
-                    "pose": identity,
-                    "thickness": 3.0,
-                    "scale_invariant": True,
-                    "points": [_point(float(x), float(y), 0.02) for x, y in points.tolist()],
-                    "color": _color(0.1, 0.9, 0.3, 1.0),
-                    "colors": [],
-                    "indices": [],
-                }
-            ],
-            "triangles": [],
-            "texts": [],
-            "models": [],
-        }
+    entity = _entity("path", timestamp_ns)
+    line = entity.lines.add(
+        type=LINE_STRIP,  # type: ignore[arg-type]
+        thickness=3.0,
+        scale_invariant=True,
+        color=_color(0.1, 0.9, 0.3, 1.0),
     )
-    return {
-        "deletions": [{"timestamp": stamp, "type": DELETE_ALL, "id": ""}],
-        "entities": entities,
-    }
+    _identity(line.pose)
+    line.points.extend(_point(float(x), float(y), 0.02) for x, y in points.tolist())
+    update.entities.append(entity)
+    return update
+
+
+def fov_scene(
+    fov_rad: float,
+    range_m: float,
+    timestamp_ns: int,
+    *,
+    step_rad: float = math.radians(5.0),
+    robot_frame: str = ROBOT_FRAME,
+) -> SceneUpdate:
+    """The robot's camera FoV: one entity ``camera_fov`` in ``base_link``, frame-locked, so
+    a viewer draws it at the robot's live pose (``/tf``) without a message per pose."""
+    update = SceneUpdate()
+    _delete_all(update, timestamp_ns)
+    entity = _entity("camera_fov", timestamp_ns, robot_frame)
+    entity.frame_locked = True
+    _add_wedge(
+        entity,
+        (0.0, 0.0, 0.0),
+        fov_rad,
+        range_m,
+        _color(1.0, 0.9, 0.2, 0.22),
+        _color(1.0, 0.85, 0.1, 0.95),
+        step_rad,
+        z_m=0.03,
+    )
+    update.entities.append(entity)
+    return update
+
+
+def goal_scene(
+    x_m: float,
+    y_m: float,
+    yaw_rad: float,
+    tolerance_m: float,
+    label: str,
+    timestamp_ns: int,
+) -> SceneUpdate:
+    """The current goal: entity ``goal``, a magenta arrow, its xy tolerance as a circle and
+    a label (replaces the previous goal)."""
+    update = SceneUpdate()
+    _delete_all(update, timestamp_ns)
+    entity = _entity("goal", timestamp_ns)
+    magenta = _color(1.0, 0.1, 0.8, 1.0)
+    arrow = entity.arrows.add(
+        shaft_length=0.5, shaft_diameter=0.08, head_length=0.2, head_diameter=0.2, color=magenta
+    )
+    _set_pose(arrow.pose, x_m, y_m, yaw_rad, 0.08)
+    ring = entity.lines.add(type=LINE_LOOP, thickness=2.0, scale_invariant=True, color=magenta)  # type: ignore[arg-type]
+    _identity(ring.pose)
+    radius = max(tolerance_m, 0.05)
+    ring.points.extend(
+        _point(x_m + radius * math.cos(a), y_m + radius * math.sin(a), 0.04)
+        for a in np.linspace(0.0, 2.0 * math.pi, 32, endpoint=False).tolist()
+    )
+    text = entity.texts.add(
+        billboard=True, font_size=13.0, scale_invariant=True, color=magenta, text=label
+    )
+    _set_pose(text.pose, x_m, y_m, 0.0, 0.45)
+    update.entities.append(entity)
+    return update
+
+
+def alerts_scene(
+    alerts: Sequence[tuple[str, str, tuple[float, float] | None]],
+    timestamp_ns: int,
+    *,
+    robot_frame: str = ROBOT_FRAME,
+) -> SceneUpdate:
+    """Active alerts as annotations: ``(alert_id, text, (x_m, y_m) or None)``. An alert at a
+    place (an overdue waypoint) is a red ring and label there; the others are labels over
+    the robot (``base_link``, frame-locked). An empty list clears the scene."""
+    update = SceneUpdate()
+    _delete_all(update, timestamp_ns)
+    red = _color(1.0, 0.15, 0.1, 1.0)
+    floating = 0
+    for alert_id, text, place in alerts:
+        if place is None:
+            entity = _entity(f"alert/{alert_id}", timestamp_ns, robot_frame)
+            entity.frame_locked = True
+            label = entity.texts.add(
+                billboard=True, font_size=14.0, scale_invariant=True, color=red, text=text
+            )
+            _set_pose(label.pose, 0.0, 0.0, 0.0, 0.8 + 0.35 * floating)
+            floating += 1
+        else:
+            x_m, y_m = place
+            entity = _entity(f"alert/{alert_id}", timestamp_ns)
+            ring = entity.lines.add(type=LINE_LOOP, thickness=4.0, scale_invariant=True, color=red)  # type: ignore[arg-type]
+            _identity(ring.pose)
+            ring.points.extend(
+                _point(x_m + 0.45 * math.cos(a), y_m + 0.45 * math.sin(a), 0.06)
+                for a in np.linspace(0.0, 2.0 * math.pi, 24, endpoint=False).tolist()
+            )
+            label = entity.texts.add(
+                billboard=True, font_size=13.0, scale_invariant=True, color=red, text=text
+            )
+            _set_pose(label.pose, x_m, y_m, 0.0, 0.6)
+        update.entities.append(entity)
+    return update
+
+
+def alert_annotations(
+    alerts: Iterable[Any], waypoints_xy: Sequence[tuple[float, float]]
+) -> list[tuple[str, str, tuple[float, float] | None]]:
+    """``alerts_scene`` input of active ``Alert`` messages: sorted by id; an alert of a
+    waypoint is labelled ``<kind> #<index>`` and placed at that waypoint when known."""
+    out: list[tuple[str, str, tuple[float, float] | None]] = []
+    for alert in sorted(alerts, key=lambda a: str(a.alert_id)):
+        index = alert.waypoint_index
+        place = None
+        text = str(alert.kind)
+        if index is not None:
+            text = f"{alert.kind} #{index}"
+            if 0 <= index < len(waypoints_xy):
+                place = waypoints_xy[index]
+        out.append((str(alert.alert_id), text, place))
+    return out

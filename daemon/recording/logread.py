@@ -2,8 +2,9 @@
 
 Contract (``docs/report.md``, DAEMON_INTERFACES.md):
 
-* ``read_logs(paths)`` reads one file or a rotated set, ordered by the log time of each
-  file's first message (ties and empty files: by name), and returns a ``ReadResult`` whose
+* ``read_logs(paths)`` reads one file or a rotated set, ordered by the wall time each file
+  was opened (its ``fare-patrol`` metadata record; files without one: the log time of their
+  first message; ties and empty files: by name), and returns a ``ReadResult`` whose
   ``records`` iterate every complete message of every file in file order, lazily (a 24 h log
   never sits in memory). Topics can be filtered up front (``topics=``) so the messages the
   caller does not want are skipped without being copied.
@@ -19,6 +20,9 @@ Contract (``docs/report.md``, DAEMON_INTERFACES.md):
   whose schema is missing or not one of ours (``fare.*`` as JSON, ``foxglove.*``; the known
   topics must carry their documented schema) raises ``LogFormatError`` with one line naming
   the file and the problem. Such errors found while iterating are raised from the iterator.
+* **Encodings.** ``fare.*`` channels are JSON; ``foxglove.*`` channels are protobuf (or JSON
+  in older logs). ``LogRecord.json()`` returns both as the same dict: protobuf messages in
+  the conventions of Foxglove's JSON schemas (``foxglove.to_json_dict``).
 
 Layout of a record in the file (MCAP spec): ``opcode u8, length u64, body``; messages inside
 chunks use the same framing after decompression. We parse message bodies with ``struct``
@@ -42,6 +46,7 @@ from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Metadata, Schema
 
+from fare_patrol.daemon.recording.foxglove import decode, to_json_dict
 from fare_patrol.daemon.recording.topics import FOREIGN_PROFILES, SCHEMA_PREFIXES, expected_schema
 
 __all__ = [
@@ -76,16 +81,22 @@ class LogFormatError(ValueError):
 
 @dataclass(frozen=True, slots=True)
 class LogRecord:
-    """One recorded message. ``publish_time_ns`` is sim time (``stamp_s * 1e9``) when known."""
+    """One recorded message. ``publish_time_ns`` is sim time (``stamp_s * 1e9``) when known;
+    ``log_time_ns`` is the recorder's time line (sim time when the daemon followed a
+    simulator's clock, else wall time). ``encoding`` is the channel's message encoding."""
 
     topic: str
     schema_name: str
     log_time_ns: int
     publish_time_ns: int
     data: bytes
+    encoding: str = "json"
 
     def json(self) -> Any:
-        """The message decoded as JSON (every ``fare.*`` channel is JSON)."""
+        """The message as JSON data: ``fare.*`` channels are JSON; a protobuf ``foxglove.*``
+        message is decoded into the dict its Foxglove JSON schema describes."""
+        if self.encoding == "protobuf":
+            return to_json_dict(decode(self.schema_name, self.data))
         return json.loads(self.data)
 
 
@@ -198,9 +209,9 @@ def read_logs(
     starts: list[tuple[int, str]] = []
     for raw in paths:
         path = Path(raw)
-        info, first_log_ns = _probe(path)
+        info, start_ns = _probe(path)
         files.append(info)
-        starts.append((first_log_ns if first_log_ns is not None else 2**63, path.name))
+        starts.append((start_ns if start_ns is not None else 2**63, path.name))
     order = sorted(range(len(files)), key=lambda index: starts[index])
     ordered = [files[index] for index in order]
     result = ReadResult(records=iter(()), files=ordered)
@@ -224,7 +235,8 @@ def _iterate(result: ReadResult, wanted: TopicFilter) -> Iterator[LogRecord]:
 
 
 def _probe(path: Path) -> tuple[LogFile, int | None]:
-    """Check ``path`` can be ours and find the log time of its first message."""
+    """Check ``path`` can be ours and find when it starts: the wall time it was opened
+    (``opened_wall_ns`` of its first metadata record), else its first message's log time."""
     if not path.exists():
         raise LogFormatError(path, "no such file")
     if not path.is_file():
@@ -235,6 +247,10 @@ def _probe(path: Path) -> tuple[LogFile, int | None]:
     first_log_ns = scanner.first_message_time()
     info.profile = scanner.info.profile
     info.library = scanner.info.library
+    for name, metadata in probe.metadata:
+        opened = metadata.get("opened_wall_ns", "")
+        if name == "fare-patrol" and opened.isdigit():
+            return info, int(opened)
     return info, first_log_ns
 
 
@@ -246,8 +262,8 @@ class _Scanner:
         self.wanted = wanted
         self.result = result
         self.schemas: dict[int, Schema] = {}
-        # channel id -> (topic, schema name, wanted?)
-        self.channels: dict[int, tuple[str, str, bool]] = {}
+        # channel id -> (topic, schema name, wanted?, message encoding)
+        self.channels: dict[int, tuple[str, str, bool, str]] = {}
         self._dctx = zstandard.ZstdDecompressor()
 
     # --- framing ----------------------------------------------------------------------
@@ -337,7 +353,13 @@ class _Scanner:
                 f"channel {topic!r} ({name}) is encoded as {channel.message_encoding!r}, "
                 "expected 'json'",
             )
-        self.channels[channel.id] = (topic, name, self.wanted(topic))
+        if name.startswith("foxglove.") and channel.message_encoding not in ("json", "protobuf"):
+            raise LogFormatError(
+                path,
+                f"channel {topic!r} ({name}) is encoded as {channel.message_encoding!r}, "
+                "expected 'protobuf' or 'json'",
+            )
+        self.channels[channel.id] = (topic, name, self.wanted(topic), channel.message_encoding)
 
     def _chunk_payload(self, body: bytes) -> bytes | None:
         chunk = Chunk.read(ReadDataStream(io.BytesIO(body)))
@@ -398,7 +420,9 @@ class _Scanner:
                     raise LogFormatError(info.path, f"message on unknown channel id {channel_id}")
                 if channel[2]:
                     data_bytes = bytes(view[start + body_offset : end])
-                    yield LogRecord(channel[0], channel[1], log_ns, publish_ns, data_bytes)
+                    yield LogRecord(
+                        channel[0], channel[1], log_ns, publish_ns, data_bytes, channel[3]
+                    )
             elif opcode == _OP_SCHEMA:
                 self._schema(bytes(view[start:end]))
             elif opcode == _OP_CHANNEL:

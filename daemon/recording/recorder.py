@@ -2,21 +2,27 @@
 
 Contract (docs/mcap.md lists every topic):
 
-* JSON messages with jsonschema schemas (``mcap`` only, no foxglove-sdk). Foxglove types
-  are named after the Foxglove type (``foxglove.Grid`` ...); our pydantic messages are
-  ``fare.<ClassName>`` with the model's schema inlined (see ``daemon/foxglove.py``).
-* ``log_time`` is wall time [ns] at recording (``wall_ns``); ``publish_time`` is the
-  message's ``stamp_s`` (bridge/sim time) in ns when known, else the log time. The
-  ``timestamp`` fields inside Foxglove messages carry the log time.
+* Our pydantic messages are JSON (``message_encoding = "json"``) under a jsonschema named
+  ``fare.<ClassName>``: the model's schema inlined and shaped for Foxglove-compatible
+  viewers (``daemon/recording/schemas.py``). The ``foxglove.*`` channels are protobuf with
+  the official Foxglove schemas (``daemon/recording/foxglove.py``).
+* ``log_time`` is the recorder's time line, ``log_ns()``: the daemon's bridge (sim) time
+  when it follows a simulator's clock, else wall time; it never decreases within a
+  recorder (a value behind the last one is raised to it), so a restarted bridge cannot
+  reorder the file. Foxglove plays a file by ``log_time``, so a 40x demo plays back at the
+  robot's speed. ``publish_time`` is the message's ``stamp_s`` (bridge/sim time) in ns when
+  known, else the log time; the report reads it as sim time. The ``timestamp`` fields
+  inside Foxglove messages carry the log time (transform lookups line up with playback).
 * Crash safety: the open chunk is closed and the stream flushed at least every
   ``flush_interval_s`` of wall time (on the next record, and by a background flusher
   thread when ``autoflush``), so a SIGKILL loses at most that much; that thread also
   fsyncs every ``fsync_interval_s`` (power cuts) and rotates quiet files on time.
-  ``close()`` finishes the file (summary + index) and fsyncs it. A file cut short is read
-  back with mcap's NonSeekingReader (``daemon/logread.py``).
+  ``close()`` finishes the file (summary + index) and fsyncs it. Chunk and data-section
+  CRCs are written. A file cut short is read back by ``daemon/recording/logread.py``.
 * Rotation: a new file when the current one reaches ``rotate_bytes`` or is ``rotate_s``
   old (wall time). Every file starts with metadata (robot id, software version, plan id,
-  map sha256) and repeats the latest map and plan messages, so each file stands alone.
+  map sha256, the wall time it was opened, the time base of ``log_time``) and repeats the
+  latest map, plan and viewer scenes (goal, alerts, camera FoV), so each file stands alone.
 * Write errors (``OSError``: disk full, I/O error, directory gone) never reach the
   caller: the recorder sets ``degraded``, calls ``on_degraded(message)`` once, abandons
   the broken file as it is (what was flushed stays readable) and every
@@ -24,9 +30,9 @@ Contract (docs/mcap.md lists every topic):
   ``on_recovered(path)`` is called. Messages recorded while degraded are dropped and
   counted in ``dropped``.
 
-Files are ``<directory>/<robot_id>-<UTC yyyymmddTHHMMSS>-<n>.mcap`` (``n`` counts the
-files of this recorder from 0, skipping names already taken, so names stay unique and
-sort in order).
+Files are ``<directory>/<robot_id>-<UTC yyyymmddTHHMMSS>-<n>.mcap`` (wall time; ``n``
+counts the files of this recorder from 0, skipping names already taken, so names stay
+unique and sort in order).
 """
 
 from __future__ import annotations
@@ -47,16 +53,30 @@ from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 from pydantic import BaseModel
 
-from fare_patrol.daemon.protocol import PlanMessage, RobotPose
+from fare_patrol.daemon.protocol import (
+    Alert,
+    Goal,
+    PatrolStatus,
+    PlanMessage,
+    RevisitReport,
+    RobotPose,
+)
 from fare_patrol.daemon.recording import foxglove
+from fare_patrol.daemon.recording.schemas import model_schema
 from fare_patrol.daemon.recording.topics import (
+    TOPIC_ALERTS,
+    TOPIC_GOAL,
+    TOPIC_IDLENESS,
     TOPIC_LOG,
     TOPIC_MAP,
     TOPIC_MAP_INFO,
     TOPIC_PLAN,
     TOPIC_PLAN_PATH,
     TOPIC_PLAN_WAYPOINTS,
+    TOPIC_REVISIT,
+    TOPIC_ROBOT_FOV,
     TOPIC_ROBOT_POSE,
+    TOPIC_STATUS,
     TOPIC_TF,
 )
 from fare_patrol.planner.grid import OccupancyGrid
@@ -66,6 +86,11 @@ PLAN_SCHEMA = "fare.Plan"
 ``fare.PlanMessage``)."""
 LIBRARY = "fare-patrol"
 METADATA_NAME = "fare-patrol"
+HEAT_INTERVAL_S = 10.0
+"""Log-time seconds between two idleness heat maps (``record_revisit``)."""
+
+CellSource = Callable[[], foxglove.CellIdleness]
+"""Called by ``record_revisit`` only when a heat map is due (copying the cells costs)."""
 
 
 def software_version() -> str:
@@ -90,7 +115,7 @@ def _ns(stamp_s: float | None) -> int | None:
 
 @dataclass(frozen=True, slots=True)
 class _Sticky:
-    """A message repeated at the start of every new file (map and plan)."""
+    """A message repeated at the start of every new file (map, plan, viewer scenes)."""
 
     topic: str
     schema_name: str
@@ -120,7 +145,9 @@ class Recorder:
     every ``flush_interval_s`` of real time even when no message arrives, retries a new
     file while degraded, and ``fsync``s the open file every ``fsync_interval_s`` (outside
     the lock) so a power cut loses little more than that; finished files are fsynced.
-    The constructor never raises for I/O problems: it starts degraded instead.
+    ``wall_ns`` times flushing, rotation and file names; ``log_ns`` (default ``wall_ns``)
+    gives ``log_time`` and ``time_base`` names it in the metadata (``"wall"`` or
+    ``"bridge"``). The constructor never raises for I/O problems: it starts degraded.
     """
 
     def __init__(
@@ -134,6 +161,8 @@ class Recorder:
         on_degraded: Callable[[str], None] | None = None,
         on_recovered: Callable[[Path], None] | None = None,
         wall_ns: Callable[[], int] = time.time_ns,
+        log_ns: Callable[[], int] | None = None,
+        time_base: str = "wall",
         retry_interval_s: float = 30.0,
         compression: str = "zstd",
         chunk_size: int = 256 * 1024,
@@ -141,6 +170,7 @@ class Recorder:
         version: str | None = None,
         opener: Callable[[Path], IO[bytes]] | None = None,
         fsync_interval_s: float = 10.0,
+        heat_interval_s: float = HEAT_INTERVAL_S,
     ) -> None:
         if rotate_bytes <= 0 or rotate_s <= 0 or flush_interval_s <= 0:
             raise ValueError("rotate_bytes, rotate_s and flush_interval_s must be positive")
@@ -151,10 +181,13 @@ class Recorder:
         self.flush_interval_s = float(flush_interval_s)
         self.retry_interval_s = float(retry_interval_s)
         self.fsync_interval_s = float(fsync_interval_s)
+        self.heat_interval_s = float(heat_interval_s)
+        self.time_base = time_base
         self.fsync_errors = 0
         self.on_degraded = on_degraded
         self.on_recovered = on_recovered
         self._wall_ns = wall_ns
+        self._log_clock = log_ns or wall_ns
         self._compression = {
             "zstd": CompressionType.ZSTD,
             "lz4": CompressionType.LZ4,
@@ -167,11 +200,15 @@ class Recorder:
         self._file: _File | None = None
         self._file_index = 0
         self._last_flush_ns = 0
+        self._last_log_ns = 0
+        self._last_heat_ns: int | None = None
         self._next_retry_ns = 0
         self._closed = False
         self._sticky: dict[str, _Sticky] = {}
-        self._schemas: dict[str, bytes] = {}
+        self._schemas: dict[str, tuple[str, bytes]] = {}
         self._meta: dict[str, str] = {"plan_id": "", "map_sha256": ""}
+        self._waypoints_xy: list[tuple[float, float]] = []
+        self._alerts: dict[str, Alert] = {}
         self.degraded = False
         self.last_error = ""
         self.files: list[Path] = []
@@ -194,6 +231,10 @@ class Recorder:
     def current_file(self) -> Path | None:
         with self._lock:
             return self._file.path if self._file else None
+
+    def log_ns(self) -> int:
+        """The time line's now [ns] (``log_time`` of a message recorded now)."""
+        return max(0, int(self._log_clock()))
 
     def record(
         self,
@@ -223,11 +264,11 @@ class Recorder:
     def register_schema(self, name: str, schema: dict[str, Any]) -> None:
         """Make a JSON schema available to ``record_json`` (idempotent)."""
         with self._lock:
-            self._schemas.setdefault(name, _dumps(schema))
+            self._schemas.setdefault(name, (SchemaEncoding.JSONSchema, _dumps(schema)))
 
     def record_map(self, grid: OccupancyGrid, *, stamp_s: float) -> None:
         """The map as ``foxglove.Grid`` on ``/map`` plus ``fare.MapInfo`` on ``/map/info``."""
-        now = self._wall_ns()
+        now = self.log_ns()
         info = foxglove.MapInfo(
             stamp_s=max(0.0, stamp_s),
             source=str(grid.source),
@@ -241,49 +282,54 @@ class Recorder:
         )
         publish = _ns(stamp_s)
         info_name = self._model_schema_name(foxglove.MapInfo)
+        grid_data = foxglove.encode(foxglove.grid_message(grid, now))
         items = [
-            _Sticky(TOPIC_MAP, "foxglove.Grid", foxglove.grid_json(grid, now), publish),
+            _Sticky(TOPIC_MAP, "foxglove.Grid", grid_data, publish),
             _Sticky(TOPIC_MAP_INFO, info_name, info.model_dump_json().encode(), publish),
         ]
         with self._lock:
             self._meta["map_sha256"] = grid.sha256
-            for item in items:  # both repeated by a file opened while writing either
-                self._sticky[item.topic] = item
-            for item in items:
-                self._write_locked(
-                    item.topic, item.schema_name, item.data, item.publish_time_ns, now
-                )
+            self._write_sticky_locked(items, now)
         self._drain()
 
     def record_plan(self, message: PlanMessage) -> None:
         """The plan (``daemon.plans.plan_message``) as ``fare.Plan`` on ``/plan``, with
-        ``foxglove.PosesInFrame`` on ``/plan/path`` and a ``foxglove.SceneUpdate``
-        (waypoints, labels, FoV wedges, loop) on ``/plan/waypoints`` drawn from it."""
-        now = self._wall_ns()
+        ``foxglove.PosesInFrame`` on ``/plan/path``, a ``foxglove.SceneUpdate`` (waypoints,
+        labels, FoV wedges, loop) on ``/plan/waypoints`` and the camera FoV frame-locked to
+        the robot on ``/robot/fov``, all drawn from it."""
+        now = self.log_ns()
         waypoints = [(w.x_m, w.y_m, w.yaw_rad) for w in message.waypoints]
         path_m = np.asarray(message.path_m, dtype=np.float64).reshape(-1, 2)
         fov_rad, range_m = message.sensor_fov_rad, message.sensor_range_m
+        plan_scene = foxglove.plan_scene(waypoints, path_m, fov_rad, range_m, now)
+        publish = _ns(message.stamp_s)
+        plan_schema = self._model_schema_name(PlanMessage, PLAN_SCHEMA)
         items = [
-            (TOPIC_PLAN, self._model_schema_name(PlanMessage, PLAN_SCHEMA), message.to_bytes()),
-            (
+            _Sticky(TOPIC_PLAN, plan_schema, message.to_bytes(), publish),
+            _Sticky(
                 TOPIC_PLAN_PATH,
                 "foxglove.PosesInFrame",
-                _dumps(foxglove.path_message(path_m, now)),
+                foxglove.encode(foxglove.path_message(path_m, now)),
+                publish,
             ),
-            (
-                TOPIC_PLAN_WAYPOINTS,
+            _Sticky(
+                TOPIC_PLAN_WAYPOINTS, "foxglove.SceneUpdate", foxglove.encode(plan_scene), publish
+            ),
+            _Sticky(
+                TOPIC_ROBOT_FOV,
                 "foxglove.SceneUpdate",
-                _dumps(foxglove.plan_scene(waypoints, path_m, fov_rad, range_m, now)),
+                foxglove.encode(foxglove.fov_scene(fov_rad, range_m, now)),
+                publish,
             ),
         ]
-        stamp_s, plan_id = message.stamp_s, message.plan_id
-        publish = _ns(stamp_s)
         with self._lock:
-            self._meta["plan_id"] = plan_id
+            self._meta["plan_id"] = message.plan_id
             self._meta["map_sha256"] = message.map_sha256 or self._meta["map_sha256"]
-            for topic, schema_name, data in items:
-                self._sticky[topic] = _Sticky(topic, schema_name, data, publish)
-                self._write_locked(topic, schema_name, data, publish, now)
+            self._waypoints_xy = [(x, y) for x, y, _ in waypoints]
+            if TOPIC_ALERTS not in self._sticky:  # the topic exists before the first alert
+                empty = foxglove.encode(foxglove.alerts_scene([], now))
+                items.append(_Sticky(TOPIC_ALERTS, "foxglove.SceneUpdate", empty, publish))
+            self._write_sticky_locked(items, now)
             if self._file is not None:
                 try:
                     self._file.writer.add_metadata("plan", self._metadata())
@@ -293,10 +339,10 @@ class Recorder:
 
     def record_pose(self, pose: RobotPose) -> None:
         """``foxglove.PoseInFrame`` on ``/robot/pose`` and ``map -> base_link`` on ``/tf``."""
-        now = self._wall_ns()
+        now = self.log_ns()
         publish = _ns(pose.stamp_s)
-        pose_data = _dumps(foxglove.pose_in_frame(pose.x_m, pose.y_m, pose.yaw_rad, now))
-        tf_data = _dumps(foxglove.frame_transform(pose.x_m, pose.y_m, pose.yaw_rad, now))
+        pose_data = foxglove.encode(foxglove.pose_in_frame(pose.x_m, pose.y_m, pose.yaw_rad, now))
+        tf_data = foxglove.encode(foxglove.frame_transform(pose.x_m, pose.y_m, pose.yaw_rad, now))
         with self._lock:
             self._write_locked(TOPIC_ROBOT_POSE, "foxglove.PoseInFrame", pose_data, publish, now)
             self._write_locked(TOPIC_TF, "foxglove.FrameTransform", tf_data, publish, now)
@@ -306,9 +352,61 @@ class Recorder:
         self, level: str, message: str, *, stamp_s: float, name: str = "fare-patrol"
     ) -> None:
         """A ``foxglove.Log`` on ``/log`` (level: debug, info, warning, error, fatal)."""
-        now = self._wall_ns()
-        data = _dumps(foxglove.log_message(level, message, name, now))
+        now = self.log_ns()
+        data = foxglove.encode(foxglove.log_message(level, message, name, now))
         self._write(TOPIC_LOG, "foxglove.Log", data, _ns(stamp_s), log_ns=now)
+
+    def record_goal(self, goal: Goal) -> None:
+        """The goal just sent, drawn on ``/patrol/goal`` (``foxglove.SceneUpdate``: arrow,
+        tolerance circle, label ``goal <seq>``); repeated in every new file."""
+        now = self.log_ns()
+        label = f"goal {goal.seq}"
+        scene = foxglove.goal_scene(
+            goal.x_m, goal.y_m, goal.yaw_rad, goal.xy_tolerance_m, label, now
+        )
+        item = _Sticky(
+            TOPIC_GOAL, "foxglove.SceneUpdate", foxglove.encode(scene), _ns(goal.stamp_s)
+        )
+        with self._lock:
+            self._write_sticky_locked([item], now)
+        self._drain()
+
+    def record_alert(self, alert: Alert) -> None:
+        """Update the active alerts drawn on ``/patrol/alerts`` (``foxglove.SceneUpdate``):
+        an alert of a waypoint as a red ring and label at it, the others as labels over the
+        robot; a cleared alert disappears. Repeated in every new file."""
+        now = self.log_ns()
+        with self._lock:
+            if alert.active:
+                self._alerts[alert.alert_id] = alert
+            else:
+                self._alerts.pop(alert.alert_id, None)
+            annotations = foxglove.alert_annotations(self._alerts.values(), self._waypoints_xy)
+            data = foxglove.encode(foxglove.alerts_scene(annotations, now))
+            item = _Sticky(TOPIC_ALERTS, "foxglove.SceneUpdate", data, _ns(alert.stamp_s))
+            self._write_sticky_locked([item], now)
+        self._drain()
+
+    def record_status(self, status: PatrolStatus) -> None:
+        """The daemon's status again on ``/patrol/status``: one topic for every robot, so a
+        layout picks the robot with a variable (``/patrol/status{robot_id==$robot}``)."""
+        self.record(TOPIC_STATUS, status, stamp_s=status.stamp_s)
+
+    def record_revisit(self, report: RevisitReport, cells: CellSource | None = None) -> None:
+        """The revisit report again on ``/patrol/revisit`` (as ``record_status``) and, when
+        ``heat_interval_s`` of log time passed since the last one, the idleness heat map
+        (``foxglove.idleness_grid`` of ``cells()``) on ``/revisit/idleness``."""
+        self.record(TOPIC_REVISIT, report, stamp_s=report.stamp_s)
+        if cells is None:
+            return
+        now = self.log_ns()
+        with self._lock:
+            last = self._last_heat_ns
+            if last is not None and now - last < self.heat_interval_s * 1e9:
+                return
+            self._last_heat_ns = now
+        data = foxglove.encode(foxglove.idleness_grid(cells(), now))
+        self._write(TOPIC_IDLENESS, "foxglove.Grid", data, _ns(report.stamp_s), log_ns=now)
 
     def flush(self) -> None:
         """Close the open chunk and push everything to the OS (no fsync)."""
@@ -338,20 +436,27 @@ class Recorder:
     def _model_schema_name(self, model: type[BaseModel], name: str | None = None) -> str:
         name = name or f"fare.{model.__name__}"
         if name not in self._schemas:
-            data = _dumps({**foxglove.model_schema(model), "title": name})
+            data = _dumps(model_schema(model, name))
             with self._lock:
-                self._schemas.setdefault(name, data)
+                self._schemas.setdefault(name, (SchemaEncoding.JSONSchema, data))
         return name
 
-    def _schema_bytes(self, name: str) -> bytes:
-        data = self._schemas.get(name)
-        if data is None:
-            schema = foxglove.FOXGLOVE_SCHEMAS.get(name)
-            if schema is None:
+    def _schema(self, name: str) -> tuple[str, bytes]:
+        """``(schema encoding, schema data)`` of a registered or Foxglove schema."""
+        found = self._schemas.get(name)
+        if found is None:
+            if name not in foxglove.MESSAGE_TYPES:
                 raise KeyError(f"no schema registered under {name!r}")
-            data = _dumps(schema)
-            self._schemas[name] = data
-        return data
+            found = self._schemas[name] = (SchemaEncoding.Protobuf, foxglove.schema_data(name))
+        return found
+
+    def _write_sticky_locked(self, items: list[_Sticky], now: int) -> None:
+        """Write ``items`` and keep them for the next file (all of them: a file opened while
+        writing one repeats every one)."""
+        for item in items:
+            self._sticky[item.topic] = item
+        for item in items:
+            self._write_locked(item.topic, item.schema_name, item.data, item.publish_time_ns, now)
 
     def _write(
         self,
@@ -361,34 +466,30 @@ class Recorder:
         publish_ns: int | None,
         log_ns: int | None = None,
     ) -> None:
+        now = self.log_ns() if log_ns is None else log_ns
         with self._lock:
-            self._write_locked(topic, schema_name, data, publish_ns, log_ns)
+            self._write_locked(topic, schema_name, data, publish_ns, now)
         self._drain()
 
     def _write_locked(
-        self,
-        topic: str,
-        schema_name: str,
-        data: bytes,
-        publish_ns: int | None,
-        log_ns: int | None = None,
+        self, topic: str, schema_name: str, data: bytes, publish_ns: int | None, log_ns: int
     ) -> None:
-        now = self._wall_ns() if log_ns is None else log_ns
         if self._closed:
             self.dropped += 1
             return
-        if self._file is None and (now < self._next_retry_ns or not self._open_new_file(now)):
+        wall = self._wall_ns()
+        if self._file is None and (wall < self._next_retry_ns or not self._open_new_file(wall)):
             self.dropped += 1
             return
         file = self._file
         assert file is not None
         try:
-            self._add(file, topic, schema_name, data, publish_ns, now)
+            self._add(file, topic, schema_name, data, publish_ns, log_ns)
         except OSError as error:
             self._degrade(error)
             self.dropped += 1
             return
-        self._maintain(now)
+        self._maintain(wall)
 
     def _add(
         self,
@@ -397,29 +498,34 @@ class Recorder:
         schema_name: str,
         data: bytes,
         publish_ns: int | None,
-        now: int,
+        log_ns: int,
     ) -> None:
         channel_id = file.channel_ids.get(topic)
         if channel_id is None:
+            encoding, schema_data = self._schema(schema_name)
             schema_id = file.schema_ids.get(schema_name)
             if schema_id is None:
                 schema_id = file.writer.register_schema(
-                    name=schema_name,
-                    encoding=SchemaEncoding.JSONSchema,
-                    data=self._schema_bytes(schema_name),
+                    name=schema_name, encoding=encoding, data=schema_data
                 )
                 file.schema_ids[schema_name] = schema_id
             channel_id = file.writer.register_channel(
                 topic=topic,
-                message_encoding=MessageEncoding.JSON,
+                message_encoding=(
+                    MessageEncoding.Protobuf
+                    if encoding == SchemaEncoding.Protobuf
+                    else MessageEncoding.JSON
+                ),
                 schema_id=schema_id,
                 metadata={"robot_id": self.robot_id},
             )
             file.channel_ids[topic] = channel_id
+        log_ns = max(log_ns, self._last_log_ns)  # the time line never runs backwards
+        self._last_log_ns = log_ns
         file.writer.add_message(
             channel_id=channel_id,
-            log_time=now,
-            publish_time=now if publish_ns is None else publish_ns,
+            log_time=log_ns,
+            publish_time=log_ns if publish_ns is None else publish_ns,
             data=data,
             sequence=file.messages,
         )
@@ -427,13 +533,13 @@ class Recorder:
         file.dirty = True
         self.messages_written += 1
 
-    def _maintain(self, now: int) -> None:
+    def _maintain(self, wall: int) -> None:
         """Flush when due; rotate when the file is too big or too old (lock held)."""
         file = self._file
         if file is None:
             return
-        if now - self._last_flush_ns >= self.flush_interval_s * 1e9:
-            self._flush_locked(now)
+        if wall - self._last_flush_ns >= self.flush_interval_s * 1e9:
+            self._flush_locked(wall)
         if self._file is not file:
             return
         try:
@@ -441,13 +547,13 @@ class Recorder:
         except OSError as error:
             self._degrade(error)
             return
-        if too_big or now - file.opened_ns >= self.rotate_s * 1e9:
+        if too_big or wall - file.opened_ns >= self.rotate_s * 1e9:
             self._finish_file()
-            self._open_new_file(now)
+            self._open_new_file(wall)
 
-    def _flush_locked(self, now: int) -> None:
+    def _flush_locked(self, wall: int) -> None:
         file = self._file
-        self._last_flush_ns = now
+        self._last_flush_ns = wall
         if file is None or not file.dirty:
             return
         try:
@@ -457,17 +563,20 @@ class Recorder:
             self._degrade(error)
 
     def _metadata(self) -> dict[str, str]:
+        opened = self._file.opened_ns if self._file is not None else self._wall_ns()
         return {
             "robot_id": self.robot_id,
             "software_version": self.version,
             "file_index": str(self._file_index - 1),
+            "opened_wall_ns": str(opened),
+            "time_base": self.time_base,
             **self._meta,
         }
 
-    def _open_new_file(self, now: int | None = None) -> bool:
-        """Open the next file; write metadata and the sticky map/plan (lock held)."""
-        now = self._wall_ns() if now is None else now
-        stamp = datetime.fromtimestamp(now / 1e9, tz=UTC).strftime("%Y%m%dT%H%M%S")
+    def _open_new_file(self, wall: int | None = None) -> bool:
+        """Open the next file; write metadata and the sticky messages (lock held)."""
+        wall = self._wall_ns() if wall is None else wall
+        stamp = datetime.fromtimestamp(wall / 1e9, tz=UTC).strftime("%Y%m%dT%H%M%S")
         for _ in range(10_000):  # a restarted daemon may reuse the same second: skip taken names
             path = self.directory / f"{self.robot_id}-{stamp}-{self._file_index}.mcap"
             self._file_index += 1
@@ -477,19 +586,31 @@ class Recorder:
         try:
             self.directory.mkdir(parents=True, exist_ok=True)
             stream = self._opener(path)
-            writer = Writer(stream, chunk_size=self._chunk_size, compression=self._compression)
-            file = _File(path, stream, writer, now)
+            writer = Writer(
+                stream,
+                chunk_size=self._chunk_size,
+                compression=self._compression,
+                enable_crcs=True,
+                enable_data_crcs=True,
+            )
+            file = _File(path, stream, writer, wall)
             self._file = file
             self.files.append(path)
             writer.start(profile="", library=f"{LIBRARY} {self.version}")
             writer.add_metadata(METADATA_NAME, self._metadata())
+            log_now = max(self.log_ns(), self._last_log_ns)
             for sticky in list(self._sticky.values()):
                 self._add(
-                    file, sticky.topic, sticky.schema_name, sticky.data, sticky.publish_time_ns, now
+                    file,
+                    sticky.topic,
+                    sticky.schema_name,
+                    sticky.data,
+                    sticky.publish_time_ns,
+                    log_now,
                 )
             writer.flush()  # type: ignore[no-untyped-call]
             file.dirty = False
-            self._last_flush_ns = now
+            self._last_flush_ns = wall
         except OSError as error:
             self._degrade(error, stream)
             return False
@@ -625,6 +746,16 @@ class RecordSink(Protocol):
         self, level: str, message: str, *, stamp_s: float, name: str = "fare-patrol"
     ) -> None: ...
 
+    def record_goal(self, goal: Goal) -> None: ...
+
+    def record_alert(self, alert: Alert) -> None: ...
+
+    def record_status(self, status: PatrolStatus) -> None: ...
+
+    def record_revisit(self, report: RevisitReport, cells: CellSource | None = None) -> None: ...
+
+    def log_ns(self) -> int: ...
+
     def flush(self) -> None: ...
 
     def close(self) -> None: ...
@@ -675,6 +806,21 @@ class NullRecorder:
         self, level: str, message: str, *, stamp_s: float, name: str = "fare-patrol"
     ) -> None:
         pass
+
+    def record_goal(self, goal: Goal) -> None:
+        pass
+
+    def record_alert(self, alert: Alert) -> None:
+        pass
+
+    def record_status(self, status: PatrolStatus) -> None:
+        pass
+
+    def record_revisit(self, report: RevisitReport, cells: CellSource | None = None) -> None:
+        pass
+
+    def log_ns(self) -> int:
+        return time.time_ns()
 
     def flush(self) -> None:
         pass

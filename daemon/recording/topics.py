@@ -1,8 +1,9 @@
 """The MCAP topics the recorder writes and the schema name each must carry (docs/mcap.md).
 
-Topics that start with ``/`` are the recorder's own (map, plan, pose, log, for Foxglove);
-everything sent or received on the bus is recorded under its key, ``fare/<robot_id>/...``,
-with the ``fare.<Message>`` schema of its protocol message.
+Topics that start with ``/`` are the recorder's own (map, plan, pose, log and the other
+pictures for Foxglove-compatible viewers); everything sent or received on the bus is recorded
+under its key, ``fare/<robot_id>/...``, with the ``fare.<Message>`` schema of its protocol
+message.
 """
 
 from __future__ import annotations
@@ -13,8 +14,14 @@ TOPIC_PLAN = "/plan"
 TOPIC_PLAN_PATH = "/plan/path"
 TOPIC_PLAN_WAYPOINTS = "/plan/waypoints"
 TOPIC_ROBOT_POSE = "/robot/pose"
+TOPIC_ROBOT_FOV = "/robot/fov"
 TOPIC_TF = "/tf"
 TOPIC_LOG = "/log"
+TOPIC_GOAL = "/patrol/goal"
+TOPIC_ALERTS = "/patrol/alerts"
+TOPIC_STATUS = "/patrol/status"
+TOPIC_REVISIT = "/patrol/revisit"
+TOPIC_IDLENESS = "/revisit/idleness"
 
 FOREIGN_PROFILES = frozenset({"ros1", "ros2"})
 SCHEMA_PREFIXES = ("fare.", "foxglove.")
@@ -26,8 +33,14 @@ EXPECTED_SCHEMAS: dict[str, str] = {
     TOPIC_PLAN_PATH: "foxglove.PosesInFrame",
     TOPIC_PLAN_WAYPOINTS: "foxglove.SceneUpdate",
     TOPIC_ROBOT_POSE: "foxglove.PoseInFrame",
+    TOPIC_ROBOT_FOV: "foxglove.SceneUpdate",
     TOPIC_TF: "foxglove.FrameTransform",
     TOPIC_LOG: "foxglove.Log",
+    TOPIC_GOAL: "foxglove.SceneUpdate",
+    TOPIC_ALERTS: "foxglove.SceneUpdate",
+    TOPIC_STATUS: "fare.PatrolStatus",
+    TOPIC_REVISIT: "fare.RevisitReport",
+    TOPIC_IDLENESS: "foxglove.Grid",
     "bridge/goal": "fare.Goal",
     "bridge/cancel": "fare.Cancel",
     "bridge/status": "fare.GoalStatus",

@@ -433,9 +433,18 @@ class PatrolService:
                 flush_interval_s=logging_config.flush_interval_s,
                 on_degraded=lambda why: self._put(("degraded", why)),
                 on_recovered=lambda path: self._put(("recovered", str(path))),
+                **self._recorder_time_line(),  # foxglove: log_time on the daemon's time line
             )
         except OSError as error:
             raise ServiceError(f"logging.mcap_dir {logging_config.mcap_dir}: {error}") from None
+
+    def _recorder_time_line(self) -> dict[str, Any]:
+        """foxglove: following a bridge clock, MCAP log times are the daemon's bridge time
+        line (``stamp_s``: monotonic across bridge restarts), so a viewer plays a fast
+        simulation at the robot's speed; otherwise wall time."""
+        if not isinstance(self.clock, BridgeClock):
+            return {}
+        return {"log_ns": lambda: int(self.stamp_s() * 1e9), "time_base": "bridge"}
 
     def _restore_monitor(self) -> None:
         """Apply the persisted revisit snapshot when it is of the current plan."""
@@ -726,6 +735,7 @@ class PatrolService:
                 self._publish_alert(alert)
             report = self.monitor.report()
             self._publish(self.keys.patrol_revisit, report, report.stamp_s)
+            self.recorder.record_revisit(report, self.monitor.cell_idleness)  # foxglove: heat
         elif name == "status":
             self._check_bad_input()
             self._publish_status()
@@ -759,6 +769,7 @@ class PatrolService:
                 stamp_s=now,
             )
             self._publish(self.keys.goal, goal, now)
+            self.recorder.record_goal(goal)  # foxglove: the current goal
         elif isinstance(command, pm.CancelGoal):
             self._publish(
                 self.keys.cancel, Cancel(goal_id=command.goal_id, reason=command.reason), now
@@ -814,6 +825,7 @@ class PatrolService:
         # sees it there can rely on the alert having been sent and observed
         self.alerts.append(alert)
         self._publish(self.keys.patrol_alert, alert, alert.stamp_s)
+        self.recorder.record_alert(alert)  # foxglove: alerts as annotations
         if alert.active:
             self.active_alerts[alert.alert_id] = alert
         else:
@@ -999,6 +1011,7 @@ class PatrolService:
         status = self.status()
         self._status_bytes = status.to_bytes()
         self._publish(self.keys.patrol_status, status, status.stamp_s)
+        self.recorder.record_status(status)  # foxglove: /patrol/status for any robot
 
     # --- persisted state (issue 6: a SIGKILLed daemon resumes) -----------------------------
     def _load_state(self) -> dict[str, Any]:

@@ -8,23 +8,39 @@ import inspect
 import io
 import json
 import math
+import re
 import signal
 import subprocess
 import sys
 import textwrap
 import threading
 import time
+import zlib
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from mcap.reader import NonSeekingReader, make_reader
+from mcap.records import Chunk, DataEnd
+from mcap.stream_reader import StreamReader
 
 from fare_patrol.daemon.plans import plan_message
-from fare_patrol.daemon.protocol import Alert, Cancel, Clock, Goal, Keys, PlanMessage, RobotPose
+from fare_patrol.daemon.protocol import (
+    Alert,
+    Cancel,
+    Clock,
+    Goal,
+    Keys,
+    PatrolStatus,
+    PlanMessage,
+    RevisitReport,
+    RobotPose,
+)
 from fare_patrol.daemon.recording import foxglove
 from fare_patrol.daemon.recording.recorder import NullRecorder, Recorder, RecordSink
+from fare_patrol.daemon.recording.schemas import model_schema, viewer_rules
 from fare_patrol.daemon.recording.topics import expected_schema
 from fare_patrol.planner.grid import OccupancyGrid, Pose
 from fare_patrol.planner.types import PatrolPlan, PlanMetrics, PlanOptions, SensorModel, Waypoint
@@ -90,15 +106,32 @@ def new_recorder(tmp_path: Path, wall: FakeWall, **kwargs: Any) -> Recorder:
     return Recorder(tmp_path / "mcap", "r1", wall_ns=wall, version="9.9.9", **kwargs)
 
 
+def decode_with_file_schema(schema: Any, data: bytes) -> dict[str, Any]:
+    """A protobuf message decoded with nothing but the schema stored in the file (its
+    FileDescriptorSet), as a viewer does; then in Foxglove's JSON conventions."""
+    files = descriptor_pb2.FileDescriptorSet.FromString(schema.data)
+    pool = descriptor_pool.DescriptorPool()
+    for file in files.file:
+        pool.Add(file)
+    cls = message_factory.GetMessageClass(pool.FindMessageTypeByName(schema.name))
+    return foxglove.to_json_dict(cls.FromString(data))
+
+
+def decoded(schema: Any, channel: Any, data: bytes) -> Any:
+    if channel.message_encoding == "protobuf":
+        return decode_with_file_schema(schema, data)
+    return json.loads(data)
+
+
 def read_all(path: Path) -> list[tuple[str, str, Any, int, int]]:
-    """(topic, schema name, decoded JSON, log_time, publish_time) of a complete file."""
+    """(topic, schema name, decoded message, log_time, publish_time) of a complete file."""
     with open(path, "rb") as stream:
         reader = make_reader(stream)
         return [
             (
                 channel.topic,
                 schema.name,
-                json.loads(message.data),
+                decoded(schema, channel, message.data),
                 message.log_time,
                 message.publish_time,
             )
@@ -118,8 +151,11 @@ def salvage_count(data: bytes) -> int:
 
 
 def conforms(value: Any, schema: dict[str, Any], where: str = "$") -> list[str]:
-    """A small JSON-schema check: object keys must be declared properties, types must match."""
+    """A small JSON-schema check: object keys must be declared properties (or match a
+    ``patternProperties`` pattern), types must match, ``null`` only where not required."""
     problems: list[str] = []
+    if value is None:
+        return []
     if "oneOf" in schema:
         if value not in [option.get("const") for option in schema["oneOf"]]:
             problems.append(f"{where}: {value!r} not an allowed enum value")
@@ -129,19 +165,29 @@ def conforms(value: Any, schema: dict[str, Any], where: str = "$") -> list[str]:
         if not isinstance(value, dict):
             return [f"{where}: not an object"]
         properties = schema.get("properties", {})
+        patterns = schema.get("patternProperties", {})
         for key in schema.get("required", []):
             if key not in value:
                 problems.append(f"{where}: missing {key}")
         for key, item in value.items():
-            if key not in properties:
-                problems.append(f"{where}: unknown field {key}")
-            else:
+            matching = [p for p in patterns if re.search(p, key)]
+            if key in properties:
                 problems += conforms(item, properties[key], f"{where}.{key}")
+            elif matching:
+                problems += conforms(item, patterns[matching[0]], f"{where}.{key}")
+            elif isinstance(schema.get("additionalProperties"), dict):
+                problems += conforms(item, schema["additionalProperties"], f"{where}.{key}")
+            elif schema.get("additionalProperties") is not True:
+                problems.append(f"{where}: unknown field {key}")
     elif kind == "array":
         if not isinstance(value, list):
             return [f"{where}: not an array"]
         for index, item in enumerate(value):
             problems += conforms(item, schema.get("items", {}), f"{where}[{index}]")
+        if "minItems" in schema and len(value) < schema["minItems"]:
+            problems.append(f"{where}: fewer than {schema['minItems']} items")
+        if "maxItems" in schema and len(value) > schema["maxItems"]:
+            problems.append(f"{where}: more than {schema['maxItems']} items")
     elif kind == "integer" and not (isinstance(value, int) and not isinstance(value, bool)):
         problems.append(f"{where}: not an integer")
     elif kind == "number" and not isinstance(value, int | float):
@@ -151,6 +197,43 @@ def conforms(value: Any, schema: dict[str, Any], where: str = "$") -> list[str]:
     elif kind == "boolean" and not isinstance(value, bool):
         problems.append(f"{where}: not a boolean")
     return problems
+
+
+def _status(stamp_s: float) -> PatrolStatus:
+    return PatrolStatus(robot_id="r1", stamp_s=stamp_s, state="patrolling")
+
+
+def _revisit(stamp_s: float) -> RevisitReport:
+    return RevisitReport(
+        robot_id="r1",
+        plan_id="plan-1",
+        stamp_s=stamp_s,
+        planned_revisit_s=13.3,
+        deadline_s=20.0,
+        waypoint_idleness_s=[1.0, 2.0],
+        current_idleness_s=2.0,
+        average_idleness_s=1.5,
+        worst_idleness_s=2.0,
+        cell_worst_idleness_s=3.0,
+        cell_mean_idleness_s=1.0,
+        cells_seen_fraction=0.5,
+        overdue_waypoints=[],
+    )
+
+
+class Cells:
+    """A ``foxglove.CellIdleness`` over ``make_grid()``: the left half seen ``age_s`` ago,
+    the right half never."""
+
+    def __init__(self, grid: OccupancyGrid, now_s: float, age_s: float) -> None:
+        self.grid = grid
+        self.now_s = now_s
+        self.deadline_s = 20.0
+        size = grid.rows * grid.cols
+        self.last_seen_s = np.full(size, now_s - age_s)
+        self.in_plan = grid.free.reshape(-1).copy()
+        columns = np.tile(np.arange(grid.cols), grid.rows)
+        self.ever_seen = columns < grid.cols // 2
 
 
 def test_every_topic_has_its_schema_and_the_json_matches_it(tmp_path: Path) -> None:
@@ -164,10 +247,22 @@ def test_every_topic_has_its_schema_and_the_json_matches_it(tmp_path: Path) -> N
         recorder.record_pose(pose(i))
     goal = Goal(goal_id="g1", seq=0, plan_id="plan-1", x_m=1.0, y_m=0.0, yaw_rad=0.0, stamp_s=2.0)
     recorder.record(keys.goal, goal)
-    recorder.record(
-        keys.patrol_alert,
-        Alert(robot_id="r1", alert_id="a", kind="bad_input", active=True, stamp_s=3.0, message="m"),
+    recorder.record_goal(goal)
+    alert = Alert(
+        robot_id="r1",
+        alert_id="a",
+        kind="waypoint_overdue",
+        active=True,
+        stamp_s=3.0,
+        message="m",
+        waypoint_index=1,
     )
+    recorder.record(keys.patrol_alert, alert)
+    recorder.record_alert(alert)
+    recorder.record(keys.cancel, Cancel(goal_id=None, reason="stop"), stamp_s=3.0)
+    recorder.record(keys.patrol_status, _status(3.5))
+    recorder.record_status(_status(3.5))
+    recorder.record_revisit(_revisit(3.6), lambda: Cells(grid, 3.6, 10.0))
     recorder.record_log("warning", "something", stamp_s=4.0)
     recorder.close()
 
@@ -175,48 +270,151 @@ def test_every_topic_has_its_schema_and_the_json_matches_it(tmp_path: Path) -> N
     assert path.name == "r1-20231114T221320-0.mcap"
     records = read_all(path)
     topics = {topic: schema for topic, schema, *_ in records}
-    written = ("/map", "/map/info", "/plan", "/plan/path", "/plan/waypoints", "/robot/pose")
-    written += ("/tf", keys.goal, keys.patrol_alert, "/log")
+    written = ("/map", "/map/info", "/plan", "/plan/path", "/plan/waypoints", "/robot/fov")
+    written += ("/robot/pose", "/tf", keys.goal, "/patrol/goal", keys.patrol_alert)
+    written += ("/patrol/alerts", keys.cancel, keys.patrol_status, "/patrol/status")
+    written += ("/patrol/revisit", "/revisit/idleness", "/log")
     # each with the schema the reader requires of it (the one table: daemon.logread)
     assert topics == {topic: expected_schema(topic) for topic in written}
     with open(path, "rb") as stream:
         summary = make_reader(stream).get_summary()
     assert summary is not None
-    for schema in summary.schemas.values():
-        assert schema.encoding == "jsonschema"
-        assert b"$ref" not in schema.data and b"$defs" not in schema.data
-        body = json.loads(schema.data)
-        assert body["title"] == schema.name
+    schemas = {schema.name: schema for schema in summary.schemas.values()}
+    for schema in schemas.values():
+        if schema.name.startswith("foxglove."):
+            # the official schema: a FileDescriptorSet defining the type it is named after
+            assert schema.encoding == "protobuf"
+            files = descriptor_pb2.FileDescriptorSet.FromString(schema.data)
+            assert f"{schema.name.replace('.', '/')}.proto" in [f.name for f in files.file]
+        else:
+            assert schema.encoding == "jsonschema"
+            assert b"$ref" not in schema.data and b"$defs" not in schema.data
+            body = json.loads(schema.data)
+            assert body["title"] == schema.name
+            viewer_rules(body, schema.name)  # what a Foxglove-compatible viewer accepts
     for channel in summary.channels.values():
-        assert channel.message_encoding == "json"
+        protobuf = schemas_by_id(summary)[channel.schema_id].startswith("foxglove.")
+        assert channel.message_encoding == ("protobuf" if protobuf else "json")
     for topic, schema_name, message, _log, _publish in records:
-        if schema_name.startswith("foxglove."):
-            schema = foxglove.FOXGLOVE_SCHEMAS[schema_name]
-            assert conforms(message, schema) == [], topic
+        if schema_name.startswith("fare."):
+            assert conforms(message, json.loads(schemas[schema_name].data)) == [], topic
     by_topic = {topic: (msg, log, pub) for topic, _s, msg, log, pub in records}
-    # log time is wall time, publish time is the sim stamp
+    # log time is the recorder's time line (wall time by default), publish time the stamp
     assert by_topic["fare/r1/bridge/goal"][1:] == (T0_NS, 2 * 10**9)
     assert by_topic["/log"][0]["level"] == 3
     assert by_topic["/log"][0]["timestamp"] == {"sec": T0_NS // 10**9, "nsec": 0}
     plan = by_topic["/plan"][0]
     assert plan["plan_id"] == "plan-1" and plan["map_sha256"] == "ab" * 32
     assert plan["leg_times_s"] == [6.0, 7.3] and plan["sensor_range_m"] == 2.0
+    assert plan["path_m"] == [[1.0, 0.0], [2.0, -0.5], [1.0, 0.0]]
     scene = by_topic["/plan/waypoints"][0]
     assert [e["id"] for e in scene["entities"]] == ["waypoint/0", "waypoint/1", "path"]
     assert scene["deletions"][0]["type"] == 1
     assert scene["entities"][1]["texts"][0]["text"] == "1"
     assert len(scene["entities"][0]["triangles"][0]["points"]) % 3 == 0
+    fov = by_topic["/robot/fov"][0]["entities"][0]
+    assert (fov["frame_id"], fov["frame_locked"]) == ("base_link", True)
+    goal_scene = by_topic["/patrol/goal"][0]["entities"][0]
+    assert goal_scene["texts"][0]["text"] == "goal 0"
+    assert goal_scene["arrows"][0]["pose"]["position"]["x"] == 1.0
+    alert_scene = by_topic["/patrol/alerts"][0]["entities"][0]
+    assert alert_scene["texts"][0]["text"] == "waypoint_overdue #1"
+    assert alert_scene["texts"][0]["pose"]["position"]["x"] == 2.0  # at waypoint 1
+    assert by_topic["/patrol/status"][0]["robot_id"] == "r1"
+    assert by_topic["/patrol/revisit"][0]["deadline_s"] == 20.0
+    heat = by_topic["/revisit/idleness"][0]
+    assert [f["name"] for f in heat["fields"]][-1] == "idleness_pct"
     tf = by_topic["/tf"][0]
     assert (tf["parent_frame_id"], tf["child_frame_id"]) == ("map", "base_link")
     with open(path, "rb") as stream:
         metadata = [m.metadata for m in make_reader(stream).iter_metadata()]
     assert metadata[0]["robot_id"] == "r1" and metadata[0]["software_version"] == "9.9.9"
+    assert metadata[0]["opened_wall_ns"] == str(T0_NS) and metadata[0]["time_base"] == "wall"
     assert metadata[-1]["plan_id"] == "plan-1"
+
+
+def schemas_by_id(summary: Any) -> dict[int, str]:
+    return {schema_id: schema.name for schema_id, schema in summary.schemas.items()}
+
+
+def test_crcs_are_on_and_the_file_is_complete(tmp_path: Path) -> None:
+    wall = FakeWall()
+    recorder = new_recorder(tmp_path, wall)
+    for i in range(200):
+        wall.advance(0.05)
+        recorder.record_pose(pose(i))
+    recorder.close()
+    data = recorder.files[0].read_bytes()
+
+    stream = StreamReader(io.BytesIO(data), emit_chunks=True, validate_crcs=True)
+    records = list(stream.records)
+    chunks = [r for r in records if isinstance(r, Chunk)]
+    (data_end,) = [r for r in records if isinstance(r, DataEnd)]
+    assert chunks and all(chunk.uncompressed_crc != 0 for chunk in chunks)
+    assert data_end.data_section_crc != 0
+    # the data-section CRC covers everything from the magic to the DataEnd record
+    record = bytes([0x0F]) + (4).to_bytes(8, "little")
+    end = data.index(record + data_end.data_section_crc.to_bytes(4, "little"))
+    assert zlib.crc32(data[:end]) == data_end.data_section_crc
+    assert len(read_all(recorder.files[0])) == 400
+
+
+def test_the_log_time_line_is_the_injected_clock_and_never_runs_back(tmp_path: Path) -> None:
+    wall = FakeWall()
+    sim = [5 * 10**9]
+    recorder = new_recorder(tmp_path, wall, log_ns=lambda: sim[0], time_base="bridge")
+    recorder.record_pose(pose(1))
+    sim[0] = 9 * 10**9
+    recorder.record_pose(pose(2))
+    sim[0] = 2 * 10**9  # a clock that went back (never the daemon's: it is monotonic)
+    recorder.record_log("info", "late", stamp_s=0.5)
+    recorder.close()
+    times = [(topic, log) for topic, _s, _m, log, _p in read_all(recorder.files[0])]
+    assert times == [
+        ("/robot/pose", 5 * 10**9),
+        ("/tf", 5 * 10**9),
+        ("/robot/pose", 9 * 10**9),
+        ("/tf", 9 * 10**9),
+        ("/log", 9 * 10**9),
+    ]
+    with open(recorder.files[0], "rb") as stream:
+        metadata = next(iter(make_reader(stream).iter_metadata())).metadata
+    assert metadata["time_base"] == "bridge" and metadata["opened_wall_ns"] == str(T0_NS)
+
+
+def test_heat_maps_follow_the_log_time_interval(tmp_path: Path) -> None:
+    wall = FakeWall()
+    sim = [0]
+    grid = make_grid()
+    recorder = new_recorder(tmp_path, wall, log_ns=lambda: sim[0], heat_interval_s=10.0)
+    calls: list[float] = []
+
+    def cells() -> Cells:
+        calls.append(sim[0] / 1e9)
+        return Cells(grid, sim[0] / 1e9, 15.0)
+
+    for second in range(0, 31, 2):
+        sim[0] = second * 10**9
+        recorder.record_revisit(_revisit(float(second)), cells)
+    recorder.close()
+    assert calls == [0.0, 10.0, 20.0, 30.0]  # the cells are only copied when a map is due
+    heats = [m for topic, _s, m, *_ in read_all(recorder.files[0]) if topic == "/revisit/idleness"]
+    assert len(heats) == 4
+    heat = heats[-1]
+    cells_out = np.frombuffer(base64.b64decode(heat["data"]), np.uint8).reshape(-1, grid.cols, 5)
+    assert cells_out.shape[0] == grid.rows  # a small map: one map cell per heat cell
+    free_bottom_up = grid.free[::-1]
+    seen_left = free_bottom_up & (np.arange(grid.cols) < grid.cols // 2)[None, :]
+    never_right = free_bottom_up & ~seen_left
+    # seen 15 s ago of a 20 s deadline: 75 %, coloured, translucent; never seen: blue
+    assert (cells_out[seen_left][:, 4] == 75).all() and (cells_out[seen_left][:, 3] > 0).all()
+    assert (cells_out[never_right][:, :4] == foxglove.NEVER_SEEN_RGBA).all()
+    assert (cells_out[~free_bottom_up] == 0).all()  # not in the plan: transparent
 
 
 def test_grid_rows_are_flipped_and_round_trip() -> None:
     grid = make_grid()
-    message = foxglove.grid_message(grid, T0_NS)
+    message = foxglove.to_json_dict(foxglove.grid_message(grid, T0_NS))
     assert message["column_count"] == grid.cols and message["cell_stride"] == 5
     cells = np.frombuffer(base64.b64decode(message["data"]), np.uint8)
     cells = cells.reshape(grid.rows, grid.cols, 5)
@@ -229,7 +427,7 @@ def test_grid_rows_are_flipped_and_round_trip() -> None:
 
 
 def test_inline_refs_removes_every_ref() -> None:
-    schema = foxglove.model_schema(PlanMessage)
+    schema = model_schema(PlanMessage)
     text = json.dumps(schema)
     assert "$ref" not in text and "$defs" not in text
     assert schema["properties"]["waypoints"]["items"]["properties"]["x_m"]["type"] == "number"
@@ -254,7 +452,8 @@ def test_rotation_by_size_repeats_map_and_plan_in_every_file(tmp_path: Path) -> 
         assert path.stat().st_size < 2 * 30_000
         records = read_all(path)  # SeekingReader: every file is complete and indexed
         topics = [topic for topic, *_ in records]
-        assert topics[:5] == ["/map", "/map/info", "/plan", "/plan/path", "/plan/waypoints"]
+        sticky = ["/map", "/map/info", "/plan", "/plan/path", "/plan/waypoints", "/robot/fov"]
+        assert topics[:6] == sticky
         total_poses += topics.count("/robot/pose")
         with open(path, "rb") as stream:
             meta = [m.metadata for m in make_reader(stream).iter_metadata()][-1]
@@ -498,7 +697,7 @@ def test_recorder_and_null_recorder_are_record_sinks_with_the_same_signatures() 
 
 @pytest.mark.parametrize("level, expected", [("debug", 1), ("INFO", 2), ("error", 4), ("x", 0)])
 def test_log_levels(level: str, expected: int) -> None:
-    assert foxglove.log_message(level, "m", "n", 0)["level"] == expected
+    assert foxglove.log_message(level, "m", "n", 0).level == expected
 
 
 def test_an_unusable_directory_starts_degraded_without_raising(tmp_path: Path) -> None:
@@ -562,5 +761,5 @@ def test_fov_wedge_spans_the_sensor_sector() -> None:
     assert math.degrees(math.atan2(y0 - 2.0, x0 - 1.0)) == pytest.approx(45.0)
     assert math.degrees(math.atan2(y1 - 2.0, x1 - 1.0)) == pytest.approx(135.0)
     scene = foxglove.plan_scene([(1.0, 2.0, math.pi / 2)], np.zeros((1, 2)), math.pi / 2, 5.0, 0)
-    fan = scene["entities"][0]["triangles"][0]["points"]
+    fan = foxglove.to_json_dict(scene)["entities"][0]["triangles"][0]["points"]
     assert len(fan) == 3 * 12 and fan[0] == {"x": 1.0, "y": 2.0, "z": 0.01}  # 7.5 deg steps

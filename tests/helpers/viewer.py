@@ -1,0 +1,306 @@
+"""A real Foxglove-compatible viewer for tests: Lichtblick 1.28.1 web in headless Chromium.
+
+``../shared/viewer/lichtblick-web-1.28.1.tgz`` (a production build; see its README) is
+extracted at test time into a temporary folder, served with the data over HTTP on
+127.0.0.1 by ``RangeServer`` (the viewer's remote-file reader needs HTTP Range requests),
+and driven by playwright with Debian's ``/usr/bin/chromium`` (never ``playwright install``).
+
+``require_viewer()`` skips the calling test with a reason when Chromium, playwright or the
+viewer build is absent. ``Viewer`` opens a data source (an MCAP over HTTP, or a Foxglove
+WebSocket URL) with a layout and reads what a person would: the sidebar's Alerts and
+Topics tabs and the topics the 3D panel offers to draw.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import re
+import shutil
+import tarfile
+import threading
+import time
+import urllib.parse
+from collections.abc import Iterator, Mapping
+from functools import partial
+from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
+from pathlib import Path
+from typing import IO, Any
+
+import pytest
+
+from tests.helpers.maps import ROOT
+
+VIEWER_TGZ = ROOT.parent / "shared" / "viewer" / "lichtblick-web-1.28.1.tgz"
+CHROMIUM = Path("/usr/bin/chromium")
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--ignore-gpu-blocklist",
+    "--enable-unsafe-swiftshader",
+    "--use-angle=swiftshader",
+]
+READY_TIMEOUT_S = 90.0
+"""The app is ready ~20-25 s after the page opens on 2 idle cores; generous for a busy CI."""
+
+
+def require_viewer() -> None:
+    """Skip the test (with the reason) unless Chromium, playwright and the viewer exist."""
+    if not VIEWER_TGZ.is_file():
+        pytest.skip(f"viewer build {VIEWER_TGZ} not present (../shared is outside the repo)")
+    if not CHROMIUM.is_file():
+        pytest.skip(f"{CHROMIUM} not installed (apt-get install chromium; .ci/run does it)")
+    try:
+        import playwright.sync_api  # noqa: F401
+    except ImportError:
+        pytest.skip("python package playwright not installed (pip install -e '.[test]')")
+
+
+def extract_viewer(directory: Path) -> Path:
+    """Extract the viewer build into ``directory`` (once); returns its web root."""
+    root = directory / ".webpack"
+    if (root / "index.html").is_file():
+        return root
+    directory.mkdir(parents=True, exist_ok=True)
+    with tarfile.open(VIEWER_TGZ) as archive:
+        archive.extractall(directory, filter="data")
+    if not (root / "index.html").is_file():
+        raise RuntimeError(f"{VIEWER_TGZ} has no .webpack/index.html")
+    return root
+
+
+# --- HTTP with Range ----------------------------------------------------------------------
+_RANGE = re.compile(r"bytes=(\d*)-(\d*)$")
+
+
+class _Handler(SimpleHTTPRequestHandler):
+    """Static files from the routed folders, with single-range requests (206) and CORS."""
+
+    routes: Mapping[str, Path] = {}
+
+    def log_message(self, format: str, *args: Any) -> None:
+        pass  # quiet test output
+
+    def end_headers(self) -> None:
+        self.send_header("Accept-Ranges", "bytes")
+        self.send_header("Access-Control-Allow-Origin", "*")
+        self.send_header(
+            "Access-Control-Expose-Headers", "Accept-Ranges, Content-Range, Content-Length"
+        )
+        self.send_header("Cache-Control", "no-store")
+        super().end_headers()
+
+    def translate_path(self, path: str) -> str:
+        clean = urllib.parse.unquote(urllib.parse.urlsplit(path).path)
+        for prefix in sorted(self.routes, key=len, reverse=True):
+            if clean == prefix.rstrip("/") or clean.startswith(prefix):
+                rest = clean[len(prefix) :].lstrip("/")
+                base = self.routes[prefix].resolve()
+                target = (base / rest).resolve()
+                if target != base and base not in target.parents:
+                    return str(base / "__outside__")  # no escaping the routed folder
+                return str(target)
+        return "/__unrouted__"
+
+    def send_head(self) -> Any:
+        header = self.headers.get("Range")
+        path = Path(self.translate_path(self.path))
+        if not header or not path.is_file():
+            return super().send_head()
+        match = _RANGE.match(header.strip())
+        size = path.stat().st_size
+        if match is None:
+            self.send_error(416)
+            return None
+        first, last = match.groups()
+        if first == "":
+            start, end = max(0, size - int(last or 0)), size - 1
+        else:
+            start, end = int(first), min(int(last) if last else size - 1, size - 1)
+        if start > end or start >= size:
+            self.send_response(416)
+            self.send_header("Content-Range", f"bytes */{size}")
+            self.end_headers()
+            return None
+        handle = path.open("rb")
+        handle.seek(start)
+        self.send_response(206)
+        self.send_header("Content-Type", self.guess_type(str(path)))
+        self.send_header("Content-Range", f"bytes {start}-{end}/{size}")
+        self.send_header("Content-Length", str(end - start + 1))
+        self.end_headers()
+        self._remaining = end - start + 1
+        return handle
+
+    def copyfile(self, source: IO[bytes], outputfile: Any) -> None:  # type: ignore[override]
+        remaining = getattr(self, "_remaining", None)
+        if remaining is None:
+            super().copyfile(source, outputfile)
+            return
+        while remaining > 0:
+            block = source.read(min(65536, remaining))
+            if not block:
+                break
+            outputfile.write(block)
+            remaining -= len(block)
+        self._remaining = None
+
+
+class RangeServer:
+    """A threaded HTTP server on 127.0.0.1 (free port) serving ``routes`` (URL prefix ->
+    folder) with Range support; a context manager."""
+
+    def __init__(self, routes: Mapping[str, Path]) -> None:
+        handler = type("RoutedHandler", (_Handler,), {"routes": dict(routes)})
+        self._server = ThreadingHTTPServer(("127.0.0.1", 0), partial(handler))
+        self._server.daemon_threads = True
+        self.port = int(self._server.server_address[1])
+        self._thread = threading.Thread(
+            target=self._server.serve_forever, name="viewer-http", daemon=True
+        )
+        self._thread.start()
+
+    def url(self, path: str = "/") -> str:
+        return f"http://127.0.0.1:{self.port}{path}"
+
+    def close(self) -> None:
+        self._server.shutdown()
+        self._server.server_close()
+        self._thread.join(timeout=5.0)
+
+    def __enter__(self) -> RangeServer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+# --- the viewer -----------------------------------------------------------------------------
+def artifact_dir(name: str) -> Path:
+    """Where a test leaves screenshots: ``$FARE_TEST_ARTIFACTS`` (or ``out/test-artifacts``)
+    under ``name``; the path is printed so a person can look."""
+    base = Path(os.environ.get("FARE_TEST_ARTIFACTS", ROOT / "out" / "test-artifacts"))
+    path = base / name
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+class Viewer:
+    """Headless Chromium with the Lichtblick web app, opened on one data source.
+
+    ``open_mcap(url, layout_url)`` or ``open_websocket(ws_url, layout_url)`` loads the app;
+    ``wait_ready()`` waits until the player has topics; ``alerts()``, ``topics()`` and
+    ``panel_topics()`` read the sidebar and the 3D panel's settings; ``screenshot(path)``.
+    Console errors are kept in ``console``.
+    """
+
+    def __init__(self, app_url: str, *, width: int = 1600, height: int = 1000) -> None:
+        from playwright.sync_api import sync_playwright
+
+        self.app_url = app_url
+        self._manager = sync_playwright()
+        self._playwright = self._manager.start()
+        try:
+            self._browser = self._playwright.chromium.launch(
+                executable_path=str(CHROMIUM), args=CHROMIUM_ARGS, headless=True
+            )
+            self._context = self._browser.new_context(viewport={"width": width, "height": height})
+            self.page = self._context.new_page()
+        except Exception:
+            self._manager.stop()
+            raise
+        self.console: list[str] = []
+        self.page.on("console", lambda msg: self.console.append(f"{msg.type}: {msg.text}"))
+
+    def _open(self, params: dict[str, str]) -> None:
+        query = urllib.parse.urlencode(params)
+        self.page.goto(f"{self.app_url}?{query}", wait_until="domcontentloaded")
+
+    def open_mcap(self, mcap_url: str, layout_url: str | None = None) -> None:
+        params = {"ds": "remote-file", "ds.url": mcap_url}
+        if layout_url:
+            params["layoutUrl"] = layout_url
+        self._open(params)
+
+    def open_websocket(self, ws_url: str, layout_url: str | None = None) -> None:
+        params = {"ds": "foxglove-websocket", "ds.url": ws_url}
+        if layout_url:
+            params["layoutUrl"] = layout_url
+        self._open(params)
+
+    # --- reading the app ------------------------------------------------------------------
+    def _sidebar_tab(self, name: str) -> Any:
+        tab = self.page.get_by_role("tab", name=re.compile(f"^{name}", re.I))
+        tab.first.click()
+        return tab
+
+    def wait_ready(self, min_topics: int = 1, timeout_s: float = READY_TIMEOUT_S) -> list[str]:
+        """Wait until the Topics tab lists at least ``min_topics`` topics; returns them."""
+        deadline = time.monotonic() + timeout_s
+        topics: list[str] = []
+        while time.monotonic() < deadline:
+            with contextlib.suppress(Exception):
+                topics = self.topics()
+                if len(topics) >= min_topics:
+                    return topics
+            self.page.wait_for_timeout(1000)
+        raise TimeoutError(f"viewer not ready after {timeout_s:.0f} s (topics: {topics})")
+
+    def topics(self) -> list[str]:
+        """The topic names in the sidebar's Topics tab."""
+        self._sidebar_tab("Topics")
+        text = self.page.locator(
+            "[data-testid='topic-list'], [class*='TopicList']"
+        ).all_inner_texts()
+        return _topic_names("\n".join(text))
+
+    def alerts(self) -> list[str]:
+        """The texts of the sidebar's Alerts tab (empty when it shows none)."""
+        self._sidebar_tab("Alerts")
+        self.page.wait_for_timeout(300)
+        panel = self.page.get_by_role("tabpanel")
+        texts = [t.strip() for t in panel.all_inner_texts() if t.strip()]
+        lines = [line.strip() for t in texts for line in t.splitlines() if line.strip()]
+        return [line for line in lines if not line.lower().startswith("no alerts")]
+
+    def screenshot(self, path: Path) -> Path:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self.page.screenshot(path=str(path))
+        return path
+
+    def close(self) -> None:
+        with contextlib.suppress(Exception):
+            self._context.close()
+        with contextlib.suppress(Exception):
+            self._browser.close()
+        with contextlib.suppress(Exception):
+            self._manager.stop()
+
+    def __enter__(self) -> Viewer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _topic_names(text: str) -> list[str]:
+    return sorted(
+        {line.strip() for line in text.splitlines() if line.strip().startswith(("/", "fare/"))}
+    )
+
+
+@contextlib.contextmanager
+def served_viewer(cache: Path, data: Path) -> Iterator[RangeServer]:
+    """The viewer app at ``/`` and ``data`` at ``/data/`` on one local server."""
+    web = extract_viewer(cache)
+    with RangeServer({"/data/": data, "/": web}) as server:
+        yield server
+
+
+def copy_into(directory: Path, *files: Path) -> list[str]:
+    """Copy ``files`` into ``directory``; their names there."""
+    directory.mkdir(parents=True, exist_ok=True)
+    names = []
+    for file in files:
+        shutil.copyfile(file, directory / file.name)
+        names.append(file.name)
+    return names
