@@ -360,7 +360,7 @@ class Recorder:
         """The goal just sent, drawn on ``/patrol/goal`` (``foxglove.SceneUpdate``: arrow,
         tolerance circle, label ``goal <seq>``); repeated in every new file."""
         now = self.log_ns()
-        label = f"goal {goal.seq}"
+        label = f"goal: waypoint {goal.seq}"
         scene = foxglove.goal_scene(
             goal.x_m, goal.y_m, goal.yaw_rad, goal.xy_tolerance_m, label, now
         )

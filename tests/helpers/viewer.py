@@ -21,7 +21,7 @@ import tarfile
 import threading
 import time
 import urllib.parse
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Collection, Mapping
 from functools import partial
 from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
@@ -145,13 +145,20 @@ class _Handler(SimpleHTTPRequestHandler):
         self._remaining = None
 
 
+class _QuietServer(ThreadingHTTPServer):
+    """A browser closing a connection mid-file is normal: no traceback on stderr."""
+
+    def handle_error(self, request: Any, client_address: Any) -> None:
+        pass
+
+
 class RangeServer:
     """A threaded HTTP server on 127.0.0.1 (free port) serving ``routes`` (URL prefix ->
     folder) with Range support; a context manager."""
 
     def __init__(self, routes: Mapping[str, Path]) -> None:
         handler = type("RoutedHandler", (_Handler,), {"routes": dict(routes)})
-        self._server = ThreadingHTTPServer(("127.0.0.1", 0), partial(handler))
+        self._server = _QuietServer(("127.0.0.1", 0), partial(handler))
         self._server.daemon_threads = True
         self.port = int(self._server.server_address[1])
         self._thread = threading.Thread(
@@ -228,39 +235,80 @@ class Viewer:
         self._open(params)
 
     # --- reading the app ------------------------------------------------------------------
-    def _sidebar_tab(self, name: str) -> Any:
-        tab = self.page.get_by_role("tab", name=re.compile(f"^{name}", re.I))
-        tab.first.click()
-        return tab
+    def _sidebar(self, tab: str) -> str:
+        """Open the left sidebar's tab (``topics``, ``alerts``, ``panel-settings``); its text."""
+        self.page.locator(f"[data-testid={tab}-left]").click()
+        self.page.wait_for_timeout(300)
+        return str(self.page.locator("[data-testid=sidebar-left]").inner_text())
 
-    def wait_ready(self, min_topics: int = 1, timeout_s: float = READY_TIMEOUT_S) -> list[str]:
-        """Wait until the Topics tab lists at least ``min_topics`` topics; returns them."""
+    def wait_ready(
+        self, required: Collection[str] = (), timeout_s: float = READY_TIMEOUT_S
+    ) -> list[str]:
+        """Wait until the Topics tab lists every ``required`` topic (at least one topic);
+        returns the topics listed then."""
+        self.page.locator("[data-testid=topics-left]").wait_for(timeout=timeout_s * 1000)
         deadline = time.monotonic() + timeout_s
         topics: list[str] = []
         while time.monotonic() < deadline:
-            with contextlib.suppress(Exception):
-                topics = self.topics()
-                if len(topics) >= min_topics:
-                    return topics
-            self.page.wait_for_timeout(1000)
-        raise TimeoutError(f"viewer not ready after {timeout_s:.0f} s (topics: {topics})")
+            topics = self.topics()
+            if topics and set(required) <= set(topics):
+                return topics
+            self.page.wait_for_timeout(500)
+        missing = sorted(set(required) - set(topics))
+        raise TimeoutError(f"viewer not ready after {timeout_s:.0f} s: missing {missing}")
 
     def topics(self) -> list[str]:
-        """The topic names in the sidebar's Topics tab."""
-        self._sidebar_tab("Topics")
-        text = self.page.locator(
-            "[data-testid='topic-list'], [class*='TopicList']"
-        ).all_inner_texts()
-        return _topic_names("\n".join(text))
+        """The topic names in the sidebar's Topics tab (sorted)."""
+        return _topic_names(self._sidebar("topics"))
 
     def alerts(self) -> list[str]:
-        """The texts of the sidebar's Alerts tab (empty when it shows none)."""
-        self._sidebar_tab("Alerts")
-        self.page.wait_for_timeout(300)
-        panel = self.page.get_by_role("tabpanel")
-        texts = [t.strip() for t in panel.all_inner_texts() if t.strip()]
-        lines = [line.strip() for t in texts for line in t.splitlines() if line.strip()]
-        return [line for line in lines if not line.lower().startswith("no alerts")]
+        """The lines of the sidebar's Alerts tab (empty when it says there are none)."""
+        text = self._sidebar("alerts")
+        lines = [line.strip() for line in text.splitlines() if line.strip()]
+        body = lines[lines.index("Layouts") + 1 :] if "Layouts" in lines else lines
+        return [line for line in body if line != "No alerts found"]
+
+    def panel_topics(self, panel_id: str) -> list[str]:
+        """The topics a panel's settings list (the 3D panel: the ones it can draw)."""
+        self.page.locator("[data-testid=panel-settings-left]").click()
+        header = self.page.locator(f"[data-testid='panel-mouseenter-container {panel_id}'] header")
+        header.click()
+        self.page.wait_for_timeout(800)
+        text = str(self.page.locator("[data-testid=sidebar-left]").inner_text())
+        return _topic_names(text)
+
+    def seek(self, fraction: float) -> None:
+        """Click the playback bar at ``fraction`` of its length (0..1) and let it draw."""
+        slider = self.page.locator("[data-testid=playback-slider]")
+        box = slider.bounding_box()
+        assert box is not None, "no playback bar (not a recording?)"
+        x = box["x"] + box["width"] * min(max(fraction, 0.0), 1.0)
+        self.page.mouse.click(x, box["y"] + box["height"] / 2)
+        self.page.wait_for_timeout(3000)
+
+    def set_panel_path(self, panel_id: str, path: str) -> None:
+        """Type a message path into a panel's path field (Raw Messages, ...)."""
+        field = self.page.locator(f"[data-testid='panel-mouseenter-container {panel_id}'] input")
+        field.first.click()
+        field.first.fill(path)
+        field.first.press("Enter")
+        self.page.wait_for_timeout(500)
+
+    def wait_text(self, read: Callable[[], str], timeout_s: float) -> str:
+        """Poll ``read()`` (in the page's time) until it returns a non-empty text."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            text = read()
+            if text:
+                return text
+            self.page.wait_for_timeout(250)
+        return ""
+
+    def text_of(self, panel_id: str) -> str:
+        """The visible text of a panel (e.g. a Raw Messages panel)."""
+        return str(
+            self.page.locator(f"[data-testid='panel-mouseenter-container {panel_id}']").inner_text()
+        )
 
     def screenshot(self, path: Path) -> Path:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -286,14 +334,6 @@ def _topic_names(text: str) -> list[str]:
     return sorted(
         {line.strip() for line in text.splitlines() if line.strip().startswith(("/", "fare/"))}
     )
-
-
-@contextlib.contextmanager
-def served_viewer(cache: Path, data: Path) -> Iterator[RangeServer]:
-    """The viewer app at ``/`` and ``data`` at ``/data/`` on one local server."""
-    web = extract_viewer(cache)
-    with RangeServer({"/data/": data, "/": web}) as server:
-        yield server
 
 
 def copy_into(directory: Path, *files: Path) -> list[str]:

@@ -315,7 +315,7 @@ def test_every_topic_has_its_schema_and_the_json_matches_it(tmp_path: Path) -> N
     fov = by_topic["/robot/fov"][0]["entities"][0]
     assert (fov["frame_id"], fov["frame_locked"]) == ("base_link", True)
     goal_scene = by_topic["/patrol/goal"][0]["entities"][0]
-    assert goal_scene["texts"][0]["text"] == "goal 0"
+    assert goal_scene["texts"][0]["text"] == "goal: waypoint 0"
     assert goal_scene["arrows"][0]["pose"]["position"]["x"] == 1.0
     alert_scene = by_topic["/patrol/alerts"][0]["entities"][0]
     assert alert_scene["texts"][0]["text"] == "waypoint_overdue #1"
