@@ -396,7 +396,8 @@ class FoxgloveServer:
             host=host,
             port=port,
             capabilities=[],
-            server_listener=_Listener(self._subscribed),
+            # the SDK's ServerListener protocol has defaults for what we do not implement
+            server_listener=_Listener(self._subscribed),  # type: ignore[arg-type]
             context=self._context,
         )
         self.host = host

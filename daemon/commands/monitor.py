@@ -16,7 +16,7 @@ import sys
 import threading
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from fare_patrol.daemon.monitor import MonitorState, attach, render_rich, render_text
 from fare_patrol.daemon.protocol import Keys
@@ -62,7 +62,7 @@ def _open_bus(args: argparse.Namespace) -> Any:
 
     if args.connect:
         base = ZenohSettings(file=args.zenoh_config) if args.zenoh_config else ZenohSettings()
-        mode = "client" if args.foxglove is not None else "peer"
+        mode: Literal["client", "peer"] = "client" if args.foxglove is not None else "peer"
         settings = base.with_overrides(mode=mode, listen=(), connect=tuple(args.connect))
         return ZenohBus.open(settings)
     return ZenohBus.open(args.zenoh_config)
@@ -160,11 +160,14 @@ def _serve_foxglove(bus: Any, args: argparse.Namespace) -> int:
         sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGTERM, signal.SIGINT)
     }
     views: list[live.LiveView] = []
+
+    def relatch(topic: str) -> None:
+        for view in views:
+            view.relatch(topic)
+
     try:
         try:
-            server = live.FoxgloveServer(
-                host, port, on_subscribe=lambda topic: [v.relatch(topic) for v in views]
-            )
+            server = live.FoxgloveServer(host, port, on_subscribe=relatch)
         except Exception as error:  # noqa: BLE001 - port taken, bad host: one line
             print(f"fare-patrol monitor: --foxglove {args.foxglove}: {error}", file=sys.stderr)
             return 1

@@ -43,7 +43,7 @@ from foxglove_schemas_protobuf.PosesInFrame_pb2 import PosesInFrame
 from foxglove_schemas_protobuf.SceneEntity_pb2 import SceneEntity
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from google.protobuf import descriptor_pb2
-from google.protobuf.descriptor import Descriptor, FieldDescriptor, FileDescriptor
+from google.protobuf.descriptor import FieldDescriptor
 from google.protobuf.message import DecodeError, Message
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict
@@ -112,7 +112,7 @@ def schema_data(name: str) -> bytes:
     files = descriptor_pb2.FileDescriptorSet()
     seen: set[str] = set()
 
-    def add(file: FileDescriptor) -> None:
+    def add(file: Any) -> None:  # a FileDescriptor (the python or the upb class)
         if file.name in seen:
             return
         seen.add(file.name)
@@ -121,11 +121,11 @@ def schema_data(name: str) -> bytes:
         file.CopyToProto(files.file.add())
 
     add(cls.DESCRIPTOR.file)
-    return files.SerializeToString()
+    return bytes(files.SerializeToString())
 
 
 def encode(message: Message) -> bytes:
-    return message.SerializeToString()
+    return bytes(message.SerializeToString())
 
 
 def decode(schema_name: str, data: bytes) -> Message:
@@ -144,7 +144,7 @@ def decode(schema_name: str, data: bytes) -> Message:
 _TIME_TYPES = frozenset({"google.protobuf.Timestamp", "google.protobuf.Duration"})
 
 
-def _value_to_json(field: FieldDescriptor, value: Any) -> Any:
+def _value_to_json(field: Any, value: Any) -> Any:  # field: a FieldDescriptor
     if field.type == FieldDescriptor.TYPE_MESSAGE:
         return to_json_dict(value)
     if field.type == FieldDescriptor.TYPE_BYTES:
@@ -157,7 +157,7 @@ def _value_to_json(field: FieldDescriptor, value: Any) -> Any:
 def to_json_dict(message: Message) -> dict[str, Any]:
     """``message`` as Foxglove's JSON schemas spell it: every field present, a time or
     duration ``{"sec", "nsec"}``, bytes base64, enums integers, repeated fields lists."""
-    descriptor: Descriptor = message.DESCRIPTOR
+    descriptor = message.DESCRIPTOR
     if descriptor.full_name in _TIME_TYPES:
         return {"sec": int(message.seconds), "nsec": int(message.nanos)}  # type: ignore[attr-defined]
     out: dict[str, Any] = {}

@@ -191,3 +191,64 @@ def test_expected_schema_table() -> None:
     assert expected_schema("fare/r7/patrol/event") == "fare.PatrolEvent"
     assert expected_schema("/map") == "foxglove.Grid"
     assert expected_schema("/something/else") is None
+
+
+def _recorder_log(directory: Path, wall_ns: int, sim_start_s: float, count: int) -> Path:
+    """A daemon run's file as the recorder writes it: protobuf Foxglove channels, JSON wire
+    poses, log time on a sim time line starting at ``sim_start_s``, CRCs on."""
+    from fare_patrol.daemon.protocol import Keys, RobotPose
+    from fare_patrol.daemon.recording.recorder import Recorder
+
+    sim = [int(sim_start_s * 1e9)]
+    recorder = Recorder(
+        directory,
+        "r1",
+        wall_ns=lambda: wall_ns,
+        log_ns=lambda: sim[0],
+        time_base="bridge",
+        autoflush=False,
+        version="1",
+        chunk_size=2048,
+    )
+    for index in range(count):
+        sim[0] += 50_000_000
+        pose = RobotPose(stamp_s=sim[0] / 1e9, x_m=0.01 * index, y_m=1.0, yaw_rad=0.5)
+        recorder.record(Keys("r1").pose, pose)
+        recorder.record_pose(pose)
+    recorder.record_log("warning", "done", stamp_s=sim[0] / 1e9)
+    recorder.close()
+    (path,) = recorder.files
+    return path
+
+
+def test_recorder_files_decode_protobuf_and_order_by_the_wall_time_they_were_opened(
+    tmp_path: Path,
+) -> None:
+    # the second daemon run's simulator started again at 0: its log times are smaller, but
+    # it was opened later (wall time), so it comes second
+    first = _recorder_log(tmp_path / "a", 1_700_000_000 * 10**9, 500.0, 40)
+    second = _recorder_log(tmp_path / "b", 1_700_000_100 * 10**9, 0.0, 40)
+    records, result = read_all([second, first])
+    assert [f.path for f in result.files] == [first, second]
+    assert all(f.complete for f in result.files)
+    poses = [r for r in records if r.topic == "/robot/pose"]
+    assert {r.encoding for r in poses} == {"protobuf"}
+    assert poses[0].json()["pose"]["position"] == {"x": 0.0, "y": 1.0, "z": 0.0}
+    assert poses[0].json()["timestamp"] == {"sec": 500, "nsec": 50_000_000}
+    logs = [r.json() for r in records if r.topic == "/log"]
+    assert [(entry["level"], entry["message"]) for entry in logs] == [(3, "done")] * 2
+    wire = [r.json()["stamp_s"] for r in records if r.topic == "fare/r1/bridge/pose"]
+    assert wire[0] == pytest.approx(500.05) and wire[40] == pytest.approx(0.05)
+
+
+def test_a_cut_recorder_file_is_salvaged_up_to_its_last_complete_chunk(tmp_path: Path) -> None:
+    path = _recorder_log(tmp_path, 1_700_000_000 * 10**9, 0.0, 300)
+    data = path.read_bytes()
+    total = len(read_all([path])[0])
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    records, result = read_all([cut])
+    assert result.salvaged and 0 < len(records) < total
+    assert [r.json()["pose"]["position"]["x"] for r in records if r.topic == "/robot/pose"] == [
+        pytest.approx(0.01 * i) for i in range(sum(r.topic == "/robot/pose" for r in records))
+    ]
