@@ -1,5 +1,12 @@
 """Benchmark of the MCAP recorder and the revisit monitor -> benchmarks/results/recorder.md.
 
+Before/after issue 13, measured in the same run: **before** is the recorder writing the
+Foxglove channels as JSON (``JsonFoxgloveRecorder`` below: the same messages as dicts under
+JSON schemas, what the recorder did before) and none of the viewer topics; **after** is the
+recorder as it is: the Foxglove channels in protobuf with the official schemas, plus the
+viewer topics (``/patrol/status``, ``/patrol/revisit``, the goal scene, the idleness heat
+map every 10 s of log time). The middle row (protobuf, no viewer topics) separates the two.
+
 1. Write rate: ``Recorder.record_pose`` (PoseInFrame + FrameTransform) plus ``record`` of the
    wire ``RobotPose``, real wall clock, zstd, 1 s flush; poses per second and microseconds
    per pose, median over ``--runs``.
@@ -7,7 +14,8 @@
    clock (each pose advances it 50 ms, so flushes and chunks happen as in real time): per
    pose the two Foxglove messages and the wire pose; at 1 Hz a ``PatrolStatus`` and a
    ``RevisitReport`` (30 waypoints); a goal, its status updates and a log line every 15 s;
-   the house map and a 30-waypoint plan at the start. Total and pose-only figures.
+   the house map and a 30-waypoint plan at the start. Total and pose-only figures. The
+   heat maps come from a ``RevisitMonitor`` fed one pose a second of the same drive.
 3. ``RevisitMonitor.on_pose`` cost on the house map (../shared/maps; skipped when absent) while
    driving a loop of 30 waypoints: microseconds per pose at 20 Hz and the CPU share at 1x.
 
@@ -17,6 +25,7 @@ Run: ``.venv/bin/python benchmarks/bench_recorder.py [--runs 5] [--poses 20000]`
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import statistics
 import sys
@@ -41,7 +50,9 @@ from fare_patrol.daemon.protocol import (  # noqa: E402
     RevisitReport,
     RobotPose,
 )
+from fare_patrol.daemon.recording import foxglove  # noqa: E402
 from fare_patrol.daemon.recording.recorder import Recorder  # noqa: E402
+from fare_patrol.daemon.recording.topics import TOPIC_LOG, TOPIC_ROBOT_POSE, TOPIC_TF  # noqa: E402
 from fare_patrol.planner.grid import OccupancyGrid, Pose  # noqa: E402
 from fare_patrol.planner.types import PatrolPlan, PlanMetrics, PlanOptions, SensorModel, Waypoint  # noqa: E402
 
@@ -103,12 +114,89 @@ def loop_plan(grid: OccupancyGrid, count: int = 30) -> PatrolPlan:
     )
 
 
-def write_rate(poses: int, runs: int) -> tuple[float, float]:
+def _time(ns: int) -> dict[str, int]:
+    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+
+
+def _quaternion(yaw_rad: float) -> dict[str, float]:
+    return {"x": 0.0, "y": 0.0, "z": math.sin(yaw_rad / 2), "w": math.cos(yaw_rad / 2)}
+
+
+class JsonFoxgloveRecorder(Recorder):
+    """The recorder before issue 13 on the per-pose and log paths: ``foxglove.*`` messages
+    built as dicts and written as JSON (with a JSON schema under the same name); the map is
+    the protobuf message's JSON form (same content)."""
+
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+        for name in (
+            "foxglove.PoseInFrame",
+            "foxglove.FrameTransform",
+            "foxglove.Log",
+            "foxglove.Grid",
+            "foxglove.PosesInFrame",
+            "foxglove.SceneUpdate",
+        ):
+            self.register_schema(name, {"title": name, "type": "object"})
+
+    def record_pose(self, pose: RobotPose) -> None:
+        now = self.log_ns()
+        stamp = _time(now)
+        position = {"x": pose.x_m, "y": pose.y_m, "z": 0.0}
+        pose_data = json.dumps(
+            {
+                "timestamp": stamp,
+                "frame_id": "map",
+                "pose": {"position": position, "orientation": _quaternion(pose.yaw_rad)},
+            },
+            separators=(",", ":"),
+        ).encode()
+        tf_data = json.dumps(
+            {
+                "timestamp": stamp,
+                "parent_frame_id": "map",
+                "child_frame_id": "base_link",
+                "translation": position,
+                "rotation": _quaternion(pose.yaw_rad),
+            },
+            separators=(",", ":"),
+        ).encode()
+        publish = int(pose.stamp_s * 1e9)
+        with self._lock:
+            self._write_locked(TOPIC_ROBOT_POSE, "foxglove.PoseInFrame", pose_data, publish, now)
+            self._write_locked(TOPIC_TF, "foxglove.FrameTransform", tf_data, publish, now)
+
+    def record_log(
+        self, level: str, message: str, *, stamp_s: float, name: str = "fare-patrol"
+    ) -> None:
+        now = self.log_ns()
+        body = {
+            "timestamp": _time(now),
+            "level": foxglove.LOG_LEVELS.get(level, 0),
+            "message": message,
+            "name": name,
+            "file": "",
+            "line": 0,
+        }
+        self._write(
+            TOPIC_LOG, "foxglove.Log", json.dumps(body).encode(), int(stamp_s * 1e9), log_ns=now
+        )
+
+
+VARIANTS = ("before: JSON", "protobuf", "after: protobuf + viewer topics")
+
+
+def _recorder(variant: str, directory: Path, **kwargs: object) -> Recorder:
+    cls = JsonFoxgloveRecorder if variant == VARIANTS[0] else Recorder
+    return cls(directory, "r1", version="bench", **kwargs)  # type: ignore[arg-type]
+
+
+def write_rate(poses: int, runs: int, variant: str) -> tuple[float, float]:
     keys = Keys("r1")
     rates = []
     for _ in range(runs):
         with tempfile.TemporaryDirectory() as tmp:
-            recorder = Recorder(Path(tmp), "r1", version="bench")
+            recorder = _recorder(variant, Path(tmp))
             started = time.perf_counter()
             for i in range(poses):
                 pose = RobotPose(stamp_s=i * 0.05, x_m=i * 1e-3, y_m=1.0, yaw_rad=0.5)
@@ -120,52 +208,78 @@ def write_rate(poses: int, runs: int) -> tuple[float, float]:
     return rate, 1e6 / rate
 
 
-def bytes_per_hour(grid: OccupancyGrid, plan: PatrolPlan) -> dict[str, float]:
+def drive(plan: PatrolPlan, count: int) -> list[tuple[float, float, float]]:
+    """``count`` poses at 20 Hz along the plan's loop at 0.3 m/s (the loop repeats)."""
+    points = np.array(
+        [(w.x_m, w.y_m) for w in plan.waypoints] + [(plan.waypoints[0].x_m, plan.waypoints[0].y_m)]
+    )
+    poses: list[tuple[float, float, float]] = []
+    while len(poses) < count:
+        for k in range(len(plan.waypoints)):
+            a, b = points[k], points[k + 1]
+            heading = math.atan2(b[1] - a[1], b[0] - a[0])
+            steps = max(1, int(np.hypot(*(b - a)) / (0.3 * 0.05)))
+            poses += [(*(a + (b - a) * s / steps), heading) for s in range(steps)]
+    return [(float(x), float(y), float(yaw)) for x, y, yaw in poses[:count]]
+
+
+def bytes_per_hour(grid: OccupancyGrid, plan: PatrolPlan, variant: str) -> dict[str, float]:
+    from fare_patrol.daemon.revisit import RevisitMonitor
+
     keys = Keys("r1")
-    wall = FakeWall()
+    viewer = variant == VARIANTS[2]
     figures: dict[str, float] = {}
+    count = 20 * 3600
+    path = drive(plan, count)
     for label, with_extras in (("full patrol", True), ("poses only", False)):
+        wall = FakeWall()
+        clock = ManualClock()
+        monitor = RevisitMonitor(
+            grid, plan, "plan-1", deadline_factor=1.5, clock=clock, robot_id="r1"
+        )
         with tempfile.TemporaryDirectory() as tmp:
-            recorder = Recorder(Path(tmp), "r1", wall_ns=wall, autoflush=False, version="bench")
+            recorder = _recorder(variant, Path(tmp), wall_ns=wall, autoflush=False)
             if with_extras:
                 recorder.record_map(grid, stamp_s=0.0)
                 recorder.record_plan(plan_message(plan, "plan-1", "r1", grid.sha256, 0.0))
-            count = 20 * 3600
             for i in range(count):
                 wall.ns += 50_000_000
                 stamp = i * 0.05
-                pose = RobotPose(stamp_s=stamp, x_m=math.cos(i * 1e-3), y_m=1.0, yaw_rad=0.5)
+                x, y, yaw = path[i]
+                pose = RobotPose(stamp_s=stamp, x_m=x, y_m=y, yaw_rad=yaw)
                 recorder.record_pose(pose)
                 recorder.record(keys.pose, pose)
                 if with_extras and i % 20 == 0:
-                    recorder.record(
-                        keys.patrol_status,
-                        PatrolStatus(
-                            robot_id="r1", stamp_s=stamp, state="patrolling", plan_id="plan-1"
-                        ),
+                    clock.set(stamp)
+                    if viewer:
+                        monitor.on_pose(pose)
+                    status = PatrolStatus(
+                        robot_id="r1", stamp_s=stamp, state="patrolling", plan_id="plan-1"
                     )
-                    recorder.record(
-                        keys.patrol_revisit,
-                        RevisitReport(
-                            robot_id="r1",
-                            plan_id="plan-1",
-                            stamp_s=stamp,
-                            planned_revisit_s=300.0,
-                            deadline_s=450.0,
-                            waypoint_idleness_s=[float(k * 7.3 % 300) for k in range(30)],
-                            current_idleness_s=290.0,
-                            average_idleness_s=150.0,
-                            worst_idleness_s=299.0,
-                        ),
+                    recorder.record(keys.patrol_status, status)
+                    report = RevisitReport(
+                        robot_id="r1",
+                        plan_id="plan-1",
+                        stamp_s=stamp,
+                        planned_revisit_s=300.0,
+                        deadline_s=450.0,
+                        waypoint_idleness_s=[float(k * 7.3 % 300) for k in range(30)],
+                        current_idleness_s=290.0,
+                        average_idleness_s=150.0,
+                        worst_idleness_s=299.0,
                     )
+                    recorder.record(keys.patrol_revisit, report)
+                    if viewer:
+                        recorder.record_status(status)
+                        recorder.record_revisit(report, monitor.cell_idleness)
                 if with_extras and i % 300 == 0:
                     goal_id = f"g{i}"
-                    recorder.record(
-                        keys.goal,
-                        Goal(
-                            goal_id=goal_id, seq=i % 30, plan_id="plan-1", x_m=1, y_m=2, yaw_rad=0
-                        ),
+                    goal = Goal(
+                        goal_id=goal_id, seq=i % 30, plan_id="plan-1", x_m=1, y_m=2, yaw_rad=0
                     )
+                    recorder.record(keys.goal, goal)
+                    if viewer:
+                        recorder.record_goal(goal)
                     for state in ("accepted", "active", "reached"):
                         recorder.record(
                             keys.status, GoalStatus(goal_id=goal_id, state=state, stamp_s=stamp)
@@ -284,8 +398,8 @@ def main() -> int:
     args = parser.parse_args()
     grid = load_grid()
     plan = loop_plan(grid)
-    rate, per_pose_us = write_rate(args.poses, args.runs)
-    sizes = bytes_per_hour(grid, plan)
+    rates = {variant: write_rate(args.poses, args.runs, variant) for variant in VARIANTS[:2]}
+    sizes = {variant: bytes_per_hour(grid, plan, variant) for variant in VARIANTS}
     revisit_us, computed_share = revisit_cost(grid, plan, max(1, args.runs // 2))
     large = large_map_costs()
     lines = [
@@ -293,20 +407,33 @@ def main() -> int:
         "",
         f"Machine: {machine()}, load average at the end {load_average()}; shared and noisy, "
         f"medians of {args.runs} runs. zstd chunks, "
-        "flush every 1 s, JSON messages. Map: "
+        "flush every 1 s, chunk and data CRCs. Map: "
         f"{'../shared/maps/house' if HOUSE.exists() else 'synthetic 500 x 500'}, "
         "a 30-waypoint loop (seed 0), sensor 90 deg / 5 m.",
         "",
-        "| figure | value |",
+        "| figure | before: JSON | protobuf | after: protobuf + viewer topics |",
+        "|---|---|---|---|",
+        "| write rate, poses/s (PoseInFrame + FrameTransform + wire RobotPose) | "
+        + " | ".join(f"{rates[v][0]:,.0f}" for v in VARIANTS[:2])
+        + " | (as protobuf) |",
+        "| recorder cost per pose | "
+        + " | ".join(f"{rates[v][1]:.1f} us" for v in VARIANTS[:2])
+        + " | (as protobuf) |",
+        "| recorder CPU at 20 Hz poses | "
+        + " | ".join(f"{rates[v][1] * 20 / 1e4:.3f} % of one core" for v in VARIANTS[:2])
+        + " | (as protobuf) |",
+        "| MCAP per hour, full patrol (20 Hz poses, 1 Hz status + revisit, goals, map, plan) | "
+        + " | ".join(f"{sizes[v]['full patrol'] / 2**20:.1f} MiB" for v in VARIANTS)
+        + " |",
+        "| MCAP per hour, poses only (3 messages per pose) | "
+        + " | ".join(f"{sizes[v]['poses only'] / 2**20:.1f} MiB" for v in VARIANTS)
+        + " |",
+        "| MCAP per 24 h, full patrol | "
+        + " | ".join(f"{sizes[v]['full patrol'] * 24 / 2**30:.2f} GiB" for v in VARIANTS)
+        + " |",
+        "",
+        "| revisit monitor | value |",
         "|---|---|",
-        f"| write rate, poses/s (PoseInFrame + FrameTransform + wire RobotPose) | {rate:,.0f} |",
-        f"| recorder cost per pose | {per_pose_us:.1f} us |",
-        f"| recorder CPU at 20 Hz poses | {per_pose_us * 20 / 1e4:.3f} % of one core |",
-        f"| MCAP per hour, full patrol (20 Hz poses, 1 Hz status + revisit, goals, map, plan) "
-        f"| {sizes['full patrol'] / 2**20:.1f} MiB |",
-        f"| MCAP per hour, poses only (3 messages per pose) "
-        f"| {sizes['poses only'] / 2**20:.1f} MiB |",
-        f"| MCAP per 24 h, full patrol | {sizes['full patrol'] * 24 / 2**30:.2f} GiB |",
         f"| RevisitMonitor.on_pose, driving a loop | {revisit_us:.0f} us per pose |",
         f"| share of poses that recompute visibility | {computed_share:.0%} |",
         f"| RevisitMonitor CPU at 20 Hz poses, 1x | {revisit_us * 20 / 1e4:.2f} % of one core |",
