@@ -678,17 +678,21 @@ def test_close_is_idempotent_and_later_records_are_dropped(tmp_path: Path) -> No
     assert read_all(recorder.files[0]) == []
 
 
-def test_recorder_and_null_recorder_are_record_sinks_with_the_same_signatures() -> None:
+def test_recorder_and_null_recorder_are_record_sinks_with_the_same_signatures(
+    tmp_path: Path,
+) -> None:
     members = [name for name in dir(RecordSink) if not name.startswith("_")]
     members += list(RecordSink.__annotations__)
+    recorder = new_recorder(tmp_path, FakeWall())
     for name in members:
-        for sink in (Recorder, NullRecorder):
-            assert hasattr(sink, name) or name in sink.__init__.__code__.co_names, (sink, name)
+        for sink in (recorder, NullRecorder()):
+            assert hasattr(sink, name), (sink, name)
         ours = getattr(RecordSink, name, None)
         if callable(ours):
             expected = inspect.signature(ours)
             assert inspect.signature(getattr(Recorder, name)) == expected, name
             assert inspect.signature(getattr(NullRecorder, name)) == expected, name
+    recorder.close()
     null = NullRecorder()
     null.record_pose(pose(0))
     null.close()
