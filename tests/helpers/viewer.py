@@ -213,7 +213,7 @@ class Viewer:
             self._context = self._browser.new_context(viewport={"width": width, "height": height})
             self.page = self._context.new_page()
         except Exception:
-            self._manager.stop()
+            self._playwright.stop()
             raise
         self.console: list[str] = []
         self.page.on("console", lambda msg: self.console.append(f"{msg.type}: {msg.text}"))
@@ -284,6 +284,7 @@ class Viewer:
         assert box is not None, "no playback bar (not a recording?)"
         x = box["x"] + box["width"] * min(max(fraction, 0.0), 1.0)
         self.page.mouse.click(x, box["y"] + box["height"] / 2)
+        self.page.mouse.move(box["x"] + box["width"] / 2, 5)  # no time tooltip in screenshots
         self.page.wait_for_timeout(3000)
 
     def set_panel_path(self, panel_id: str, path: str) -> None:
@@ -320,8 +321,7 @@ class Viewer:
             self._context.close()
         with contextlib.suppress(Exception):
             self._browser.close()
-        with contextlib.suppress(Exception):
-            self._manager.stop()
+        self._playwright.stop()  # must not fail quietly: it ends the sync API's event loop
 
     def __enter__(self) -> Viewer:
         return self

@@ -11,7 +11,6 @@ import json
 import os
 import signal
 import threading
-import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -129,7 +128,7 @@ def test_sigkill_loses_at_most_the_last_flush_and_restart_resumes_persisted_stat
     with the same plan id and loop count (persisted state) instead of planning afresh and
     counting from zero. Fails without the periodic flush (nothing on disk) or without the
     persisted state (loop count back to 0)."""
-    endpoint, _bus, _sim, watch, map_path = hub
+    endpoint, _bus, sim, watch, map_path = hub
     zenoh = {"mode": "peer", "listen": [], "connect": [endpoint], "lease_ms": 1000}
     config = _daemon_config(tmp_path, map_path, zenoh)
     log = tmp_path / "daemon.log"
@@ -140,7 +139,7 @@ def test_sigkill_loses_at_most_the_last_flush_and_restart_resumes_persisted_stat
     plan_id = status.plan_id
     reached = watch.count("goal_reached")
     assert wait_until(lambda: watch.count("goal_reached") >= reached + 2, 30.0)
-    killed_ns = time.time_ns()
+    killed_sim_s = sim.time_s
     os.kill(first.pid, signal.SIGKILL)
     first.wait(timeout=10)
     loops_before = max(s.loop_count for s in watch.statuses)
@@ -152,7 +151,10 @@ def test_sigkill_loses_at_most_the_last_flush_and_restart_resumes_persisted_stat
     assert not result.errors or all("truncat" in e or "lost" in e for e in result.errors)
     topics = {record.topic for record in records}
     assert {KEYS.pose, KEYS.goal, KEYS.patrol_status} <= topics
-    lost_s = (killed_ns - max(r.log_time_ns for r in records)) / 1e9
+    # log_time is the daemon's bridge (sim) time line (docs/mcap.md): the records lost, in
+    # wall seconds, are the sim time between the last one and the kill over the time scale
+    last_s = max(r.log_time_ns for r in records) / 1e9
+    lost_s = (killed_sim_s - last_s) / TIME_SCALE
     assert lost_s < FLUSH_INTERVAL_S + 1.5, f"{lost_s:.2f} s of records lost"
 
     state = json.loads((tmp_path / "state" / "state.json").read_text())
