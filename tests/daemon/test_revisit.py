@@ -162,6 +162,29 @@ def test_cells_figures_over_the_plan_cells() -> None:
     assert report.cell_mean_idleness_s == pytest.approx(share * 1.0 + (1 - share) * 5.0)
 
 
+def test_cell_idleness_is_a_copy_of_the_per_cell_times() -> None:
+    """The heat map's source: last-seen times, the plan's cells and the cells seen so far,
+    agreeing with the report's cell figures, and not the monitor's own arrays."""
+    clock = ManualClock()
+    mon = monitor(clock)
+    footprint0 = seen_by_poses(mon.grid, [Pose(*WP0)], SENSOR).reshape(-1)
+    clock.advance(4.0)
+    mon.on_pose(at(WP0))
+    clock.advance(1.0)
+    cells = mon.cell_idleness()
+    report = mon.report()
+    assert cells.now_s == 5.0 and cells.deadline_s == mon.deadline_s
+    assert (cells.in_plan == mon.plan.seen.reshape(-1)).all()
+    seen_share = (cells.ever_seen & cells.in_plan).sum() / cells.in_plan.sum()
+    assert seen_share == pytest.approx(report.cells_seen_fraction)
+    assert seen_share == pytest.approx(footprint0.sum() / cells.in_plan.sum())
+    idle = cells.now_s - cells.last_seen_s[cells.in_plan]
+    assert idle.max() == report.cell_worst_idleness_s
+    assert idle.mean() == pytest.approx(report.cell_mean_idleness_s)
+    cells.last_seen_s[:] = -1.0  # a copy: the monitor is untouched
+    assert mon.report().cell_worst_idleness_s == report.cell_worst_idleness_s
+
+
 def test_bad_poses_are_ignored_and_counted() -> None:
     clock = ManualClock()
     mon = monitor(clock)

@@ -86,7 +86,9 @@ def pose_text(viewer: Viewer) -> str:
     return " ".join(numbers[:2])
 
 
-def test_the_live_view_shows_the_robot_moving(tmp_path: Path, viewer_web: Path) -> None:
+def test_the_live_view_shows_the_robot_moving(
+    tmp_path: Path, viewer_web: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     rig = make_rig(tmp_path, BUNDLED_MAP, {"sensor": {"range_m": 5.0}}, time_scale=20.0)
     rig.start()
     process: subprocess.Popen[str] | None = None
@@ -109,7 +111,8 @@ def test_the_live_view_shows_the_robot_moving(tmp_path: Path, viewer_web: Path) 
             )
             assert moved != first, "the robot pose did not change in the viewer"
             shot = viewer.screenshot(shots / "live.png")
-        print(f"\nlive view: pose {first!r} then {moved!r}; screenshot: {shot}")
+        with capsys.disabled():
+            print(f"\nlive view: pose {first!r} then {moved!r}; screenshot: {shot}")
     finally:
         if process is not None and process.poll() is None:
             process.send_signal(signal.SIGTERM)

@@ -64,7 +64,7 @@ def run_demo(directory: Path) -> tuple[Path, float]:
 
 
 def test_a_demo_mcap_loads_without_alerts_and_draws_every_picture(
-    tmp_path: Path, viewer_web: Path
+    tmp_path: Path, viewer_web: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     mcap, wall_s = run_demo(tmp_path / "demo")
     records, result = read_all([mcap])
@@ -92,7 +92,8 @@ def test_a_demo_mcap_loads_without_alerts_and_draws_every_picture(
         viewer.seek(outage_fraction(records))  # the bridge outage: its alert over the robot
         outage_shot = viewer.screenshot(shots / "demo-mcap-bridge-lost.png")
         assert viewer.alerts() == []
-    print(f"\nviewer screenshots: {end_shot} {outage_shot}")
+    with capsys.disabled():
+        print(f"\nviewer screenshots: {end_shot} {outage_shot}")
 
 
 def outage_fraction(records: list[LogRecord]) -> float:
