@@ -291,6 +291,60 @@ def bytes_per_hour(grid: OccupancyGrid, plan: PatrolPlan, variant: str) -> dict[
     return figures
 
 
+def encode_cost(count: int, runs: int) -> dict[str, float]:
+    """Microseconds to build and encode one pose's PoseInFrame + FrameTransform (no MCAP):
+    as JSON dicts (before) and as protobuf (after); and their sizes in bytes."""
+    out: dict[str, float] = {}
+    for label in ("json", "protobuf"):
+        times = []
+        for _ in range(runs):
+            started = time.perf_counter()
+            for i in range(count):
+                ns, x = 1_700_000_000 * 10**9 + i, i * 1e-3
+                if label == "json":
+                    stamp, q = _time(ns), _quaternion(0.5)
+                    pos = {"x": x, "y": 1.0, "z": 0.0}
+                    pose = {
+                        "timestamp": stamp,
+                        "frame_id": "map",
+                        "pose": {"position": pos, "orientation": q},
+                    }
+                    tf = {
+                        "timestamp": stamp,
+                        "parent_frame_id": "map",
+                        "child_frame_id": "base_link",
+                        "translation": pos,
+                        "rotation": q,
+                    }
+                    data = [json.dumps(m, separators=(",", ":")).encode() for m in (pose, tf)]
+                else:
+                    data = [
+                        foxglove.encode(foxglove.pose_in_frame(x, 1.0, 0.5, ns)),
+                        foxglove.encode(foxglove.frame_transform(x, 1.0, 0.5, ns)),
+                    ]
+            times.append((time.perf_counter() - started) / count)
+        out[f"{label}_us"] = statistics.median(times) * 1e6
+        out[f"{label}_bytes"] = float(sum(len(d) for d in data))
+    return out
+
+
+def heat_cost(grid: OccupancyGrid, plan: PatrolPlan, runs: int) -> tuple[float, int]:
+    """Milliseconds for one idleness heat map (copy the cells, build, encode) and its size."""
+    from fare_patrol.daemon.revisit import RevisitMonitor
+
+    clock = ManualClock()
+    monitor = RevisitMonitor(grid, plan, "p", deadline_factor=1.5, clock=clock, robot_id="r1")
+    for x, y, yaw in drive(plan, 2000)[::10]:
+        clock.advance(0.5)
+        monitor.on_pose(RobotPose(stamp_s=0.0, x_m=x, y_m=y, yaw_rad=yaw))
+    times = []
+    for _ in range(max(3, runs)):
+        started = time.perf_counter()
+        data = foxglove.encode(foxglove.idleness_grid(monitor.cell_idleness(), 0))
+        times.append(time.perf_counter() - started)
+    return statistics.median(times) * 1e3, len(data)
+
+
 def revisit_cost(grid: OccupancyGrid, plan: PatrolPlan, runs: int) -> tuple[float, float]:
     from fare_patrol.daemon.revisit import RevisitMonitor
 
@@ -400,6 +454,8 @@ def main() -> int:
     plan = loop_plan(grid)
     rates = {variant: write_rate(args.poses, args.runs, variant) for variant in VARIANTS[:2]}
     sizes = {variant: bytes_per_hour(grid, plan, variant) for variant in VARIANTS}
+    encoding = encode_cost(20_000, args.runs)
+    heat_ms, heat_bytes = heat_cost(grid, plan, args.runs)
     revisit_us, computed_share = revisit_cost(grid, plan, max(1, args.runs // 2))
     large = large_map_costs()
     lines = [
@@ -431,6 +487,13 @@ def main() -> int:
         "| MCAP per 24 h, full patrol | "
         + " | ".join(f"{sizes[v]['full patrol'] * 24 / 2**30:.2f} GiB" for v in VARIANTS)
         + " |",
+        "| build + encode PoseInFrame + FrameTransform only (no MCAP) | "
+        f"{encoding['json_us']:.1f} us, {encoding['json_bytes']:.0f} B | "
+        f"{encoding['protobuf_us']:.1f} us, {encoding['protobuf_bytes']:.0f} B | "
+        f"(ratio {encoding['json_us'] / encoding['protobuf_us']:.1f}x) |",
+        f"| idleness heat map (copy cells, build, encode), every 10 s of log time | - | - | "
+        f"{heat_ms:.1f} ms, {heat_bytes / 1024:.0f} KiB raw; "
+        f"{heat_ms / 10 / 10:.3f} % of one core at 1x |",
         "",
         "| revisit monitor | value |",
         "|---|---|",

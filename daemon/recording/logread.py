@@ -120,7 +120,9 @@ class LogFile:
     first_publish_ns: int | None = None
     last_publish_ns: int | None = None
     lost_wall_span_s: float | None = None
-    """Log-time span of a chunk that was cut, when its header survived."""
+    """Log-time span of a chunk that was cut, when its header survived (wall seconds in
+    files whose ``time_base`` is ``wall``, sim seconds in ``bridge`` files; the name is
+    kept for the report's JSON)."""
     data_end: bool = False
     """The data section was complete; only (part of) the summary index is missing."""
     done: bool = False
@@ -155,7 +157,7 @@ class LogFile:
             f"offset {self.good_bytes} (~{self.lost_span_s:.1f} s of patrol)"
         )
         if self.lost_wall_span_s is not None:
-            text += f"; the cut chunk covered {self.lost_wall_span_s:.1f} s of wall time"
+            text += f"; the cut chunk covered {self.lost_wall_span_s:.1f} s of log time"
         return text + (f" [{self.problem}]" if self.problem else "")
 
 
