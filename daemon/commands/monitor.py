@@ -168,6 +168,13 @@ def _serve_foxglove(bus: Any, args: argparse.Namespace) -> int:
     try:
         try:
             server = live.FoxgloveServer(host, port, on_subscribe=relatch)
+        except ImportError:
+            print(
+                "fare-patrol monitor: --foxglove needs foxglove-sdk "
+                "(pip install 'fare-patrol[live]')",
+                file=sys.stderr,
+            )
+            return 2
         except Exception as error:  # noqa: BLE001 - port taken, bad host: one line
             print(f"fare-patrol monitor: --foxglove {args.foxglove}: {error}", file=sys.stderr)
             return 1

@@ -231,3 +231,41 @@ def test_monitor_foxglove_serves_on_loopback_and_exits_0_on_a_signal(
         if process.stdout is not None:
             process.stdout.close()
         daemon_side.close()
+
+
+@pytest.mark.integration
+def test_monitor_foxglove_on_a_taken_port_says_so_in_one_line(tmp_path: Path) -> None:
+    import socket
+
+    endpoint = unix_endpoint(tmp_path)
+    daemon_side = ZenohBus.open(listener(endpoint))
+    taken = socket.socket()
+    try:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        result = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "fare_patrol.daemon.cli",
+                "monitor",
+                "--foxglove",
+                f"127.0.0.1:{port}",
+                "--connect",
+                endpoint,
+            ],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=60,
+            check=False,
+        )
+    finally:
+        taken.close()
+        daemon_side.close()
+    assert result.returncode == 1
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(
+        f"fare-patrol monitor: --foxglove 127.0.0.1:{port}"
+    )
