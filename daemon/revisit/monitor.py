@@ -39,6 +39,7 @@ import math
 import threading
 import zlib
 from collections import Counter
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -46,7 +47,7 @@ from numpy.typing import NDArray
 
 from fare_patrol.daemon.clock import Clock
 from fare_patrol.daemon.protocol import MAX_STAMP_S, Alert, RevisitReport, RobotPose
-from fare_patrol.daemon.revisit.sight import Sight
+from fare_patrol.daemon.revisit.sight import Sight, footprint_last_seen
 from fare_patrol.daemon.revisit.snapshot import decode_cells, encode_cells
 from fare_patrol.planner.grid import Cell, OccupancyGrid, Pose, wrap_angle
 from fare_patrol.planner.types import PatrolPlan
@@ -72,6 +73,19 @@ def _check_times(snapshot: dict[str, Any], then: float) -> None:
     worst = float(snapshot["worst_closed_s"])
     if not (math.isfinite(worst) and 0.0 <= worst <= then - float(snapshot["start_s"]) + 1e-6):
         raise ValueError(f"worst idleness {worst} s longer than the monitor ran")
+
+
+@dataclass(frozen=True, slots=True)
+class CellTimes:
+    """Per map cell (flat, row-major as the grid): when it was last seen [clock s], whether
+    the plan covers it, whether it was seen since the monitor started; at ``now_s``."""
+
+    grid: OccupancyGrid
+    now_s: float
+    deadline_s: float
+    last_seen_s: FloatArray
+    in_plan: NDArray[np.bool_]
+    ever_seen: NDArray[np.bool_]
 
 
 class RevisitMonitor:
@@ -197,34 +211,16 @@ class RevisitMonitor:
         return footprint
 
     def _footprint_last_seen(self) -> FloatArray:
-        """Per waypoint: the time by which ``footprint_fraction`` of its area was seen.
-
-        For speed (a swap must not stall the pose stream) the area is the waypoint's
-        sensor sector *without* occlusion restricted to the plan's seen cells, sampled to
-        at most ~2000 cells; the exact footprint is computed later, lazily.
-        """
+        """Per waypoint: the time by which ``footprint_fraction`` of its area was seen
+        (``sight.footprint_last_seen``)."""
         self._stamp_visible()
-        quantile = 1.0 - self.footprint_fraction
-        grid = self.grid
-        template = self._sight_for().template()
-        plan_seen = self.plan.seen.reshape(-1)
-        stride = max(1, template.sector_size(self.sensor.fov_rad) // 2048)
-        result = np.full(len(self.plan.waypoints), self._start_s, dtype=np.float64)
-        for index, waypoint in enumerate(self.plan.waypoints):
-            cell = grid.world_to_cell((waypoint.x_m, waypoint.y_m))
-            d_rows, d_cols = template.select(
-                grid.yaw_to_grid(waypoint.yaw_rad), self.sensor.fov_rad, stride
-            )
-            rows, cols = d_rows + cell.row, d_cols + cell.col
-            inside = (rows >= 0) & (rows < grid.rows) & (cols >= 0) & (cols < grid.cols)
-            flat = rows[inside] * grid.cols + cols[inside]
-            flat = flat[plan_seen[flat]]
-            if flat.size:
-                # the k-th oldest time: at least footprint_fraction of the area is younger
-                times = self._cell_last[flat]
-                k = int(quantile * (times.size - 1))
-                result[index] = float(np.partition(times, k)[k])
-        return result
+        return footprint_last_seen(
+            self._sight_for(),
+            self.plan,
+            self._cell_last,
+            self._start_s,
+            self.footprint_fraction,
+        )
 
     # --- poses --------------------------------------------------------------------------
     def on_pose(self, pose: RobotPose) -> None:
@@ -371,6 +367,22 @@ class RevisitMonitor:
             return float(self.report().worst_idleness_s)
         except Exception:  # noqa: BLE001 - a status must always be answerable
             return 0.0
+
+    def cell_idleness(self) -> CellTimes:
+        """A copy of the per-cell bookkeeping, for pictures (the recorder's idleness heat
+        map): last-seen times, the plan's seen cells and the cells seen since the start."""
+        with self._lock:
+            self._stamp_visible()
+            in_plan = np.zeros(self.grid.rows * self.grid.cols, dtype=np.bool_)
+            in_plan[self._plan_cells] = True
+            return CellTimes(
+                grid=self.grid,
+                now_s=self._clock.now_s(),
+                deadline_s=self.deadline_s,
+                last_seen_s=self._cell_last.copy(),
+                in_plan=in_plan,
+                ever_seen=self._cell_ever.copy(),
+            )
 
     def _alert(self, index: int, active: bool, now: float, message: str) -> Alert:
         return Alert(

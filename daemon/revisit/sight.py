@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fare_patrol.planner.grid import OccupancyGrid, wrap_angle
-from fare_patrol.planner.types import SensorModel
+from fare_patrol.planner.types import PatrolPlan, SensorModel
 from fare_patrol.planner.visibility import sector_mask, visible_disk
 
 IndexArray = NDArray[np.intp]
@@ -123,3 +123,38 @@ class SectorTemplate:
     def sector_size(self, fov_rad: float) -> int:
         """About how many offsets a sector of ``fov_rad`` selects."""
         return int(len(self.bearing) * min(1.0, fov_rad / (2.0 * math.pi))) + 1
+
+
+def footprint_last_seen(
+    sight: Sight,
+    plan: PatrolPlan,
+    cell_last_s: NDArray[np.float64],
+    start_s: float,
+    fraction: float,
+) -> NDArray[np.float64]:
+    """Per waypoint of ``plan``: the time by which ``fraction`` of its area was seen, from the
+    cells' last-seen times (``start_s`` where none of its area is known).
+
+    For speed (a plan swap must not stall the pose stream) the area is the waypoint's sensor
+    sector *without* occlusion restricted to the plan's seen cells, sampled to at most ~2000
+    cells; the monitor computes the exact footprint later, lazily.
+    """
+    grid, fov_rad = sight.grid, sight.sensor.fov_rad
+    quantile = 1.0 - fraction
+    template = sight.template()
+    plan_seen = plan.seen.reshape(-1)
+    stride = max(1, template.sector_size(fov_rad) // 2048)
+    result = np.full(len(plan.waypoints), start_s, dtype=np.float64)
+    for index, waypoint in enumerate(plan.waypoints):
+        cell = grid.world_to_cell((waypoint.x_m, waypoint.y_m))
+        d_rows, d_cols = template.select(grid.yaw_to_grid(waypoint.yaw_rad), fov_rad, stride)
+        rows, cols = d_rows + cell.row, d_cols + cell.col
+        inside = (rows >= 0) & (rows < grid.rows) & (cols >= 0) & (cols < grid.cols)
+        flat = rows[inside] * grid.cols + cols[inside]
+        flat = flat[plan_seen[flat]]
+        if flat.size:
+            # the k-th oldest time: at least ``fraction`` of the area is younger
+            times = cell_last_s[flat]
+            k = int(quantile * (times.size - 1))
+            result[index] = float(np.partition(times, k)[k])
+    return result

@@ -111,6 +111,7 @@ class Alerts:
         there can rely on the alert having been sent and observed."""
         self.history.append(alert)
         self._outbox.publish(self._keys.patrol_alert, alert, alert.stamp_s)
+        self._outbox.recorder.record_alert(alert)  # as an annotation, for viewers
         if alert.active:
             self.active[alert.alert_id] = alert
         else:

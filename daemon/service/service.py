@@ -233,7 +233,8 @@ class PatrolService:
         )
         self.plans.active = active
         self.replans.watch(active)
-        recorder = self.recorder or open_recorder(self.config, self.inbox)
+        time_line = self.time.stamp_s if self.config.bridge.use_bridge_clock else None
+        recorder = self.recorder or open_recorder(self.config, self.inbox, time_line)
         self.recorder = self.outbox.recorder = recorder
         recorder.record_map(active.grid, stamp_s=self.stamp_s())
         recorder.record_plan(self._plan_message(active))
@@ -424,6 +425,7 @@ class PatrolService:
                     self.alerts.publish(alert)
                 report = self.monitor.report()
                 self.outbox.publish(self.keys.patrol_revisit, report, report.stamp_s)
+                self.outbox.recorder.record_revisit(report, self.monitor.cell_idleness)
             case "status":
                 self.bad_input.check(self.decoders)
                 self.conflict.settle(self.time.wall_s())
@@ -468,8 +470,10 @@ class PatrolService:
         match command:
             case pm.SendGoal(resend=resend):
                 self.loop_stats["goals_resent"] += 1 if resend else 0
+                goal = goal_message(command, self.stamp_s())
                 if self.bridge is not None:
-                    self.bridge.send_goal(goal_message(command, self.stamp_s()))
+                    self.bridge.send_goal(goal)
+                self.outbox.recorder.record_goal(goal)  # the current goal, for viewers
             case pm.CancelGoal(goal_id=goal_id, reason=reason):
                 if self.bridge is not None:
                     self.bridge.cancel(Cancel(goal_id=goal_id, reason=reason))

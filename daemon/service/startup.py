@@ -7,7 +7,9 @@ field and what is wrong (the daemon command prints it and exits non-zero).
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from fare_patrol.daemon.bus.base import Bus
 from fare_patrol.daemon.clock import Clock
@@ -37,9 +39,13 @@ def open_bus(config: DaemonConfig) -> Bus:
         raise ServiceError(f"{config.source}: zenoh: {detail}") from None
 
 
-def open_recorder(config: DaemonConfig, inbox: Inbox) -> RecordSink:
+def open_recorder(
+    config: DaemonConfig, inbox: Inbox, stamp_s: Callable[[], float] | None = None
+) -> RecordSink:
     """The MCAP ``Recorder`` of the config's ``logging`` section (a ``NullRecorder`` when it is
-    off); degradation and recovery are queued on ``inbox``."""
+    off); degradation and recovery are queued on ``inbox``. With ``stamp_s`` (the daemon's
+    bridge time line, monotonic across bridge restarts) the records' log times follow it, so
+    a viewer plays a fast simulation at the robot's speed; otherwise they are wall time."""
     from fare_patrol.daemon.recording.recorder import NullRecorder, Recorder
 
     settings = config.logging
@@ -54,9 +60,16 @@ def open_recorder(config: DaemonConfig, inbox: Inbox) -> RecordSink:
             flush_interval_s=settings.flush_interval_s,
             on_degraded=lambda why: inbox.put(RecordingDegraded(why)),
             on_recovered=lambda path: inbox.put(RecordingRecovered(str(path))),
+            **_time_line(stamp_s),
         )
     except OSError as error:
         raise ServiceError(f"logging.mcap_dir {settings.mcap_dir}: {error}") from None
+
+
+def _time_line(stamp_s: Callable[[], float] | None) -> dict[str, Any]:
+    if stamp_s is None:
+        return {}
+    return {"log_ns": lambda: int(stamp_s() * 1e9), "time_base": "bridge"}
 
 
 def initial_plan(

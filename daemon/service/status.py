@@ -83,6 +83,7 @@ class Publications:
     def publish_status(self, status: PatrolStatus) -> None:
         self._status = status.to_bytes()
         self._outbox.publish(self._keys.patrol_status, status, status.stamp_s)
+        self._outbox.recorder.record_status(status)  # /patrol/status, for viewers
 
     def publish_plan(self, message: PlanMessage) -> None:
         self._plan = message.to_bytes()
