@@ -145,10 +145,25 @@ def test_authenticated_non_operator_can_watch_but_not_command(
 def test_bridge_user_may_publish_poses_but_not_command(
     router: Router, users: dict[str, str]
 ) -> None:
-    with open_client(router.endpoint, "bridge", users["bridge"]) as bridge:
+    with open_client(router.endpoint, "bridge-r1", users["bridge-r1"]) as bridge:
         assert wait_until(lambda: _put(bridge, KEYS.pose, b"pose") and router.poses, 2.0)
         assert bridge.get(KEYS.cmd_pause, timeout_s=1.0) == []
     assert router.commands == []
+
+
+def test_a_bridge_user_may_write_only_its_own_robots_keys(
+    router: Router, users: dict[str, str]
+) -> None:
+    """Before, one ``bridge`` user could write ``fare/*/bridge/**`` for every robot: a
+    compromised robot could feed another robot's daemon. Now ``bridge-r1`` writes r1's only."""
+    other = Keys("r2").pose
+    seen: list[bytes] = []
+    router.bus.subscribe(other, lambda _key, payload: seen.append(payload))
+    with open_client(router.endpoint, "bridge-r1", users["bridge-r1"]) as bridge:
+        assert wait_until(lambda: _put(bridge, KEYS.pose, b"own") and router.poses, 2.0)
+        _put(bridge, other, b"forged")
+        router.bus.get(KEYS.patrol_status, timeout_s=1.0)  # a round trip behind the put
+        assert not wait_until(lambda: seen, NEGATIVE_WAIT_S)
 
 
 @pytest.mark.parametrize(
