@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 PYTEST_ARGS ?=
 
-.PHONY: demo test test-all check lint format typecheck layers shape docs test-fast test-slow bench map clean
+.PHONY: demo dist test test-install test-all check lint format typecheck layers shape docs test-fast test-slow bench map clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -18,16 +18,29 @@ demo: $(STAMP)
 
 # the whole suite, real-map (slow) runs included; only the benchmark-sized sweeps are left out
 test: $(STAMP) check
-	$(BIN)/python -m pytest -m "not extended" $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -m "not extended and not install" $(PYTEST_ARGS)
+
+# sdist + wheel in dist/, reproducible for a given SOURCE_DATE_EPOCH (default: the last commit)
+SOURCE_DATE_EPOCH ?= $(shell git log -1 --format=%ct 2>/dev/null || echo 0)
+dist: $(STAMP)
+	rm -rf dist
+	SOURCE_DATE_EPOCH=$(SOURCE_DATE_EPOCH) $(BIN)/python -m build --outdir dist .
+	SOURCE_DATE_EPOCH=$(SOURCE_DATE_EPOCH) $(BIN)/python .ci/normalize_sdist.py dist/*.tar.gz
+	$(BIN)/python -m twine check --strict dist/*
+
+# the robot install as a new user does it: build sdist + wheel (reproducibly), twine check,
+# install the wheel into a fresh venv outside the checkout, run plan/demo/report/init-robot
+test-install: $(STAMP)
+	$(BIN)/python -m pytest -m install tests/install $(PYTEST_ARGS)
 
 test-all: $(STAMP) check
-	$(BIN)/python -m pytest $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -m "not install" $(PYTEST_ARGS)
 
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -m "not slow and not extended" $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -m "not slow and not extended and not install" $(PYTEST_ARGS)
 
 test-slow: $(STAMP)
-	$(BIN)/python -m pytest -m "slow and not extended" $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -m "slow and not extended and not install" $(PYTEST_ARGS)
 
 check: lint typecheck layers shape
 

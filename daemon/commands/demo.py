@@ -19,15 +19,13 @@ import time
 from pathlib import Path
 from typing import Any
 
+from fare_patrol.daemon import resources
 from fare_patrol.daemon.commands.rig import DemoRig
 from fare_patrol.daemon.config import ConfigError, DaemonConfig, load_config
 from fare_patrol.daemon.service.startup import ServiceError
 from fare_patrol.planner.errors import PlanningError
 from fare_patrol.planner.map_io import load_map
 
-ROOT = Path(__file__).resolve().parents[2]
-DEFAULT_CONFIG = ROOT / "configs" / "default.yaml"
-DEFAULT_MAP = ROOT / "configs" / "maps" / "recycling_yard.yaml"
 DEMO_TIME_SCALE = 40.0
 """``make demo``'s speed-up: two loops of the bundled map (~1250 s of sim time each) take
 about 65 s of wall time, plus ~10 s of planning."""
@@ -107,18 +105,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _config(args: argparse.Namespace, out: Path) -> DaemonConfig:
-    base: dict[str, Any] = {}
-    if args.config is not None:
-        loaded = load_config(args.config)
-        base = loaded.model_dump(
-            exclude={"source", "state_dir", "logging", "zenoh", "map"}, mode="json"
-        )
-    elif DEFAULT_CONFIG.is_file():
-        loaded = load_config(DEFAULT_CONFIG)
-        base = loaded.model_dump(
-            exclude={"source", "state_dir", "logging", "zenoh", "map"}, mode="json"
-        )
-    map_path = Path(args.map) if args.map is not None else DEFAULT_MAP
+    loaded = load_config(args.config if args.config is not None else resources.default_config())
+    base: dict[str, Any] = loaded.model_dump(
+        exclude={"source", "state_dir", "logging", "zenoh", "map"}, mode="json"
+    )
+    map_path = Path(args.map) if args.map is not None else resources.bundled_map()
     if not map_path.is_file():
         raise ConfigError(str(map_path), "map", "not found")
     base.pop("robot_id", None)

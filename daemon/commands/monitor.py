@@ -1,6 +1,6 @@
 """``fare-patrol monitor``: the live terminal view of every robot's patrol (``daemon.monitor``),
 or with ``--foxglove [HOST:PORT]`` the live view for Foxglove-compatible viewers
-(``daemon.live``: a Foxglove WebSocket server, 127.0.0.1:8765 by default).
+(``daemon.recording.live``: a Foxglove WebSocket server, 127.0.0.1:8765 by default).
 
 ``--once`` prints one plain snapshot and exits; otherwise a ``rich`` live table (a plain
 snapshot per change when stdout is not a terminal) until ``--timeout-s`` or Ctrl-C.
@@ -145,7 +145,7 @@ def _live(state: MonitorState, args: argparse.Namespace) -> int:
 
 def _serve_foxglove(bus: Any, args: argparse.Namespace) -> int:
     """The live view until SIGTERM/SIGINT (or ``--timeout-s``); 0 on a clean stop."""
-    from fare_patrol.daemon import live
+    from fare_patrol.daemon.recording import live
     from fare_patrol.planner.errors import PlanningError
     from fare_patrol.planner.map_io import load_map
 

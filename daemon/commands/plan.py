@@ -27,7 +27,13 @@ EXIT_PLANNING_ERROR = 2
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of ``fare-patrol plan``."""
-    parser.add_argument("map", metavar="MAP.yaml", help="ROS map_server YAML file")
+    parser.add_argument(
+        "map",
+        metavar="MAP.yaml",
+        nargs="?",
+        default=None,
+        help="ROS map_server YAML file (default: the bundled example map)",
+    )
     parser.add_argument("--fov-deg", type=float, default=90.0, help="camera field of view [deg]")
     parser.add_argument("--range-m", type=float, default=5.0, help="camera range [m]")
     parser.add_argument("--robot-radius-m", type=float, default=0.15, help="robot radius [m]")
@@ -203,6 +209,10 @@ def run(args: argparse.Namespace) -> int:
         from fare_patrol.planner.plan_io import write_plan
         from fare_patrol.planner.types import PlanOptions, RobotModel, SensorModel
 
+        if args.map is None:
+            from fare_patrol.daemon.resources import bundled_map
+
+            args.map = str(bundled_map())
         grid = load_map(args.map)
         options = PlanOptions(
             sensor=SensorModel.from_degrees(args.fov_deg, args.range_m),

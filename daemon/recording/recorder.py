@@ -48,6 +48,7 @@ import numpy as np
 from mcap.well_known import SchemaEncoding
 from pydantic import BaseModel
 
+from fare_patrol.daemon import resources
 from fare_patrol.daemon.protocol import (
     Alert,
     Goal,
@@ -87,16 +88,6 @@ HEAT_INTERVAL_S = 10.0
 
 CellSource = Callable[[], foxglove.CellIdleness]
 """Called by ``record_revisit`` only when a heat map is due (copying the cells costs)."""
-
-
-def software_version() -> str:
-    """The installed fare-patrol version (``0+unknown`` when not installed)."""
-    try:
-        from importlib.metadata import version
-
-        return version("fare-patrol")
-    except Exception:  # noqa: BLE001 - metadata lookup must never stop recording
-        return "0+unknown"
 
 
 def _dumps(obj: Any) -> bytes:
@@ -150,7 +141,7 @@ class Recorder(McapWriter):
         super().__init__(
             directory,
             robot_id,
-            version=version or software_version(),
+            version=version or resources.version(),
             library=LIBRARY,
             metadata_name=METADATA_NAME,
             rotate_bytes=rotate_bytes,

@@ -1,6 +1,6 @@
 """The live view in a real viewer: ``fare-patrol monitor --foxglove`` (a child process) fed by
 a running rig over Zenoh, Lichtblick connected with its Foxglove WebSocket data source and
-docs/foxglove-layout.json; the robot is seen moving, a screenshot is left, and SIGTERM stops
+configs/foxglove-layout.json; the robot is seen moving, a screenshot is left, and SIGTERM stops
 the server with exit code 0."""
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from tests.helpers.viewer import RangeServer, Viewer, artifact_dir, copy_into
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
-LAYOUT = ROOT / "docs" / "foxglove-layout.json"
+LAYOUT = ROOT / "configs" / "foxglove-layout.json"
 STATUS_PANEL = "RawMessages!farestatus"
 LIVE_TOPICS = (
     "/map",

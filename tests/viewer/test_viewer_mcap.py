@@ -1,5 +1,5 @@
 """Acceptance: a demo's MCAP opened in a real Foxglove-compatible viewer (Lichtblick 1.28.1
-web, headless Chromium) with docs/foxglove-layout.json: no topic alert, every picture offered
+web, headless Chromium) with configs/foxglove-layout.json: no topic alert, every picture offered
 by the 3D panel, and a screenshot left for a person to look at.
 
 The demo is the DemoRig on the bundled map (the layout's camera frames it) at 40x: a few
@@ -21,7 +21,7 @@ from tests.helpers.viewer import RangeServer, Viewer, artifact_dir, copy_into
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
-LAYOUT = ROOT / "docs" / "foxglove-layout.json"
+LAYOUT = ROOT / "configs" / "foxglove-layout.json"
 PICTURES = (
     "/map",
     "/plan/path",

@@ -1,5 +1,6 @@
-"""The live view's model (``daemon.live.LiveView``) over the in-memory bus with a recording sink,
-and ``fare-patrol monitor --foxglove`` as a process: loopback, clean exit on SIGTERM/SIGINT."""
+"""The live view's model (``daemon.recording.live.LiveView``) over the in-memory bus with a
+recording sink, and ``fare-patrol monitor --foxglove`` as a process: loopback, clean exit on
+SIGTERM/SIGINT."""
 
 from __future__ import annotations
 
@@ -17,10 +18,10 @@ from google.protobuf import descriptor_pb2
 
 from fare_patrol.daemon.bus.memory import InMemoryBus
 from fare_patrol.daemon.bus.zenoh import ZenohBus
-from fare_patrol.daemon.live import LiveView, attach, parse_address
 from fare_patrol.daemon.plans import plan_message
 from fare_patrol.daemon.protocol import Alert, Keys, PatrolEvent, PatrolStatus, RobotPose
 from fare_patrol.daemon.recording import foxglove
+from fare_patrol.daemon.recording.live import LiveView, attach, parse_address
 from fare_patrol.daemon.recording.schemas import viewer_rules
 from fare_patrol.planner.grid import OccupancyGrid
 from tests.helpers.maps import ROOT, room_grid

@@ -10,7 +10,7 @@ Split like the monitor (tested apart):
   ``/tf``, ``/plan/path``, ``/plan/waypoints``, ``/robot/fov``, ``/patrol/goal``,
   ``/patrol/alerts``, ``/log``; ``/map`` when a map file is given), built by
   ``recording/foxglove.py`` exactly as the recorder builds them. Watching one robot
-  (``robot_id``), the pictures keep the recording's names, so ``docs/foxglove-layout.json``
+  (``robot_id``), the pictures keep the recording's names, so ``configs/foxglove-layout.json``
   works live; watching every robot (``*``), they are per robot: ``/<id>/robot/pose``, frame
   ``<id>/base_link``. The latest plan, map, goal and alerts are *latched*: logged again to a
   client that subscribes later (``relatch``). Bad payloads are counted by
