@@ -15,17 +15,26 @@ fields). ``build_config`` returns a ``zenoh.Config`` after these rules (see PLAT
   peers without connect endpoints (nothing to wait for), and ``PEER_CONNECT_DELAY_MS`` for a
   peer that connects somewhere (with delay 0 a peer returns before its link is up and its first
   puts are lost).
+* **Gossip off unless configured.** Zenoh's gossip makes a peer link to endpoints it learned
+  from other peers, which the loopback rule above never sees (a peer listening on an address
+  nobody configured would be linked to). ``scouting/gossip/enabled`` left unset becomes
+  ``false``; ``true`` is accepted only with ``allow_remote: true`` or when
+  ``transport/link/protocols`` is restricted to unix sockets (``["unixsock-stream"]``: every
+  link a session can open is then local, learned or not).
 * **Lease** (§1.7): a hung peer is seen only when its lease expires, so when the lease is Zenoh's
   default 10 s it is lowered to ``lease_ms`` (default 2 s; set it on both sides).
 
 Every failure is a ``ZenohConfigError`` whose message is one line naming the file (or
-``<inline>``) and the field.
+``<inline>``) and the field. Zenoh's own error text is cleaned by ``zenoh_error_text`` (also
+for errors of ``zenoh.open``): Rust source locations and debug wrappers are dropped, the
+reason is kept.
 """
 
 from __future__ import annotations
 
 import ipaddress
 import json
+import re
 import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
@@ -180,9 +189,51 @@ def is_loopback_endpoint(endpoint: str) -> bool:
         return False
 
 
+_RUST_LOCATION = re.compile(r"\s+at\s+\S*?\.rs:\d+(?::\d+)?\.?")
+_JSON5_WRAPPER = re.compile(
+    r'Json5Err\(Message \{ msg: "(?P<msg>(?:[^"\\]|\\.)*)", location: '
+    r"(?:Some\(Location \{ line: (?P<line>\d+), column: (?P<column>\d+) \}\)|None) \}\)"
+)
+_STR_WRAPPER = re.compile(r'\bStr\("(?P<msg>(?:[^"\\]|\\.)*)"\)')
+_SINGLE_WRAPPER = re.compile(r"\bSingle\(([^()]*)\)")
+_PEST_POSITION = re.compile(r"-->\s*(?P<line>\d+):(?P<column>\d+).*?\n\s*=\s*(?P<msg>[^\n]+)", re.S)
+
+
+def _unescape(text: str) -> str:
+    return text.replace("\\n", "\n").replace('\\"', '"').replace("\\\\", "\\")
+
+
+def _parse_position(text: str) -> str:
+    """json5 parse errors come as a pest drawing (``--> 1:2``, the line, ``= expected ...``)."""
+    match = _PEST_POSITION.search(text)
+    if match is None:
+        return text
+    return f"line {match['line']}, column {match['column']}: {match['msg'].strip()}"
+
+
+def _json5_reason(match: re.Match[str]) -> str:
+    reason = _parse_position(_unescape(match["msg"]))
+    if match["line"] is not None and not reason.startswith("line "):
+        reason += f" (line {match['line']}, column {match['column']})"
+    return reason
+
+
+def zenoh_error_text(error: BaseException | str, limit: int = 240) -> str:
+    """Zenoh's error text as one line of its reason: Rust source locations (``at
+    /root/.cargo/.../config.rs:86.``), debug wrappers (``Json5Err(Message {...})``,
+    ``Str("...")``, ``Single(...)``) and json5 parser drawings are reduced to what they say."""
+    text = str(error)
+    text = _RUST_LOCATION.sub("", text)
+    text = _JSON5_WRAPPER.sub(_json5_reason, text)
+    text = _STR_WRAPPER.sub(lambda match: _unescape(match["msg"]), text)
+    text = _SINGLE_WRAPPER.sub(r"\1", text)
+    text = _parse_position(text)
+    text = " ".join(text.split()).rstrip(".!").strip()
+    return (text or type(error).__name__)[:limit]
+
+
 def _one_line(error: BaseException) -> str:
-    text = " ".join(str(error).split())
-    return text[:240]
+    return zenoh_error_text(error)
 
 
 def _load_file(path: str) -> zenoh.Config:
@@ -265,9 +316,34 @@ def build_config(settings: ZenohSettings) -> zenoh.Config:
         delay_ms = PEER_CONNECT_DELAY_MS if mode == "peer" and connect else 0
         _insert(config, "scouting/delay", delay_ms, source)
 
+    _confine_gossip(config, settings, source)
     if _get(config, "transport/link/tx/lease") == ZENOH_DEFAULT_LEASE_MS:
         _insert(config, "transport/link/tx/lease", settings.lease_ms, source)
     return config
+
+
+def _unix_links_only(config: zenoh.Config) -> bool:
+    protocols = _get(config, "transport/link/protocols")
+    return (
+        isinstance(protocols, list)
+        and bool(protocols)
+        and all(str(name).startswith("unixsock") for name in protocols)
+    )
+
+
+def _confine_gossip(config: zenoh.Config, settings: ZenohSettings, source: str) -> None:
+    """Gossip off unless configured; configured on only where learned links stay local."""
+    gossip = _get(config, "scouting/gossip/enabled")
+    if gossip is None:
+        _insert(config, "scouting/gossip/enabled", False, source)
+    elif gossip is True and not settings.allow_remote and not _unix_links_only(config):
+        raise ZenohConfigError(
+            source,
+            "scouting/gossip/enabled",
+            "gossip links to endpoints learned from other peers, which the loopback rule "
+            'cannot check: leave it off, set transport/link/protocols: ["unixsock-stream"], '
+            "or set allow_remote: true",
+        )
 
 
 def settings_from(
@@ -290,6 +366,7 @@ def describe(config: zenoh.Config) -> dict[str, Any]:
         "listen/endpoints",
         "connect/endpoints",
         "scouting/multicast/enabled",
+        "scouting/gossip/enabled",
         "scouting/delay",
         "transport/link/tx/lease",
     )

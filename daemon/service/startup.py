@@ -7,6 +7,7 @@ field and what is wrong (the daemon command prints it and exits non-zero).
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from pathlib import Path
 
 from fare_patrol.daemon.bus.base import Bus
@@ -29,12 +30,12 @@ class ServiceError(Exception):
 def open_bus(config: DaemonConfig) -> Bus:
     """A ``ZenohBus`` from the config's ``zenoh`` section."""
     from fare_patrol.daemon.bus.zenoh import ZenohBus
+    from fare_patrol.daemon.bus.zenoh_config import zenoh_error_text
 
     try:
         return ZenohBus.open(config.zenoh_settings())
     except Exception as error:  # noqa: BLE001 - config or network failure: one line
-        detail = " ".join(str(error).split())
-        raise ServiceError(f"{config.source}: zenoh: {detail}") from None
+        raise ServiceError(f"{config.source}: zenoh: {zenoh_error_text(error)}") from None
 
 
 def open_recorder(config: DaemonConfig, inbox: Inbox) -> RecordSink:
@@ -65,9 +66,11 @@ def initial_plan(
     plans: PlanBook,
     replanner: Replanner,
     persisted: PersistedState | None,
+    should_stop: Callable[[], bool] | None = None,
 ) -> ActivePlan:
     """The cached plan of the last run when it still fits, else the configured map planned now
-    in the replanner's worker (and cached)."""
+    in the replanner's worker (and cached); ``should_stop`` abandons that plan (the worker is
+    killed) and raises ``ServiceError``."""
     map_path = Path(config.map)
     cached = store.load_plan(persisted, map_path)
     if cached is not None:
@@ -75,7 +78,10 @@ def initial_plan(
         return cached
     if not map_path.is_file():
         raise ServiceError(f"{config.source}: map: {map_path} not found")
-    result = replanner.plan_now(plans.request("startup", map_path=str(map_path)))
+    request = plans.request("startup", map_path=str(map_path))
+    result = replanner.plan_now(request, should_stop=should_stop)
+    if result.stopped:
+        raise ServiceError(f"{config.source}: stopped before the start-up plan was ready")
     if not result.ok:
         raise ServiceError(f"{config.source}: map: {result.error}")
     active = plans.from_result(result, str(map_path))
