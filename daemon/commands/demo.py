@@ -6,6 +6,10 @@ It runs ``daemon.commands.rig.DemoRig``: the command patrols ``--loops`` loops a
 vs planned loop time, revisit figures, alerts), and leaves ``DIR/*.mcap`` and
 ``DIR/trajectory.png`` (the driven trajectory over the plan). Exit 0 after the loops, 1 when
 they did not complete within the wall-time limit, 2 on bad input.
+
+SIGTERM and SIGINT stop it cleanly at any point (exit 0, the summary of what ran, a finished
+MCAP file): the handlers only set a flag, which the start-up plan (``plan_now(should_stop)``)
+and the wait loop poll.
 """
 
 from __future__ import annotations
@@ -14,9 +18,12 @@ import argparse
 import contextlib
 import logging
 import shutil
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
+from types import FrameType
 from typing import Any
 
 from fare_patrol.daemon.commands.rig import DemoRig
@@ -127,6 +134,24 @@ def _config(args: argparse.Namespace, out: Path) -> DaemonConfig:
 
 
 def run(args: argparse.Namespace) -> int:
+    """The demo (see the module docstring); SIGTERM/SIGINT handlers only set a flag."""
+    stop = threading.Event()
+    rigs: list[DemoRig] = []
+
+    def on_signal(signum: int, _frame: FrameType | None) -> None:
+        stop.set()
+        for rig in rigs:
+            rig.service.request_stop()  # a flag: the start-up plan polls it
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        return _demo(args, stop, rigs)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _demo(args: argparse.Namespace, stop: threading.Event, rigs: list[DemoRig]) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     logging.getLogger("apscheduler").setLevel(logging.WARNING)
     if args.loops < 1 or not args.time_scale > 0:
@@ -144,30 +169,47 @@ def run(args: argparse.Namespace) -> int:
         return 2
     tty = sys.stdout.isatty() and not args.quiet
     rig = DemoRig(config, time_scale=args.time_scale)
+    rigs.append(rig)
+    if stop.is_set():
+        rig.service.request_stop()
     started = time.monotonic()
     try:
         try:
             rig.start()
         except ServiceError as error:
-            print(f"fare-patrol demo: {error}", file=sys.stderr)
-            return 2
-        done = rig.wait(lambda: _progress(rig, args, tty, started), args.max_wall_s)
-    except KeyboardInterrupt:
-        done = False
+            if not stop.is_set():
+                print(f"fare-patrol demo: {error}", file=sys.stderr)
+                return 2
+        done = stop.is_set() or rig.wait(
+            lambda: stop.is_set() or _progress(rig, args, tty, started), args.max_wall_s
+        )
     finally:
         rig.close()
     if tty:
         print()
-    png = out / "trajectory.png"
-    with contextlib.suppress(OSError):
-        write_trajectory_png(rig, png)
-    for line in summary_lines(rig):
-        print(line)
+    _report(rig, out, args, started, stopped=stop.is_set())
+    return 0 if done else 1
+
+
+def _report(
+    rig: DemoRig, out: Path, args: argparse.Namespace, started: float, *, stopped: bool
+) -> None:
+    """The summary, the trajectory PNG and the files written (also after a signal)."""
+    if stopped:
+        print("fare-patrol demo: stopped by a signal")
+    png: Path | None = None
+    if rig.service.active is not None:
+        with contextlib.suppress(OSError):
+            png = write_trajectory_png(rig, out / "trajectory.png")
+        for line in summary_lines(rig):
+            print(line)
+    else:
+        print("no plan yet: stopped during start-up planning")
     files = getattr(rig.service.recorder, "files", [])
     print(f"wall time: {time.monotonic() - started:.1f} s at {args.time_scale:g}x")
     print(f"mcap: {', '.join(str(f) for f in files) or '(none)'}")
-    print(f"trajectory: {png}")
-    return 0 if done else 1
+    if png is not None:
+        print(f"trajectory: {png}")
 
 
 _last_printed = {"loops": -1, "wall": 0.0}

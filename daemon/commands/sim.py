@@ -3,7 +3,8 @@
 ``fare-patrol sim --map MAP.yaml [--robot-id r1] [--time-scale 10] [--zenoh-config F]
 [--listen ENDPOINT] [--connect ENDPOINT] [--faults FAULTS.yaml]`` loads the map, opens a Zenoh
 session (``daemon.zenoh_config`` rules: loopback only, no multicast scouting), starts
-``sim.bridge.SimBridge`` and runs until SIGINT or SIGTERM (the handlers only set a flag).
+``sim.bridge.SimBridge`` and runs until SIGINT or SIGTERM (the handlers, installed before
+anything is loaded, only set a flag; a signal during start-up ends it cleanly too, exit 0).
 Without ``--zenoh-config`` the session is a peer listening on ``--listen`` (default
 ``tcp/127.0.0.1:7448``). It prints one ``ready`` line on stdout once its token is declared.
 Bad input (map, config, faults, start pose) is one line on stderr and exit code 2.
@@ -51,10 +52,30 @@ def _fail(message: str) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
+    """The simulator until SIGINT/SIGTERM (exit 0); 2 on bad input."""
+    stop = threading.Event()
+
+    def on_signal(signum: int, _frame: FrameType | None) -> None:
+        stop.set()
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        return _simulate(args, stop)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _simulate(args: argparse.Namespace, stop: threading.Event) -> int:
     import zenoh
 
     from fare_patrol.daemon.bus.zenoh import ZenohBus
-    from fare_patrol.daemon.bus.zenoh_config import ZenohConfigError, ZenohSettings, build_config
+    from fare_patrol.daemon.bus.zenoh_config import (
+        ZenohConfigError,
+        ZenohSettings,
+        build_config,
+        zenoh_error_text,
+    )
     from fare_patrol.planner.errors import PlanningError
     from fare_patrol.planner.grid import Pose
     from fare_patrol.planner.map_io import load_map
@@ -91,7 +112,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         bus = open_bus()
     except zenoh.ZError as error:
-        return _fail(f"cannot open the Zenoh session: {' '.join(str(error).split())}")
+        return _fail(f"cannot open the Zenoh session: {zenoh_error_text(error)}")
     try:
         bridge = SimBridge(bus, grid, args.robot_id, config, bus_factory=open_bus)
     except (PlanningError, ValueError) as error:
@@ -105,12 +126,9 @@ def run(args: argparse.Namespace) -> int:
     # keep it out of the cyclic collector, whose full pass over it took 23 ms here
     gc.collect()
     gc.freeze()
-    stop = threading.Event()
-
-    def on_signal(signum: int, _frame: FrameType | None) -> None:
-        stop.set()
-
-    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    if stop.is_set():  # a signal came while loading
+        bus.close()
+        return 0
     try:
         bridge.start()
         pose = bridge.state
@@ -124,8 +142,6 @@ def run(args: argparse.Namespace) -> int:
             pass
     finally:
         bridge.stop()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
     stats = bridge.stats()
     print(
         f"fare-patrol sim: stopped at sim t={stats['sim_time_s']:.1f} s, "
