@@ -1,9 +1,18 @@
 """Will planning this map fit in memory? An estimate from the map's cells, against what this
 process may still get.
 
-The planner's peak resident memory grows with the map: ``planning_peak_bytes(cells)`` is
-``PLAN_BASE_BYTES + PLAN_BYTES_PER_CELL * cells``, fitted above the peaks measured on the real
-maps and the ``planner.sitegen`` sites (docs/reliability.md, *Map size and memory*).
+The planner's peak resident memory grows with the map. ``planning_peak_bytes(cells,
+free_m2)`` is an envelope over the peaks measured on the real maps (../shared/maps), the bundled
+map and ``planner.sitegen`` sites of 50-200 m (0.25-16 M cells; docs/reliability.md, *Map size
+and memory*)::
+
+    PLAN_BASE_BYTES + PLAN_BYTES_PER_CELL * cells + PLAN_BYTES_PER_FREE_M2 * min(free_m2, cap)
+
+The per-cell term (grids and per-cell arrays; 200 B/cell covers the 16 M-cell site's 3.3 GB)
+dominates large maps; the free-floor term (candidates, footprints, selection: about 1 GB on a
+900 m^2 yard with a 2.5 m sensor range) stops growing at ``PLAN_FREE_M2_CAP`` because the
+candidate lattice is capped (``planner.candidates.MAX_LATTICE_POSITIONS``). The envelope is
+7-135 % above every peak measured: it errs on the side of refusing.
 
 ``available_bytes()`` is the smallest of what the machine and the process's limits leave:
 
@@ -26,12 +35,19 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from fare_patrol.planner.grid import OccupancyGrid
+import numpy as np
 
-PLAN_BASE_BYTES = 256 * 2**20
-"""The worker before planning: interpreter, numpy, OpenCV, scipy, the loaded map."""
-PLAN_BYTES_PER_CELL = 240
-"""Peak bytes per map cell above the base (the highest measured ratio, rounded up)."""
+from fare_patrol.planner.grid import FREE, OccupancyGrid
+
+PLAN_BASE_BYTES = 100 * 2**20
+"""The worker before planning: interpreter, numpy, OpenCV, scipy (84 MB measured)."""
+PLAN_BYTES_PER_CELL = 200
+"""Peak bytes per map cell (the 4000 x 4000 site: 3276 MB measured, 196 B/cell)."""
+PLAN_BYTES_PER_FREE_M2 = 1_150_000
+"""Peak bytes per m^2 of free floor, up to ``PLAN_FREE_M2_CAP`` (the bundled yard with a
+2.5 m range: 1122 MB measured for 925 m^2)."""
+PLAN_FREE_M2_CAP = 1125.0
+"""Free floor beyond which the candidate-bound memory stops growing [m^2]."""
 _GIB = 2**30
 _UNLIMITED = 2**62
 
@@ -48,9 +64,13 @@ class Available:
     limited_by: str
 
 
-def planning_peak_bytes(cells: int) -> int:
-    """The planner's estimated peak resident memory for a map of ``cells`` cells [bytes]."""
-    return PLAN_BASE_BYTES + PLAN_BYTES_PER_CELL * max(0, cells)
+def planning_peak_bytes(cells: int, free_m2: float = PLAN_FREE_M2_CAP) -> int:
+    """The planner's estimated peak resident memory for a map of ``cells`` cells with
+    ``free_m2`` of free floor (default: the cap, i.e. the most) [bytes]."""
+    floor_m2 = min(max(0.0, free_m2), PLAN_FREE_M2_CAP)
+    return int(
+        PLAN_BASE_BYTES + PLAN_BYTES_PER_CELL * max(0, cells) + PLAN_BYTES_PER_FREE_M2 * floor_m2
+    )
 
 
 def _read(path: str | Path) -> str | None:
@@ -123,7 +143,7 @@ def available_bytes(proc: str | Path = "/proc", sys_fs: str | Path = "/sys/fs") 
     candidates = [
         (_field_kib(_read(proc_path / "meminfo"), "MemAvailable"), "MemAvailable"),
         (_cgroup_headroom(proc_path, sys_path), "the memory cgroup's limit"),
-        (_address_space_headroom(proc_path), "the address-space limit (RLIMIT_AS)"),
+        (_address_space_headroom(proc_path), "RLIMIT_AS, the address-space limit"),
     ]
     known = [(value, name) for value, name in candidates if value is not None]
     if not known:
@@ -135,7 +155,8 @@ def available_bytes(proc: str | Path = "/proc", sys_fs: str | Path = "/sys/fs") 
 def check_memory_for(grid: OccupancyGrid, available: Available | None = None) -> None:
     """Raise ``PlanningMemoryError`` when planning ``grid`` would not fit in memory."""
     cells = grid.rows * grid.cols
-    needed = planning_peak_bytes(cells)
+    free_m2 = float(np.count_nonzero(grid.occupancy == FREE)) * grid.resolution_m**2
+    needed = planning_peak_bytes(cells, free_m2)
     room = available if available is not None else available_bytes()
     if needed > room.bytes:
         raise PlanningMemoryError(

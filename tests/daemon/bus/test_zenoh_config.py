@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+import zenoh
 
 from fare_patrol.daemon.bus.zenoh_config import (
     DEFAULT_LEASE_MS,
@@ -15,8 +16,10 @@ from fare_patrol.daemon.bus.zenoh_config import (
     describe,
     is_loopback_endpoint,
     settings_from,
+    zenoh_error_text,
 )
 from tests.helpers.maps import ROOT
+from tests.helpers.zenoh import unix_endpoint, wait_until
 
 
 @pytest.mark.parametrize("name", ["peer-loopback", "client", "router"])
@@ -151,3 +154,117 @@ def test_overrides_replace_file_endpoints() -> None:
     built = describe(build_config(settings))
     assert built["listen/endpoints"] == ["unixsock-stream//tmp/x.sock"]
     assert built["mode"] == "router"
+
+
+def test_gossip_is_off_unless_configured_and_then_confined(tmp_path: Path) -> None:
+    assert describe(build_config(settings_from(None)))["scouting/gossip/enabled"] is False
+    gossip = {"scouting/gossip/enabled": True}
+    with pytest.raises(ZenohConfigError, match="scouting/gossip/enabled: gossip links to"):
+        build_config(settings_from({"listen": ["tcp/127.0.0.1:0"], "options": gossip}))
+    confined = {**gossip, "transport/link/protocols": ["unixsock-stream"]}
+    assert describe(build_config(settings_from({"options": confined})))["scouting/gossip/enabled"]
+    remote = settings_from({"options": gossip, "allow_remote": True})
+    assert describe(build_config(remote))["scouting/gossip/enabled"] is True
+    path = _write(
+        tmp_path, '{mode: "peer", listen: {endpoints: []}, scouting: {gossip: {enabled: true}}}'
+    )
+    with pytest.raises(ZenohConfigError, match=f"{path}: scouting/gossip/enabled"):
+        build_config(ZenohSettings(file=path))
+    off = _write(
+        tmp_path, '{mode: "peer", listen: {endpoints: []}, scouting: {gossip: {enabled: false}}}'
+    )
+    assert describe(build_config(ZenohSettings(file=off)))["scouting/gossip/enabled"] is False
+
+
+def _peer(listen: tuple[str, ...], connect: tuple[str, ...], **options: object) -> zenoh.Session:
+    settings = ZenohSettings(
+        mode="peer", listen=listen, connect=connect, lease_ms=1000, options=options
+    )
+    return zenoh.open(build_config(settings))
+
+
+def _linked(session: zenoh.Session, other: zenoh.Session) -> bool:
+    return str(other.zid()) in {str(zid) for zid in session.info.peers_zid()}
+
+
+@pytest.mark.parametrize("unlisted", ["unix", "tcp"])
+def test_gossip_never_links_a_session_to_a_peer_it_was_not_configured_for(
+    tmp_path: Path, unlisted: str
+) -> None:
+    """Three real sessions on loopback: ``hub`` listens, ``stranger`` listens on an endpoint
+    nobody configured and connects to ``hub``, and ``ours`` connects to ``hub`` only. With
+    Zenoh's default gossip ``ours`` learns the stranger's locator from the hub and links to
+    it (shown by the control session, which turns gossip on explicitly, confined to unix
+    sockets); our built config never does. Fails with gossip left at Zenoh's default."""
+    hub_endpoint = unix_endpoint(tmp_path, "hub")
+    stranger_endpoint = (
+        unix_endpoint(tmp_path, "stranger") if unlisted == "unix" else "tcp/127.0.0.1:0"
+    )
+    confined = {"scouting/gossip/enabled": True, "transport/link/protocols": ["unixsock-stream"]}
+    # the hub and the stranger are someone else's sessions, gossiping as Zenoh does by default
+    hub = _gossiping((hub_endpoint,), ())
+    stranger = _gossiping((stranger_endpoint,), (hub_endpoint,))
+    ours = control = None
+    try:
+        assert wait_until(lambda: _linked(hub, stranger), 5.0)
+        ours = _peer((), (hub_endpoint,))
+        control = _peer((), (hub_endpoint,), **confined)
+        assert wait_until(lambda: _linked(ours, hub) and _linked(control, hub), 5.0)
+        if unlisted == "unix":  # gossip at work: the control links to the stranger
+            assert wait_until(lambda: _linked(control, stranger), 5.0)
+        else:  # confined to unix sockets: the learned tcp locator is never dialled
+            assert not wait_until(lambda: _linked(control, stranger), 2.0)
+        assert not _linked(ours, stranger)
+        assert [str(z) for z in ours.info.peers_zid()] == [str(hub.zid())]
+    finally:
+        for session in (control, ours, stranger, hub):
+            if session is not None:
+                session.close()
+
+
+def _gossiping(listen: tuple[str, ...], connect: tuple[str, ...]) -> zenoh.Session:
+    """A session with gossip on, as Zenoh has it by default (its endpoints are loopback)."""
+    options = {"scouting/gossip/enabled": True}
+    settings = ZenohSettings(
+        mode="peer",
+        listen=listen,
+        connect=connect,
+        lease_ms=1000,
+        allow_remote=True,
+        options=options,
+    )
+    return zenoh.open(build_config(settings))
+
+
+def test_zenoh_errors_read_as_one_line_without_rust_source_paths(tmp_path: Path) -> None:
+    """Zenoh's own errors (a bad value, an unknown key, a json5 typo, a busy port, nothing to
+    connect to) keep their reason and lose the Rust source location and debug wrappers."""
+    messages = []
+    for options in ({"transport/link/tx/lease": "soon"}, {"no/such/key": 1}):
+        with pytest.raises(ZenohConfigError) as caught:
+            build_config(settings_from({"options": options}))
+        messages.append(str(caught.value))
+    with pytest.raises(ZenohConfigError) as caught:
+        build_config(ZenohSettings(file=_write(tmp_path, "{mode: peer,")))
+    messages.append(str(caught.value))
+    endpoint = unix_endpoint(tmp_path, "busy")
+    first = zenoh.open(build_config(ZenohSettings(mode="peer", listen=(endpoint,))))
+    try:
+        for settings in (
+            ZenohSettings(mode="peer", listen=(endpoint,)),
+            ZenohSettings(mode="client", connect=(unix_endpoint(tmp_path, "nobody"),)),
+        ):
+            with pytest.raises(zenoh.ZError) as opened:
+                zenoh.open(build_config(settings))
+            assert ".rs:" in str(opened.value)  # what Zenoh itself says
+            messages.append(zenoh_error_text(opened.value))
+    finally:
+        first.close()
+    assert messages[0].endswith("transport/link/tx/lease: error parsing number (line 1, column 1)")
+    assert messages[1].endswith("no/such/key: unknown key")
+    assert "line 1, column" in messages[2]
+    assert "busy.sock" in messages[3]
+    assert messages[4].startswith("Unable to connect to any of [unixsock-stream/")
+    for message in messages:
+        assert "\n" not in message and ".rs:" not in message and ".cargo" not in message
+        assert "Json5Err" not in message and 'Str("' not in message and "Single(" not in message
