@@ -4,10 +4,10 @@ Exit codes: 0 after a clean stop (also when SIGTERM/SIGINT came during start-up 
 planner worker is killed and nothing is left behind), 2 for a bad config (the YAML and its
 ``zenoh`` section, checked before anything is planned), 1 when the service cannot start.
 
-Signals: the handlers, installed before anything else, only set a flag (uvicorn style); the
-start-up plan polls it (``Replanner.plan_now(should_stop=...)``) and the loop notices it
-within one tick, so a stop takes at most about ``stop_timeout_s`` even while a large map is
-being planned.
+Signals: the handlers, installed before anything else, only set a flag (uvicorn style). The
+start-up plan polls it (the service hands its stop flag to its ``Replanner``, whose
+``plan_now`` kills the worker when it is set) and the loop notices it within one tick, so a
+stop takes at most about ``stop_timeout_s`` even while a large map is being planned.
 """
 
 from __future__ import annotations

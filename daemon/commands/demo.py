@@ -8,8 +8,8 @@ vs planned loop time, revisit figures, alerts), and leaves ``DIR/*.mcap`` and
 they did not complete within the wall-time limit, 2 on bad input.
 
 SIGTERM and SIGINT stop it cleanly at any point (exit 0, the summary of what ran, a finished
-MCAP file): the handlers only set a flag, which the start-up plan (``plan_now(should_stop)``)
-and the wait loop poll.
+MCAP file): the handlers only set a flag (the service's stop flag, which the start-up plan
+in the replanner polls) and the wait loop polls it too.
 """
 
 from __future__ import annotations

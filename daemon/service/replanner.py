@@ -263,14 +263,20 @@ class Replanner:
     """Runs ``PlanRequest``s in one worker process; ``on_result`` gets every ``PlanResult``.
 
     ``on_result`` runs on the executor's result thread: it must only hand the result over
-    (e.g. put it on a queue). ``plan_now`` plans synchronously (start-up) and can be stopped;
-    ``close`` kills a running job. After ``close`` no result is reported.
+    (e.g. put it on a queue). ``plan_now`` plans synchronously (start-up) and can be stopped:
+    by its ``should_stop`` or, for every call, by ``stopping`` (the owner's stop flag, set
+    e.g. by a signal handler). ``close`` kills a running job; after it nothing is reported.
     """
 
     def __init__(
-        self, on_result: Callable[[PlanResult], None] | None = None, *, max_workers: int = 1
+        self,
+        on_result: Callable[[PlanResult], None] | None = None,
+        stopping: threading.Event | None = None,
+        *,
+        max_workers: int = 1,
     ) -> None:
         self._on_result = on_result
+        self._stopping = stopping
         self._max_workers = max_workers
         self._lock = threading.Lock()
         self._worker: _Worker | None = _Worker(max_workers)
@@ -315,16 +321,17 @@ class Replanner:
     ) -> PlanResult:
         """Plan in the worker and wait for the result (start-up; nothing else is running).
 
-        The wait is polled every ``POLL_S``: when ``should_stop()`` turns true, or after
-        ``timeout_s``, the worker is killed (a fresh one serves the next job) and the result
-        is an error (``stopped`` set for a stop)."""
+        The wait is polled every ``POLL_S``: when ``should_stop()`` turns true or ``stopping``
+        is set, or after ``timeout_s``, the worker is killed (a fresh one serves the next job)
+        and the result is an error (``stopped`` set for a stop)."""
         with self._lock:
             if self._closed:
                 return PlanResult(request, error="the replanner is closed", stopped=True)
             future = self._executor().submit(plan_job, request)
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        stopping = self._stopping
         while True:
-            if should_stop is not None and should_stop():
+            if (should_stop is not None and should_stop()) or (stopping and stopping.is_set()):
                 self._kill_worker()
                 return PlanResult(request, error="stopped before the plan was ready", stopped=True)
             if deadline is not None and time.monotonic() >= deadline:

@@ -232,15 +232,8 @@ class PatrolService:
         self._persisted = self.store.load()
         if self.store.problem:
             log.warning("persisted state not used: %s", self.store.problem)
-        self.replanner = Replanner(lambda result: self.inbox.put(PlanFinished(result)))
-        active = initial_plan(
-            self.config,
-            self.store,
-            self.plans,
-            self.replanner,
-            self._persisted,
-            should_stop=self._stop_flag.is_set,  # SIGTERM during start-up planning
-        )
+        self.replanner = Replanner(lambda r: self.inbox.put(PlanFinished(r)), self._stop_flag)
+        active = initial_plan(self.config, self.store, self.plans, self.replanner, self._persisted)
         self.plans.active = active
         self.map_path = Path(active.map_path)
         self.watcher = MapWatcher(self.map_path, active.content_digest)

@@ -7,7 +7,6 @@ field and what is wrong (the daemon command prints it and exits non-zero).
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable
 from pathlib import Path
 
 from fare_patrol.daemon.bus.base import Bus
@@ -66,11 +65,9 @@ def initial_plan(
     plans: PlanBook,
     replanner: Replanner,
     persisted: PersistedState | None,
-    should_stop: Callable[[], bool] | None = None,
 ) -> ActivePlan:
     """The cached plan of the last run when it still fits, else the configured map planned now
-    in the replanner's worker (and cached); ``should_stop`` abandons that plan (the worker is
-    killed) and raises ``ServiceError``."""
+    in the replanner's worker (and cached)."""
     map_path = Path(config.map)
     cached = store.load_plan(persisted, map_path)
     if cached is not None:
@@ -78,10 +75,7 @@ def initial_plan(
         return cached
     if not map_path.is_file():
         raise ServiceError(f"{config.source}: map: {map_path} not found")
-    request = plans.request("startup", map_path=str(map_path))
-    result = replanner.plan_now(request, should_stop=should_stop)
-    if result.stopped:
-        raise ServiceError(f"{config.source}: stopped before the start-up plan was ready")
+    result = replanner.plan_now(plans.request("startup", map_path=str(map_path)))
     if not result.ok:
         raise ServiceError(f"{config.source}: map: {result.error}")
     active = plans.from_result(result, str(map_path))

@@ -405,6 +405,21 @@ def test_zenoh_config_errors_exit_2_before_planning(
     assert not list(tmp_path.glob("logs/*.mcap"))
 
 
+def test_the_systemd_unit_takes_the_whole_cgroup_at_the_stop_timeout() -> None:
+    """SIGTERM to the daemon alone, then SIGKILL to every process left in the unit's cgroup
+    (``KillMode=mixed``; ``process`` would leave the worker running), after a timeout the
+    daemon's own bounded stop fits in (docs/systemd.md, *Stopping*)."""
+    settings: dict[str, str] = {}
+    for line in (ROOT / "systemd" / "fare-patrol.service").read_text().splitlines():
+        key, sep, value = line.partition("=")
+        if sep and not line.lstrip().startswith("#"):
+            settings[key.strip()] = value.strip()
+    assert settings["KillMode"] == "mixed" and settings["KillSignal"] == "SIGTERM"
+    assert settings.get("SendSIGKILL", "yes") == "yes"
+    assert settings.get("FinalKillSignal", "SIGKILL") == "SIGKILL"
+    assert float(settings["TimeoutStopSec"]) >= 10.0 + STOP_MARGIN_S  # stop_timeout_s default
+
+
 # --- the Replanner's worker -------------------------------------------------------------------
 QUICK = PlanOptions(time_budget_s=0.2, heading_step_deg=30.0)
 
