@@ -16,6 +16,7 @@ and is returned for the state machine (``NewPlan``).
 from __future__ import annotations
 
 import logging
+import threading
 from collections.abc import Callable
 from pathlib import Path
 
@@ -61,9 +62,10 @@ class Replans:
         )
         self.failed = 0
 
-    def start(self) -> Replanner:
-        """The replanner (a worker process kept warm between jobs)."""
-        self.replanner = Replanner(self._prepare)
+    def start(self, stop: threading.Event | None = None) -> Replanner:
+        """The replanner (a worker process kept warm between jobs); ``stop`` set means the
+        daemon is stopping: a plan that runs then is abandoned."""
+        self.replanner = Replanner(self._prepare, stop)
         return self.replanner
 
     def watch(self, active: ActivePlan) -> None:

@@ -227,7 +227,7 @@ class PatrolService:
         state_problem = self.store.problem
         if state_problem:
             log.warning("persisted state not used: %s", state_problem)
-        replanner = self.replans.start()
+        replanner = self.replans.start(self._stop_flag)
         active, map_problem = initial_plan(
             self.config, self.store, self.plans, replanner, self._persisted
         )

@@ -31,12 +31,12 @@ class ServiceError(Exception):
 def open_bus(config: DaemonConfig) -> Bus:
     """A ``ZenohBus`` from the config's ``zenoh`` section."""
     from fare_patrol.daemon.bus.zenoh import ZenohBus
+    from fare_patrol.daemon.bus.zenoh_config import zenoh_error_text
 
     try:
         return ZenohBus.open(config.zenoh_settings())
     except Exception as error:  # noqa: BLE001 - config or network failure: one line
-        detail = " ".join(str(error).split())
-        raise ServiceError(f"{config.source}: zenoh: {detail}") from None
+        raise ServiceError(f"{config.source}: zenoh: {zenoh_error_text(error)}") from None
 
 
 def open_recorder(
@@ -98,6 +98,8 @@ def initial_plan(
     error = f"{map_path} not found"
     if map_path.is_file():
         result = replanner.plan_now(plans.request("startup", map_path=str(map_path)))
+        if result.stopped:
+            raise ServiceError(f"{config.source}: stopped while planning {map_path}")
         if result.ok:
             active = plans.from_result(result, str(map_path))
             store.save_plan(active)
