@@ -361,10 +361,14 @@ class RevisitMonitor:
             )
 
     def worst_idleness_s(self) -> float:
-        """The worst waypoint idleness since the plan started (``report().worst_idleness_s``;
+        """The worst waypoint idleness since the plan started (``report().worst_idleness_s``
+        without the cell figures: a pass over the waypoints, not over every cell of a big map;
         0 when it cannot be computed, so a status is always answerable)."""
         try:
-            return float(self.report().worst_idleness_s)
+            with self._lock:
+                now = self._clock.now_s()
+                current = float(np.max(now - self._wp_last)) if self._wp_last.size else 0.0
+                return max(self._worst_closed, current, 0.0)
         except Exception:  # noqa: BLE001 - a status must always be answerable
             return 0.0
 

@@ -9,7 +9,11 @@ replanner.
 from __future__ import annotations
 
 import logging
+import threading
 from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
 
 from fare_patrol.daemon import patrol as pm
 from fare_patrol.daemon.service.replanner import PlanRequest, PlanResult
@@ -19,6 +23,50 @@ from fare_patrol.planner.nearest import GeodesicNearest
 from fare_patrol.planner.types import PatrolPlan, PlanOptions
 
 log = logging.getLogger("fare-patrol")
+
+
+class WarmNearest:
+    """``GeodesicNearest`` whose free-space graph is built on a background thread.
+
+    The graph of a big map takes long to build (tens of seconds at 16 M cells): until it is
+    ready the state machine's nearest-waypoint question gets ``None`` and uses straight-line
+    distance, so resuming or swapping plans never stalls the patrol loop. Other callers
+    (``reachable``, ``on_free_space``: the map check on the replanner's result thread) wait
+    for it. One lock serialises every use of the underlying, not thread-safe, object.
+    """
+
+    def __init__(self, nearest: GeodesicNearest) -> None:
+        self._nearest = nearest
+        self._lock = threading.Lock()
+        self._ready = threading.Event()
+        threading.Thread(target=self._build, name="nearest-graph", daemon=True).start()
+
+    def _build(self) -> None:
+        try:
+            with self._lock:
+                self._nearest.reachable()
+        except Exception:
+            log.exception("building the nearest-waypoint graph failed")
+        finally:
+            self._ready.set()
+
+    @property
+    def ready(self) -> bool:
+        return self._ready.is_set()
+
+    def __call__(self, x_m: float, y_m: float) -> int | None:
+        if not self._ready.is_set():
+            return None
+        with self._lock:
+            return self._nearest(x_m, y_m)
+
+    def reachable(self) -> NDArray[np.bool_]:
+        with self._lock:
+            return self._nearest.reachable()
+
+    def on_free_space(self, x_m: float, y_m: float) -> bool:
+        with self._lock:
+            return self._nearest.on_free_space(x_m, y_m)
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -31,7 +79,7 @@ class ActivePlan:
     map_sha256: str
     content_digest: str
     map_path: str
-    nearest: GeodesicNearest | None = None
+    nearest: WarmNearest | None = None
 
     @property
     def ref(self) -> pm.PlanRef:
@@ -99,7 +147,7 @@ class PlanBook:
             result.map_sha256,
             result.content_digest,
             result.map_path or default_map_path,
-            GeodesicNearest(result.plan),
+            WarmNearest(GeodesicNearest(result.plan)),
         )
 
     def hold(self, plan: ActivePlan) -> None:

@@ -27,7 +27,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from fare_patrol.daemon.revisit import RevisitMonitor
 from fare_patrol.daemon.service.map_watch import image_sha256, map_digest
-from fare_patrol.daemon.service.plan_book import ActivePlan
+from fare_patrol.daemon.service.plan_book import ActivePlan, WarmNearest
 from fare_patrol.planner.nearest import GeodesicNearest
 from fare_patrol.planner.types import PlanOptions
 
@@ -291,5 +291,5 @@ class StateStore:
             str(extra.get("map_sha256", "")),
             map_digest(map_file),
             str(map_file),
-            GeodesicNearest(plan),
+            WarmNearest(GeodesicNearest(plan)),
         )

@@ -104,6 +104,9 @@ def test_worst_keeps_the_maximum_ever() -> None:
     clock.advance(5.0)
     report = mon.report()
     assert report.current_idleness_s == 5.0 and report.worst_idleness_s == 30.0
+    assert mon.worst_idleness_s() == report.worst_idleness_s  # the status's cheap figure
+    clock.advance(40.0)
+    assert mon.worst_idleness_s() == mon.report().worst_idleness_s == 45.0
 
 
 def test_overdue_alert_raised_once_then_cleared_with_the_same_id() -> None:
