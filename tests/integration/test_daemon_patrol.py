@@ -14,7 +14,8 @@ pytestmark = pytest.mark.integration
 
 
 def reached_per_loop(rig: DemoRig) -> list[list[int]]:
-    """Waypoint indices reached, split at each loop_completed event."""
+    """Waypoint indices reached, split at each loop_completed event. As the daemon counts
+    them: a loop restarts at a resume or a plan swap (the goals before belong to no loop)."""
     loops: list[list[int]] = []
     current: list[int] = []
     with rig.observed.lock:
@@ -24,6 +25,8 @@ def reached_per_loop(rig: DemoRig) -> list[list[int]]:
             current.append(int(event.data["seq"]))
         elif event.kind == "loop_completed":
             loops.append(current)
+            current = []
+        elif event.kind in ("resumed", "plan_swapped"):
             current = []
     return loops
 

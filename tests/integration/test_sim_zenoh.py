@@ -171,10 +171,22 @@ def test_goals_failures_and_junk_on_a_small_map(buses: tuple[ZenohBus, ZenohBus]
     bridge = start_bridge(sim_bus, grid, 50.0, robot_radius_m=0.1)
     try:
         assert wait_until(lambda: daemon_bus.has_subscribers(KEYS.goal), 5.0)
-        for payload in [b"\x00\x01\x02", b"{]", b'{"version": 1}', b"{" * 100_000]:
-            daemon_bus.publish(KEYS.goal, payload)
-        # a put right after a 100 kB burst may be dropped by Zenoh (congestion control DROP)
-        assert wait_until(lambda: bridge.stats()["rejected_total"] == 4, 5.0)
+        junk = [
+            (b"\x00\x01\x02", "not_json"),
+            (b"{]", "not_json"),
+            (b'{"version": 1}', "invalid"),
+            (b"{" * 100_000, "oversized"),
+        ]
+        for payload, reason in junk:
+            # Zenoh's DROP congestion control may lose a put (under load, or right after the
+            # 100 kB one): send each piece until the bridge has counted it, a bounded few times
+            before = bridge.stats()["goal"]["rejected"].get(reason, 0)
+            for _ in range(10):
+                daemon_bus.publish(KEYS.goal, payload)
+                counted = lambda: bridge.stats()["goal"]["rejected"].get(reason, 0) > before  # noqa: E731, B023
+                if wait_until(counted, 1.0):
+                    break
+            assert bridge.stats()["goal"]["rejected"].get(reason, 0) > before, reason
         daemon.send_goal("unreachable", 2.25, 0.65, 0.0)
         assert daemon.wait_terminal("unreachable", 5.0).reason.startswith("unreachable")
         daemon.send_goal("wall", 1.25, 1.0, 0.0)
@@ -182,8 +194,9 @@ def test_goals_failures_and_junk_on_a_small_map(buses: tuple[ZenohBus, ZenohBus]
         daemon.send_goal("ok", 1.65, 0.25, 1.0)
         assert daemon.wait_terminal("ok", 10.0).state == "reached"
         stats = bridge.stats()
-        assert stats["goal"]["rejected"] == {"not_json": 2, "invalid": 1, "oversized": 1}
-        assert stats["goal"]["accepted"] == 3
+        assert set(stats["goal"]["rejected"]) == {"not_json", "invalid", "oversized"}
+        assert stats["goal"]["rejected"]["not_json"] >= 2
+        assert stats["goal"]["accepted"] == 3  # each goal was answered: none was lost
     finally:
         bridge.stop()
 
