@@ -13,21 +13,23 @@ from tests.helpers.rig import make_rig
 pytestmark = pytest.mark.integration
 
 
-def reached_per_loop(rig: DemoRig) -> list[list[int]]:
-    """Waypoint indices reached, split at each loop_completed event. As the daemon counts
-    them: a loop restarts at a resume or a plan swap (the goals before belong to no loop)."""
-    loops: list[list[int]] = []
+def reached_per_loop(rig: DemoRig) -> list[tuple[bool, list[int]]]:
+    """``(first, waypoint indices reached)`` per loop_completed event, as the daemon counts
+    loops: a first loop (after the start, a resume or a plan swap; the goals before a resume
+    belong to no loop) begins with its own first waypoint, the next ones after it."""
+    loops: list[tuple[bool, list[int]]] = []
     current: list[int] = []
+    first = True
     with rig.observed.lock:
         events = list(rig.observed.events)
     for event in events:
         if event.kind == "goal_reached":
             current.append(int(event.data["seq"]))
         elif event.kind == "loop_completed":
-            loops.append(current)
-            current = []
+            loops.append((first, current))
+            current, first = [], False
         elif event.kind in ("resumed", "plan_swapped"):
-            current = []
+            current, first = [], True
     return loops
 
 
@@ -39,9 +41,12 @@ def check_patrol(rig: DemoRig, loops: int, timeout_s: float) -> None:
     assert active is not None
     count = len(active.plan.waypoints)
     planned = active.plan.metrics.revisit_time_s
-    per_loop = reached_per_loop(rig)
-    # loop k (k >= 1) visits every waypoint once, in plan order, starting where loop 0 began
-    for seqs in per_loop[1:]:
+    # every loop visits every waypoint once, in plan order; a first loop also counts the
+    # waypoint it began at, where it ends
+    for first, seqs in reached_per_loop(rig):
+        if first:
+            assert seqs[0] == seqs[-1], seqs
+            seqs = seqs[1:]
         assert len(seqs) == count, seqs
         start = seqs[0]
         assert seqs == [(start + i) % count for i in range(count)]
