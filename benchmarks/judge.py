@@ -54,8 +54,13 @@ def seen_from(
     yaw_grid: float,
     fov: float,
     range_cells: float,
+    targets: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Boolean mask of the cells seen from a continuous position, by line-crossing tests."""
+    """Boolean mask of the cells seen from a continuous position, by line-crossing tests.
+
+    ``targets`` (optional, map-shaped bool): only these cells are tested (the others are
+    reported unseen), which makes per-zone checks cheap.
+    """
     n_rows, n_cols = occupied.shape
     r_lo = max(0, math.floor(row_f - range_cells) - 1)
     r_hi = min(n_rows, math.ceil(row_f + range_cells) + 2)
@@ -70,6 +75,8 @@ def seen_from(
     bearing = np.arctan2(dy_up, dx)
     off = np.abs((bearing - yaw_grid + math.pi) % (2 * math.pi) - math.pi)
     cand = (dist <= range_cells) & ((off <= fov / 2) | (dist == 0))
+    if targets is not None:
+        cand &= targets[r_lo:r_hi, c_lo:c_hi].ravel()
     tr, tc = tr[cand], tc[cand]
     blocked = np.zeros(tr.shape, dtype=bool)
 

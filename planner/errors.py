@@ -8,6 +8,7 @@ Tree::
     +-- NoReachableFreeSpace        no free cell at all, or none left after inflation
     +-- StartNotNavigable           start pose outside the map, in an obstacle or unknown space
     +-- PlanningCancelled           ``should_stop`` asked the planner to give up
+    +-- ZoneFormatError             a zones YAML, a zone polygon or a zone mask is invalid
 
 The CLI prints ``str(error)`` on one line of stderr and exits non-zero; it never shows a
 traceback for these.
@@ -48,3 +49,17 @@ class StartNotNavigable(PlanningError):
 
 class PlanningCancelled(PlanningError):
     """Planning was stopped by the caller's ``should_stop`` before a plan existed."""
+
+
+class ZoneFormatError(PlanningError):
+    """A zones file, one of its entries or its mask image is invalid (``docs/zones.md``).
+
+    ``path`` is the file at fault and ``field`` the entry (``"zones[1].polygon"``,
+    ``"keepout[0].name"``, ``"mask"`` ...).
+    """
+
+    def __init__(self, path: str, field: str, problem: str) -> None:
+        self.path = path
+        self.field = field
+        self.problem = problem
+        super().__init__(f"{path}: {field}: {problem}")

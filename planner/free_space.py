@@ -99,13 +99,23 @@ def _check_start(
 
 
 def compute_free_space(
-    grid: OccupancyGrid, robot_radius_m: float, start: Pose | None = None
+    grid: OccupancyGrid,
+    robot_radius_m: float,
+    start: Pose | None = None,
+    *,
+    keepout: NDArray[np.bool_] | None = None,
 ) -> FreeSpace:
     """Inflate obstacles and unknown space by ``robot_radius_m`` and keep what the start reaches.
 
-    Raises ``StartNotNavigable`` (start outside the map, in an obstacle, in unknown space or
-    in the inflated zone; the message says which) and ``NoReachableFreeSpace`` (no free cell,
-    or none farther than the radius from every non-free cell).
+    ``keepout`` (grid-shaped, optional; ``docs/zones.md``): cells the robot must not drive
+    through. A cell is traversable only if its centre is also farther than the radius from
+    every keepout cell centre, so no leg enters a keepout area inflated by the robot radius;
+    keepout cells stay part of ``floor`` (they may be seen and count for coverage).
+
+    Raises ``StartNotNavigable`` (start outside the map, in an obstacle, in unknown space,
+    in the inflated zone or in an inflated keepout area; the message says which) and
+    ``NoReachableFreeSpace`` (no free cell, or none farther than the radius from every
+    non-free cell).
     """
     if not (math.isfinite(robot_radius_m) and robot_radius_m >= 0.0):
         raise ValueError(f"robot_radius_m must be finite and >= 0, got {robot_radius_m}")
@@ -115,8 +125,15 @@ def compute_free_space(
     clearance = clearance_cells(free)
     radius_cells = robot_radius_m / grid.resolution_m
     traversable = free & (clearance > radius_cells + _RADIUS_TOLERANCE_CELLS)
+    if keepout is not None and np.any(keepout):
+        traversable &= _keepout_clear(np.asarray(keepout, dtype=bool), grid, radius_cells)
     if start is not None:
         start_cell = _check_start(grid, start, clearance, radius_cells, robot_radius_m)
+        if not traversable[start_cell]:
+            raise StartNotNavigable(
+                f"{grid.source}: start pose ({start.x_m:.3f}, {start.y_m:.3f}) is in a keepout "
+                f"area or within the robot radius {robot_radius_m:.3f} m of one"
+            )
         reachable = _component_of(traversable, start_cell)
     else:
         if not traversable.any():
@@ -143,6 +160,20 @@ def compute_free_space(
         floor=floor,
         clearance_m=clearance_m,
     )
+
+
+def _keepout_clear(
+    keepout: NDArray[np.bool_], grid: OccupancyGrid, radius_cells: float
+) -> NDArray[np.bool_]:
+    """Cells whose centre is farther than ``radius_cells`` from every keepout cell centre."""
+    if keepout.shape != grid.shape:
+        raise ValueError(f"keepout has shape {keepout.shape}, the grid {grid.shape}")
+    # exact EDT to the nearest keepout cell (zero pixels); the image border is not a zero
+    distance = cv2.distanceTransform(
+        (~keepout).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE
+    )
+    clear: NDArray[np.bool_] = distance > radius_cells + _RADIUS_TOLERANCE_CELLS
+    return clear
 
 
 def start_pose(free_space: FreeSpace, yaw_rad: float = 0.0) -> Pose:

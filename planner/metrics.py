@@ -17,6 +17,10 @@ The optimiser (``planner.ordering``) minimises, and the reports print, exactly t
   ``max_cell_revisit_s`` and ``mean_cell_revisit_s`` over the seen cells.
 * informative only: ``driven_length_m`` (the smoothed path's own length) and
   ``path_turning_rad`` (sum of |heading changes| at the smoothed path's vertices).
+* per zone (plans made with zones, ``docs/zones.md``): the worst and mean per-place revisit
+  period over the zone's seen cells, its deadline and lateness (``planner.zone_metrics``,
+  the code the priority stage minimises). Waypoints may repeat a stop; every visit is a
+  sighting of its own (``cell_revisit_periods`` takes repeated windows as they come).
 
 :func:`evaluate_plan` recomputes all of them from a written ``plan.json`` and its map,
 independent of the optimiser's internals (what an evaluator does).
@@ -26,17 +30,20 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from fare_patrol.planner.grid import Cell, OccupancyGrid, Pose
 from fare_patrol.planner.paths import Leg, heading_along, loop_legs
-from fare_patrol.planner.types import FreeSpace, PlanMetrics, RobotModel, SensorModel
+from fare_patrol.planner.types import FreeSpace, PlanMetrics, RobotModel, SensorModel, ZoneMetrics
 from fare_patrol.planner.visibility import Window
+
+if TYPE_CHECKING:
+    from fare_patrol.planner.zones import ZoneMap
 
 __all__ = [
     "HEADING_OFFSET_M",
@@ -183,11 +190,14 @@ def compute_metrics(
     compute_time_s: float = 0.0,
     driven_path_m: NDArray[np.float64] | None = None,
     sightings: Sequence[Window] | None = None,
+    zones: ZoneMap | None = None,
 ) -> tuple[PlanMetrics, NDArray[np.bool_]]:
     """All figures of the loop through ``waypoints`` along ``legs`` (leg i: waypoint i -> i+1).
 
     Returns the metrics and the mask of floor cells seen. ``sightings`` (per-waypoint seen
-    windows) are computed with :func:`pose_sightings` when not given.
+    windows) are computed with :func:`pose_sightings` when not given. With ``zones``, the
+    metrics carry each zone's revisit figures (``planner.zone_metrics.zone_figures``; the
+    waypoints may repeat a stop, each visit a sighting of its own).
     """
     grid = free.grid
     n = len(waypoints)
@@ -221,6 +231,11 @@ def compute_metrics(
     for k in range(n - 1):
         times.append(times[-1] + leg_times[k])
     periods = cell_revisit_periods(per_wp, times, revisit_s, grid.shape)
+    zone_metrics: tuple[ZoneMetrics, ...] = ()
+    if zones is not None:
+        from fare_patrol.planner.zone_metrics import zone_figures
+
+        zone_metrics = zone_figures(zones.zones, per_wp, times, revisit_s, floor)
     seen_periods = periods[seen]
     driven = 0.0
     turning = 0.0
@@ -243,6 +258,7 @@ def compute_metrics(
         mean_cell_revisit_s=float(seen_periods.mean()) if seen_periods.size else 0.0,
         driven_length_m=driven,
         path_turning_rad=turning,
+        zones=zone_metrics,
     )
     return metrics, seen
 
@@ -252,6 +268,10 @@ def metrics_to_dict(metrics: PlanMetrics) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for name in metrics.__dataclass_fields__:
         value = getattr(metrics, name)
+        if name == "zones":  # plans made with zones only: a plain plan.json stays as it was
+            if value:
+                out[name] = [asdict(zone) | {"coverage": zone.coverage} for zone in value]
+            continue
         out[name] = list(value) if isinstance(value, tuple) else value
     out["coverage_percent"] = 100.0 * metrics.coverage
     return out
@@ -260,9 +280,10 @@ def metrics_to_dict(metrics: PlanMetrics) -> dict[str, Any]:
 def evaluate_plan(plan_path: str | Path, map_path: str | Path | None = None) -> PlanMetrics:
     """Recompute every metric from a plan.json and its map, as an evaluator would.
 
-    Only the waypoints, the sensor, the robot and the start of the file are used; the
-    legs are recomputed as 8-connected shortest paths on the reachable cells and coverage
-    with the exact visibility rule. ``map_path`` defaults to the file's ``map.path``.
+    Only the waypoints, the sensor, the robot, the start and (for a zoned plan) the zones'
+    cells of the file are used; the legs are recomputed as 8-connected shortest paths on the
+    reachable cells (keeping out of the keepout areas) and coverage with the exact
+    visibility rule. ``map_path`` defaults to the file's ``map.path``.
     """
     import json
 
@@ -285,8 +306,12 @@ def evaluate_plan(plan_path: str | Path, map_path: str | Path | None = None) -> 
         float(robot_data["v_ang_radps"]),
     )
     start = data["start"]
+    zone_map = _zones_of(data, grid.shape)
     free = compute_free_space(
-        grid, robot.radius_m, Pose(float(start["x"]), float(start["y"]), float(start["yaw"]))
+        grid,
+        robot.radius_m,
+        Pose(float(start["x"]), float(start["y"]), float(start["yaw"])),
+        keepout=None if zone_map is None else zone_map.keepout,
     )
     poses = [Pose(float(w["x"]), float(w["y"]), float(w["yaw"])) for w in data["waypoints"]]
     cells = [grid.world_to_cell((p.x_m, p.y_m)) for p in poses]
@@ -296,5 +321,26 @@ def evaluate_plan(plan_path: str | Path, map_path: str | Path | None = None) -> 
                 f"{plan_path}: waypoint ({pose.x_m:.3f}, {pose.y_m:.3f}) is not reachable"
             )
     legs = loop_legs(free.reachable, [Cell(*c) for c in cells])
-    metrics, _ = compute_metrics(free, poses, legs, sensor, robot)
+    metrics, _ = compute_metrics(free, poses, legs, sensor, robot, zones=zone_map)
     return metrics
+
+
+def _zones_of(data: dict[str, Any], shape: tuple[int, int]) -> ZoneMap | None:
+    """The zones' cells a zoned plan.json carries (``planner/plan_io.py``), else ``None``."""
+    from fare_patrol.planner.zones import ZoneSpec, decode_cells, zone_map_from_cells
+
+    raw = data.get("zones")
+    if not isinstance(raw, dict):
+        return None
+    entries = []
+    for kind, key in (("zone", "zones"), ("keepout", "keepout")):
+        for item in raw.get(key, []):
+            deadline = item.get("revisit_deadline_s")
+            spec = ZoneSpec(
+                str(item["name"]),
+                "zone" if kind == "zone" else "keepout",
+                revisit_deadline_s=None if deadline is None else float(deadline),
+                weight=float(item.get("weight", 1.0)),
+            )
+            entries.append((spec, decode_cells(item["cells"], shape)))
+    return zone_map_from_cells(shape, entries)

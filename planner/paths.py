@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from fare_patrol.planner.grid import Cell
+from fare_patrol.planner.grid import Cell, OccupancyGrid
 
 SQRT2 = math.sqrt(2.0)
 
@@ -665,3 +665,23 @@ def loop_legs(
         leg_between(traversable, cells[i], cells[(i + 1) % n], length_hint_cells=hints[i])
         for i in range(n)
     ]
+
+
+def loop_path_points(
+    grid: OccupancyGrid, legs: Sequence[Leg]
+) -> tuple[NDArray[np.float64], tuple[int, ...]]:
+    """The smoothed legs joined into one closed polyline (map frame) and each waypoint's index."""
+    rows: list[int] = []
+    cols: list[int] = []
+    index: list[int] = []
+    for leg in legs:
+        index.append(len(rows))
+        cells = leg.smoothed
+        take = cells[:-1] if len(legs) > 1 else cells
+        rows.extend(int(c[0]) for c in take)
+        cols.extend(int(c[1]) for c in take)
+    if legs:
+        rows.append(rows[0])
+        cols.append(cols[0])
+    xs, ys = grid.cells_to_world(np.asarray(rows), np.asarray(cols))
+    return np.column_stack((xs, ys)), tuple(index)

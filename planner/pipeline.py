@@ -20,6 +20,7 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -33,7 +34,7 @@ from fare_patrol.planner.metrics import (
     loop_rotation,
     pose_sightings,
 )
-from fare_patrol.planner.paths import Leg, geodesic_matrix, loop_legs
+from fare_patrol.planner.paths import Leg, geodesic_matrix, loop_legs, loop_path_points
 from fare_patrol.planner.types import (
     FreeSpace,
     PatrolPlan,
@@ -43,6 +44,9 @@ from fare_patrol.planner.types import (
     Waypoint,
 )
 from fare_patrol.planner.visibility import Window
+
+if TYPE_CHECKING:
+    from fare_patrol.planner.zones import ZoneMap
 
 __all__ = ["Progress", "plan_from_viewpoints", "plan_patrol"]
 
@@ -64,9 +68,13 @@ def plan_patrol(
     *,
     should_stop: Callable[[], bool] | None = None,
     progress: Progress | None = None,
+    zones: ZoneMap | None = None,
 ) -> PatrolPlan:
     """Plan the closed patrol loop of least revisit time that covers ``options.coverage_target``.
 
+    ``zones`` (``planner.zones_file.load_zones``; cells of this grid, so an argument rather
+    than an option): the loop keeps out of the keepout areas and repeats visits so that the
+    zones meet their revisit deadlines (``planner/zoned.py``, ``docs/zones.md``).
     Raises ``StartNotNavigable``, ``NoReachableFreeSpace`` or ``PlanningCancelled``.
     """
     from fare_patrol.planner.free_space import compute_free_space, see_through_warning
@@ -75,7 +83,12 @@ def plan_patrol(
     started = time.perf_counter()
     report = progress if progress is not None else (lambda stage, fraction: None)
     report("free_space", 0.0)
-    free = compute_free_space(grid, options.robot.radius_m, options.start)
+    if zones is None:
+        free = compute_free_space(grid, options.robot.radius_m, options.start)
+    else:
+        free = compute_free_space(
+            grid, options.robot.radius_m, options.start, keepout=zones.keepout
+        )
     report("free_space", 1.0)
     _check_stop(should_stop, "free space")
     selection = select_viewpoints(
@@ -90,16 +103,28 @@ def plan_patrol(
     warning = see_through_warning(grid)
     if warning is not None:
         notes.append(warning)
-    return plan_from_viewpoints(
+    viewpoints, initial_order = selection.viewpoints, selection.initial_order
+    if zones is not None and zones.has_coverage_targets:
+        from fare_patrol.planner.zone_cover import cover_zones
+
+        cover = cover_zones(free, selection, zones, options)
+        viewpoints, initial_order = cover.viewpoints, cover.initial_order
+        notes.extend(cover.notes)
+    plan = plan_from_viewpoints(
         free,
-        selection.viewpoints,
+        viewpoints,
         options,
         should_stop=should_stop,
         progress=progress,
         started_s=started,
         notes=notes,
-        initial_order=selection.initial_order,
+        initial_order=initial_order,
     )
+    if zones is None:
+        return plan
+    from fare_patrol.planner.zoned import plan_with_zones
+
+    return plan_with_zones(plan, free, zones, should_stop=should_stop, started_s=started)
 
 
 def _start_pose(free: FreeSpace, options: PlanOptions) -> Pose:
@@ -190,7 +215,7 @@ def plan_from_viewpoints(
     )
     poses = [_waypoint_pose(grid, c, y) for c, y in zip(ordered_cells, yaws, strict=True)]
     report("metrics", 0.0)
-    path_m, path_index = _path_points(grid, legs)
+    path_m, path_index = loop_path_points(grid, legs)
     metrics, seen = compute_metrics(
         free,
         poses,
@@ -243,26 +268,6 @@ def _heading_options(vp: Viewpoint) -> tuple[float, ...]:
 def _waypoint_pose(grid: OccupancyGrid, cell: Cell, yaw_rad: float) -> Pose:
     point = grid.cell_to_world(cell)
     return Pose(point.x_m, point.y_m, yaw_rad)
-
-
-def _path_points(
-    grid: OccupancyGrid, legs: Sequence[Leg]
-) -> tuple[NDArray[np.float64], tuple[int, ...]]:
-    """The smoothed legs joined into one closed polyline (map frame) and each waypoint's index."""
-    rows: list[int] = []
-    cols: list[int] = []
-    index: list[int] = []
-    for leg in legs:
-        index.append(len(rows))
-        cells = leg.smoothed
-        take = cells[:-1] if len(legs) > 1 else cells
-        rows.extend(int(c[0]) for c in take)
-        cols.extend(int(c[1]) for c in take)
-    if legs:
-        rows.append(rows[0])
-        cols.append(cols[0])
-    xs, ys = grid.cells_to_world(np.asarray(rows), np.asarray(cols))
-    return np.column_stack((xs, ys)), tuple(index)
 
 
 _REPAIR_MAX_STEPS = 64

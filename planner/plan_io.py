@@ -12,7 +12,15 @@ them)::
      "path": [[x, y], ...],                               the smoothed closed loop [m]
      "waypoint_path_index": [i, ...],                     where waypoint k is reached in path
      "metrics": {...},                                    planner.metrics.metrics_to_dict
-     "options": {...}, "strategy", "seed", "notes": [...]}
+     "options": {...}, "strategy", "seed", "notes": [...],
+     "zones": {...}}                                      plans made with zones only
+
+``zones`` (``docs/zones.md``): ``source`` (the zones file), ``zones`` and ``keepout`` (each
+entry ``name``, ``polygon`` or ``mask_value``, for zones also ``revisit_deadline_s``,
+``weight``, ``coverage_target``, and ``cells``: the entry's cells as row-major runs
+``[[start, length], ...]``, ``planner.zones.encode_cells``) and ``stop_index`` (per
+waypoint, the distinct stop it is; a stop visited twice appears twice in ``waypoints``).
+``metrics.zones`` holds the per-zone figures (``planner.types.ZoneMetrics``).
 
 ``read_plan`` returns a :class:`PlanFile` (the contents, validated) because a file alone does
 not carry the map; ``plan_from_file`` rebuilds a full ``PatrolPlan`` given the grid.
@@ -27,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from fare_patrol.planner.errors import PlanningError
 from fare_patrol.planner.grid import OccupancyGrid, Pose
@@ -38,6 +47,15 @@ from fare_patrol.planner.types import (
     RobotModel,
     SensorModel,
     Waypoint,
+    ZoneMetrics,
+)
+from fare_patrol.planner.zones import (
+    Zone,
+    ZonePlan,
+    ZoneSpec,
+    decode_cells,
+    encode_cells,
+    zone_map_from_cells,
 )
 
 __all__ = [
@@ -48,6 +66,8 @@ __all__ = [
     "plan_to_json",
     "read_plan",
     "write_plan",
+    "zones_from_file",
+    "zones_to_json",
 ]
 
 PLAN_VERSION = 1
@@ -71,7 +91,7 @@ def plan_to_json(plan: PatrolPlan, map_path: str | Path | None = None) -> dict[s
     """The JSON object of ``plan`` (``map_path`` defaults to the grid's source)."""
     grid = plan.grid
     options = plan.options
-    return {
+    data: dict[str, Any] = {
         "version": PLAN_VERSION,
         "map": {
             "path": str(map_path if map_path is not None else grid.source),
@@ -99,6 +119,35 @@ def plan_to_json(plan: PatrolPlan, map_path: str | Path | None = None) -> dict[s
         "seed": options.seed,
         "options": _options_dict(options),
         "notes": list(plan.notes),
+    }
+    if plan.zones is not None:
+        data["zones"] = zones_to_json(plan.zones)
+    return data
+
+
+def _zone_json(zone: Zone) -> dict[str, Any]:
+    spec = zone.spec
+    entry: dict[str, Any] = {
+        "name": spec.name,
+        "polygon": [list(v) for v in spec.polygon_m] if spec.polygon_m else None,
+        "mask_value": spec.mask_value,
+    }
+    if spec.kind == "zone":
+        entry["revisit_deadline_s"] = spec.revisit_deadline_s
+        entry["weight"] = spec.weight
+        entry["coverage_target"] = spec.coverage_target
+    entry["cells"] = encode_cells(zone.cells)
+    return entry
+
+
+def zones_to_json(zones: ZonePlan) -> dict[str, Any]:
+    """The ``"zones"`` object of plan.json (see the module docstring)."""
+    zone_map = zones.zone_map
+    return {
+        "source": zone_map.source,
+        "zones": [_zone_json(zone) for zone in zone_map.zones],
+        "keepout": [_zone_json(zone) for zone in zone_map.keepout_zones],
+        "stop_index": list(zones.stop_index),
     }
 
 
@@ -128,6 +177,8 @@ class PlanFile:
     waypoint_path_index: tuple[int, ...]
     metrics: dict[str, Any]
     data: dict[str, Any]
+    rows: int = 0
+    cols: int = 0
 
 
 def _field(data: Any, key: str, where: str, path: Path) -> Any:
@@ -201,7 +252,97 @@ def read_plan(path: str | Path) -> PlanFile:
         waypoint_path_index=index,
         metrics=dict(metrics) if isinstance(metrics, dict) else {},
         data=data,
+        rows=int(map_data.get("rows", 0) or 0),
+        cols=int(map_data.get("cols", 0) or 0),
     )
+
+
+def _optional_number(value: object, path: Path, field: str) -> float | None:
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise PlanFormatError(f"{path}: {field}: not a finite number or null ({value!r})")
+    return float(value)
+
+
+def _zone_entry(
+    raw: object, kind: str, index: int, shape: tuple[int, int], path: Path
+) -> tuple[ZoneSpec, NDArray[np.bool_]]:
+    where = f"zones.{'zones' if kind == 'zone' else 'keepout'}[{index}]"
+    if not isinstance(raw, dict) or not isinstance(raw.get("name"), str):
+        raise PlanFormatError(f"{path}: {where}: not an object with a name")
+    polygon_raw = raw.get("polygon") or []
+    if not isinstance(polygon_raw, list) or not all(
+        isinstance(v, list) and len(v) == 2 for v in polygon_raw
+    ):
+        raise PlanFormatError(f"{path}: {where}.polygon: not a list of [x, y] pairs")
+    mask_value = raw.get("mask_value")
+    if mask_value is not None and (isinstance(mask_value, bool) or not isinstance(mask_value, int)):
+        raise PlanFormatError(f"{path}: {where}.mask_value: not an integer ({mask_value!r})")
+    weight = _optional_number(raw.get("weight", 1.0), path, f"{where}.weight")
+    spec = ZoneSpec(
+        name=raw["name"],
+        kind="zone" if kind == "zone" else "keepout",
+        polygon_m=tuple((float(x), float(y)) for x, y in polygon_raw),
+        mask_value=mask_value,
+        revisit_deadline_s=_optional_number(
+            raw.get("revisit_deadline_s"), path, f"{where}.revisit_deadline_s"
+        ),
+        weight=1.0 if weight is None else weight,
+        where=where,
+        coverage_target=_optional_number(
+            raw.get("coverage_target"), path, f"{where}.coverage_target"
+        ),
+    )
+    try:
+        cells = decode_cells(raw.get("cells"), shape)
+    except ValueError as exc:
+        raise PlanFormatError(f"{path}: {where}.cells: {exc}") from None
+    return spec, cells
+
+
+def zones_from_file(plan_file: PlanFile, shape: tuple[int, int]) -> ZonePlan | None:
+    """The zones of a read plan.json on a grid of ``shape`` (``None`` for a plain plan)."""
+    raw = plan_file.data.get("zones") if isinstance(plan_file.data, dict) else None
+    if raw is None:
+        return None
+    path = plan_file.path
+    if not isinstance(raw, dict):
+        raise PlanFormatError(f"{path}: zones: not an object")
+    if (plan_file.rows, plan_file.cols) not in ((0, 0), shape):
+        raise PlanFormatError(
+            f"{path}: zones: made for a {plan_file.rows} x {plan_file.cols} map, not {shape}"
+        )
+    entries = []
+    for kind, key in (("zone", "zones"), ("keepout", "keepout")):
+        items = raw.get(key, [])
+        if not isinstance(items, list):
+            raise PlanFormatError(f"{path}: zones.{key}: not a list")
+        entries += [_zone_entry(item, kind, k, shape, path) for k, item in enumerate(items)]
+    stop_index = raw.get("stop_index", list(range(len(plan_file.waypoints))))
+    if (
+        not isinstance(stop_index, list)
+        or len(stop_index) != len(plan_file.waypoints)
+        or not all(isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in stop_index)
+    ):
+        raise PlanFormatError(f"{path}: zones.stop_index: not one index >= 0 per waypoint")
+    zone_map = zone_map_from_cells(shape, entries, str(raw.get("source", "")))
+    return ZonePlan(zone_map, tuple(stop_index))
+
+
+def _zone_metrics(values: object, path: Path) -> tuple[ZoneMetrics, ...]:
+    if not isinstance(values, list):
+        raise PlanFormatError(f"{path}: metrics.zones: not a list")
+    known = set(ZoneMetrics.__dataclass_fields__)
+    out = []
+    for k, item in enumerate(values):
+        if not isinstance(item, dict):
+            raise PlanFormatError(f"{path}: metrics.zones[{k}]: not an object")
+        try:
+            out.append(ZoneMetrics(**{key: v for key, v in item.items() if key in known}))
+        except TypeError as exc:
+            raise PlanFormatError(f"{path}: metrics.zones[{k}]: {exc}") from None
+    return tuple(out)
 
 
 def plan_from_file(plan_file: PlanFile, grid: OccupancyGrid) -> PatrolPlan:
@@ -226,10 +367,13 @@ def plan_from_file(plan_file: PlanFile, grid: OccupancyGrid) -> PatrolPlan:
     for key in ("leg_lengths_m", "leg_times_s"):
         if key in values:
             values[key] = tuple(values[key])
+    if "zones" in values:
+        values["zones"] = _zone_metrics(values["zones"], plan_file.path)
     try:
         metrics = PlanMetrics(**values)
     except TypeError as exc:
         raise PlanFormatError(f"{plan_file.path}: metrics: {exc}") from exc
+    zones = zones_from_file(plan_file, grid.shape)
     free = compute_free_space(grid, plan_file.robot.radius_m, plan_file.start)
     seen = seen_by_poses(grid, [w.pose for w in plan_file.waypoints], plan_file.sensor)
     seen &= free.floor
@@ -246,4 +390,5 @@ def plan_from_file(plan_file: PlanFile, grid: OccupancyGrid) -> PatrolPlan:
         seen=seen,
         metrics=metrics,
         notes=tuple(str(n) for n in plan_file.data.get("notes", [])),
+        zones=zones,
     )

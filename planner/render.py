@@ -21,6 +21,9 @@ Layout contract:
   report tables count). Each label takes the free-most of eight places around its dot.
 * Title, figures and legend wrap to the picture's width; the colour bar's label is written
   vertically beside it, so nothing is cut off at the edges.
+* Zones (``zones``, a ``planner.zones.ZoneMap``): each zone tinted in a colour of its own
+  with an outline and its name (and deadline) inside; keepout areas hatched in red with a
+  red outline; one legend entry each.
 
 ``write_png`` checks ``cv2.imwrite``'s return value.
 """
@@ -40,6 +43,7 @@ from numpy.typing import ArrayLike, NDArray
 from fare_patrol.planner.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid, Pose
 from fare_patrol.planner.types import PatrolPlan, SensorModel
 from fare_patrol.planner.visibility import seen_from_pose
+from fare_patrol.planner.zones import ZoneMap
 
 __all__ = [
     "PoseLike",
@@ -68,6 +72,15 @@ TEXT_BGR: Color = (30, 30, 30)
 MUTED_BGR: Color = (95, 95, 95)
 FRAME_BGR: Color = (150, 150, 150)
 WHITE: Color = (255, 255, 255)
+KEEPOUT_BGR: Color = (40, 40, 215)
+ZONE_BGR: tuple[Color, ...] = (
+    (0, 140, 255),
+    (190, 60, 170),
+    (190, 150, 0),
+    (60, 100, 160),
+    (120, 40, 220),
+    (0, 180, 180),
+)
 
 _SHIFT = 4  # sub-pixel bits for cv2 drawing
 _FONT = cv2.FONT_HERSHEY_SIMPLEX
@@ -451,6 +464,71 @@ def _side(component: float) -> float:
     return 0.0 if abs(component) < 0.38 else math.copysign(1.0, component)
 
 
+def _zone_pixels(view: _View, cells: NDArray[np.bool_]) -> NDArray[np.uint8]:
+    """The part of a grid-shaped mask in the view, scaled to the view's pixels (0/1)."""
+    window = np.asarray(cells[view.row0 : view.row0 + view.rows, view.col0 : view.col0 + view.cols])
+    size = (view.width_px, view.height_px)
+    return np.asarray(
+        cv2.resize(window.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST), dtype=np.uint8
+    )
+
+
+def _zone_label_at(pixels: NDArray[np.uint8]) -> tuple[int, int] | None:
+    """The pixel deepest inside a mask (where its label goes), ``None`` if it is empty."""
+    if not pixels.any():
+        return None
+    depth = cv2.distanceTransform(pixels, cv2.DIST_L2, 3)
+    y, x = np.unravel_index(int(np.argmax(depth)), depth.shape)
+    return int(x), int(y)
+
+
+def _draw_zones(
+    image: NDArray[np.uint8], view: _View, zones: ZoneMap
+) -> list[tuple[str, tuple[int, int], Color]]:
+    """Tint and outline each zone, hatch and outline each keepout area; returns the labels
+    ``(text, pixel, colour)`` to write once everything else is drawn."""
+    height, width = image.shape[:2]
+    line = max(1, round(max(height, width) / 600))
+    labels: list[tuple[str, tuple[int, int], Color]] = []
+    for index, zone in enumerate(zones.zones):
+        color = ZONE_BGR[index % len(ZONE_BGR)]
+        pixels = _zone_pixels(view, zone.cells)
+        _blend(image, pixels > 0, color, 0.18)
+        contours, _ = cv2.findContours(pixels, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        cv2.drawContours(image, contours, -1, color, line + 1, cv2.LINE_AA)
+        where = _zone_label_at(pixels)
+        deadline = zone.revisit_deadline_s
+        text = zone.name if deadline is None else f"{zone.name} ({deadline:g} s)"
+        if where is not None:
+            labels.append((text, where, color))
+    if zones.keepout_zones:
+        rows, cols = np.mgrid[0:height, 0:width]
+        spacing = max(6, round(max(height, width) / 110))
+        stripes = ((rows + cols) % spacing) < max(1, spacing // 4)
+        for zone in zones.keepout_zones:
+            pixels = _zone_pixels(view, zone.cells)
+            _blend(image, pixels > 0, KEEPOUT_BGR, 0.12)
+            image[(pixels > 0) & stripes] = KEEPOUT_BGR
+            contours, _ = cv2.findContours(pixels, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+            cv2.drawContours(image, contours, -1, KEEPOUT_BGR, line + 1, cv2.LINE_AA)
+            where = _zone_label_at(pixels)
+            if where is not None:
+                labels.append((f"keepout: {zone.name}", where, KEEPOUT_BGR))
+    return labels
+
+
+def _write_zone_labels(
+    image: NDArray[np.uint8], labels: Sequence[tuple[str, tuple[int, int], Color]], size: float
+) -> None:
+    height, width = image.shape[:2]
+    for text, (x, y), color in labels:
+        text_width, text_height, _ = _text_size(text, size, 2)
+        left = min(max(2, x - text_width // 2), max(2, width - text_width - 2))
+        org = (left, min(height - 2, y + text_height // 2))
+        cv2.putText(image, text, org, _FONT, size, WHITE, 4, cv2.LINE_AA)
+        cv2.putText(image, text, org, _FONT, size, color, 2, cv2.LINE_AA)
+
+
 def _draw_start(image: NDArray[np.uint8], view: _View, start: PoseLike, size_px: float) -> None:
     centre = view.world_to_px([[start.x_m, start.y_m]])[0]
     heading = view.grid.yaw_to_grid(start.yaw_rad)
@@ -485,6 +563,7 @@ def _draw_map(
     first_number: int,
     start: PoseLike | None,
     chevrons: bool,
+    zones: ZoneMap | None = None,
 ) -> NDArray[np.uint8]:
     rows = slice(view.row0, view.row0 + view.rows)
     cols = slice(view.col0, view.col0 + view.cols)
@@ -518,6 +597,7 @@ def _draw_map(
     line = max(1, round(long_side / 500))
     radius = float(np.clip(long_side / 170, 3.0, 8.0))
     font_size = float(np.clip(long_side / 2500, 0.33, 0.5))
+    zone_labels = _draw_zones(image, view, zones) if zones is not None else []
     taken = _Occupancy(height, width)
     # labels read badly on walls: occupied pixels count against a place, less than the loop
     walls = cv2.resize(occupied.astype(np.uint8), (width, height), interpolation=cv2.INTER_NEAREST)
@@ -580,6 +660,7 @@ def _draw_map(
             left, top = places[int(np.argmin(costs))]
             taken.take(left, top, box[0], box[1], 8)
             _halo_text(image, label, (left + 1, top + 1 + text_height), font_size, TEXT_BGR)
+    _write_zone_labels(image, zone_labels, font_size * 1.1)
     return image
 
 
@@ -627,7 +708,7 @@ def _colorbar(height: int, vmax: float, label: str) -> NDArray[np.uint8]:
 class _LegendEntry:
     label: str
     color: Color
-    kind: Literal["box", "line", "dot", "footprint", "start", "loop"]
+    kind: Literal["box", "line", "dot", "footprint", "start", "loop", "zone", "hatch"]
 
 
 def _legend_symbol(canvas: NDArray[np.uint8], entry: _LegendEntry, x: int, y: int) -> None:
@@ -635,6 +716,16 @@ def _legend_symbol(canvas: NDArray[np.uint8], entry: _LegendEntry, x: int, y: in
     if entry.kind == "box":
         cv2.rectangle(canvas, (x, y - 6), (x + 14, y + 6), entry.color, -1)
         cv2.rectangle(canvas, (x, y - 6), (x + 14, y + 6), (120, 120, 120), 1)
+    elif entry.kind == "zone":
+        overlay = canvas.copy()
+        cv2.rectangle(overlay, (x, y - 6), (x + 14, y + 6), entry.color, -1)
+        cv2.addWeighted(overlay, 0.35, canvas, 0.65, 0.0, dst=canvas)
+        cv2.rectangle(canvas, (x, y - 6), (x + 14, y + 6), entry.color, 2)
+    elif entry.kind == "hatch":
+        patch = canvas[y - 6 : y + 7, x : x + 15]
+        rows, cols = np.mgrid[0 : patch.shape[0], 0 : patch.shape[1]]
+        patch[((rows + cols) % 5) < 2] = entry.color
+        cv2.rectangle(canvas, (x, y - 6), (x + 14, y + 6), entry.color, 2)
     elif entry.kind == "footprint":
         cv2.rectangle(canvas, (x, y - 6), (x + 14, y + 6), entry.color, 1, cv2.LINE_AA)
     elif entry.kind == "line":
@@ -751,6 +842,7 @@ def render_plan(
     chevrons: bool = True,
     frame: bool = True,
     target_px: int = _TARGET_PX,
+    zones: ZoneMap | None = None,
 ) -> NDArray[np.uint8]:
     """A BGR image of ``grid`` with the given overlays (every overlay is optional).
 
@@ -761,7 +853,8 @@ def render_plan(
     long side of the drawn window). ``start`` marks the start pose; ``figures`` is a line of
     key figures under the title; ``legend`` adds ``(label, colour)`` dot entries (e.g. what
     ``waypoint_colors_bgr`` mean). ``crop=False`` draws the whole grid. ``frame=False``
-    returns the bare map panel (no title, legend or colour bar).
+    returns the bare map panel (no title, legend or colour bar). ``zones`` draws the zones
+    (tinted, outlined, named) and keepout areas (hatched red) of a ``ZoneMap``.
     Raises ``ValueError`` for overlays of the wrong shape and bad options.
     """
     if wedges not in _WEDGE_MODES:
@@ -775,6 +868,8 @@ def render_plan(
         )
     if seen is not None and seen.shape != grid.shape:
         raise ValueError(f"seen has shape {seen.shape}, the grid {grid.shape}")
+    if zones is not None and zones.shape != grid.shape:
+        raise ValueError(f"zones are for shape {zones.shape}, the grid {grid.shape}")
     values: NDArray[np.float64] | None = None
     heat_vmax = 0.0
     if heat is not None:
@@ -825,6 +920,7 @@ def render_plan(
         first_number=first_number,
         start=start,
         chevrons=chevrons,
+        zones=zones,
     )
     if not frame:
         return image
@@ -851,6 +947,15 @@ def render_plan(
         entries.append(_LegendEntry(label, neutral or WAYPOINT_BGR, "dot"))
     if start is not None:
         entries.append(_LegendEntry("start", START_BGR, "start"))
+    if zones is not None:
+        for index, zone in enumerate(zones.zones):
+            deadline = zone.revisit_deadline_s
+            label = zone.name if deadline is None else f"{zone.name}: every {deadline:g} s"
+            entries.append(_LegendEntry(label, ZONE_BGR[index % len(ZONE_BGR)], "zone"))
+        entries += [
+            _LegendEntry(f"keepout: {zone.name}", KEEPOUT_BGR, "hatch")
+            for zone in zones.keepout_zones
+        ]
     entries += [_LegendEntry(label, color, "dot") for label, color in legend]
     return _frame(
         image,
@@ -866,12 +971,16 @@ def render_plan(
 def plan_figures(plan: PatrolPlan) -> str:
     """The key figures of ``plan`` as one line (waypoints, coverage, loop, revisit time)."""
     m = plan.metrics
-    return (
+    text = (
         f"{m.waypoint_count} waypoints; coverage {100 * m.coverage:.1f} %; "
         f"loop {m.length_m:.1f} m; revisit {m.revisit_time_s:.0f} s; "
         f"camera {math.degrees(plan.options.sensor.fov_rad):.0f} deg / "
         f"{plan.options.sensor.range_m:g} m"
     )
+    for zone in m.zones:
+        limit = "" if zone.revisit_deadline_s is None else f" / {zone.revisit_deadline_s:g} s"
+        text += f"; {zone.name} worst {zone.worst_revisit_s:.0f} s{limit}"
+    return text
 
 
 def render_patrol_plan(
@@ -888,6 +997,8 @@ def render_patrol_plan(
     """
     source = Path(plan.grid.source)
     name = source.parent.name if source.stem == "map" and source.parent.name else source.stem
+    if "zones" not in options and plan.zones is not None:
+        options = {**options, "zones": plan.zones.zone_map}
     return render_plan(
         plan.grid,
         seen=plan.seen,

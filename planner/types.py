@@ -9,12 +9,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
 from fare_patrol.planner.grid import Cell, OccupancyGrid, Pose
+
+if TYPE_CHECKING:
+    from fare_patrol.planner.zones import ZonePlan
 
 Strategy = Literal["lattice", "frontier"]
 
@@ -100,6 +103,33 @@ class Waypoint:
 
 
 @dataclass(frozen=True, slots=True)
+class ZoneMetrics:
+    """The revisit figures of one zone of a loop (``docs/zones.md``, ``planner/zone_metrics.py``).
+
+    Over the zone's floor cells (``floor_cells``) that the loop sees (``seen_cells``):
+    ``worst_revisit_s`` and ``mean_revisit_s`` of the per-place revisit period (the metrics'
+    rule, ``docs/metrics.md``). With a deadline: ``lateness = worst / deadline`` and
+    ``miss_s = max(0, worst - deadline)``; without: ``None`` and 0. ``sightings_per_cycle``
+    counts the loop's waypoints that see part of the zone.
+    """
+
+    name: str
+    revisit_deadline_s: float | None
+    weight: float
+    floor_cells: int
+    seen_cells: int
+    worst_revisit_s: float
+    mean_revisit_s: float
+    lateness: float | None
+    miss_s: float
+    sightings_per_cycle: int
+
+    @property
+    def coverage(self) -> float:
+        return self.seen_cells / self.floor_cells if self.floor_cells else 0.0
+
+
+@dataclass(frozen=True, slots=True)
 class PlanMetrics:
     """The figures of one closed loop; defined once in ``docs/metrics.md``.
 
@@ -124,6 +154,8 @@ class PlanMetrics:
     # informative: the smoothed (driven) path's own length and along-path turning
     driven_length_m: float = 0.0
     path_turning_rad: float = 0.0
+    # per zone (plans made with zones only; docs/zones.md)
+    zones: tuple[ZoneMetrics, ...] = ()
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -132,7 +164,8 @@ class PatrolPlan:
 
     ``path_m`` is an ``(N, 2)`` array of map-frame points, closed (first == last).
     ``waypoint_path_index[i]`` is the index in ``path_m`` where waypoint ``i`` is reached.
-    ``seen`` is the boolean mask of cells the waypoints see (read-only).
+    ``seen`` is the boolean mask of cells the waypoints see (read-only). ``zones``: the
+    zones the plan was made for and which waypoints repeat a stop (``None``: no zones).
     """
 
     grid: OccupancyGrid
@@ -144,6 +177,7 @@ class PatrolPlan:
     seen: NDArray[np.bool_]
     metrics: PlanMetrics
     notes: tuple[str, ...] = field(default=())
+    zones: ZonePlan | None = None
 
 
 @dataclass(frozen=True, slots=True)

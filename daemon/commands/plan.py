@@ -53,6 +53,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="time for the ordering's restarts and kicks after its first local optima [s]; "
         "they also stop by themselves when they stall",
     )
+    parser.add_argument(
+        "--zones",
+        type=Path,
+        metavar="ZONES.yaml",
+        help="zones with revisit deadlines and keepout areas (docs/zones.md)",
+    )
     parser.add_argument("--out", required=True, type=Path, help="plan.json to write")
     parser.add_argument("--png", type=Path, help="also draw the plan into this PNG")
     parser.add_argument(
@@ -136,6 +142,19 @@ def _metric_rows(plan: object) -> list[tuple[str, str]]:
         ("driven length", f"{m.driven_length_m:.2f} m (smoothed path)"),
         ("path turning", f"{m.path_turning_rad:.2f} rad (smoothed path)"),
         ("compute time", f"{m.compute_time_s:.2f} s"),
+        *(
+            (
+                f"zone {z.name}",
+                f"worst {z.worst_revisit_s:.1f} s, mean {z.mean_revisit_s:.1f} s, "
+                f"{100 * z.coverage:.1f} % seen"
+                + (
+                    ""
+                    if z.lateness is None
+                    else f", deadline {z.revisit_deadline_s:g} s (lateness {z.lateness:.2f})"
+                ),
+            )
+            for z in m.zones
+        ),
     ]
 
 
@@ -213,7 +232,12 @@ def run(args: argparse.Namespace) -> int:
             heading_step_deg=args.heading_step_deg,
             time_budget_s=args.time_budget_s,
         )
-        plan = plan_patrol(grid, options, progress=bar)
+        zones = None
+        if args.zones is not None:
+            from fare_patrol.planner.zones_file import load_zones
+
+            zones = load_zones(args.zones, grid)
+        plan = plan_patrol(grid, options, progress=bar, zones=zones)
         bar.close()
         write_plan(plan, args.out, map_path=Path(args.map).resolve())
         if args.png is not None:
