@@ -70,3 +70,45 @@ def grid_of(rows: list[str], resolution_m: float = 0.1) -> OccupancyGrid:
     table = {"#": OCCUPIED, ".": FREE, "?": UNKNOWN}
     occupancy = np.array([[table[ch] for ch in row] for row in rows], dtype=np.int8)
     return OccupancyGrid(occupancy, resolution_m)
+
+
+def zone_site() -> OccupancyGrid:
+    """A 16 m x 6 m site at 0.1 m: five 3.2 m rooms along the top, each with a 1 m door onto
+    a 1.8 m corridor along the bottom (``zone_site_room`` gives a room's polygon). With a
+    90 deg / 3 m camera the plain loop takes about 210 s and the middle room, seen only from
+    inside, waits that long; visiting it twice per cycle brings it under 120 s."""
+    rows, cols = 60, 160
+    occupancy = np.zeros((rows, cols), np.int8)
+    occupancy[0, :] = occupancy[-1, :] = occupancy[:, 0] = occupancy[:, -1] = OCCUPIED
+    wall_row = rows - 20
+    occupancy[wall_row, :] = OCCUPIED
+    width = (cols - 2) / 5
+    for k in range(1, 5):
+        occupancy[:wall_row, round(1 + k * width)] = OCCUPIED
+    for k in range(5):
+        door = round(1 + (k + 0.5) * width)
+        occupancy[wall_row, door - 5 : door + 5] = FREE
+    return OccupancyGrid(occupancy, 0.1)
+
+
+def zone_site_room(k: int) -> list[list[float]]:
+    """The map-frame polygon of room ``k`` (0 = west) of ``zone_site`` (inside its walls)."""
+    width = (160 - 2) / 5
+    x0, x1 = (1 + k * width) * 0.1, (1 + (k + 1) * width) * 0.1
+    y0, y1 = 2.0, 5.9
+    return [[x0, y0], [x1, y0], [x1, y1], [x0, y1]]
+
+
+def keepout_room() -> OccupancyGrid:
+    """A walled 10 m x 6 m hall at 0.1 m with two pillars; a keepout lane across its middle
+    (``KEEPOUT_LANE``) leaves a 1.5 m gap at the bottom to drive through."""
+    rows, cols = 60, 100
+    occupancy = np.zeros((rows, cols), np.int8)
+    occupancy[0, :] = occupancy[-1, :] = occupancy[:, 0] = occupancy[:, -1] = OCCUPIED
+    occupancy[15:22, 20:27] = OCCUPIED
+    occupancy[38:45, 72:79] = OCCUPIED
+    return OccupancyGrid(occupancy, 0.1)
+
+
+#: x 4.6-5.4 m from the top wall down to y = 1.6 m (map frame) in ``keepout_room``.
+KEEPOUT_LANE = [[4.6, 1.6], [5.4, 1.6], [5.4, 6.0], [4.6, 6.0]]
