@@ -7,7 +7,9 @@ own point-in-polygon test, not the planner's:
 * **keepout**: free cells within the robot radius of a keepout cell centre (scipy EDT) are
   not drivable; every waypoint must stand on a drivable cell of the start's component, every
   leg (8-connected Dijkstra between consecutive waypoints, ``judge.dijkstra_path``) must
-  keep off them, and the plan's smoothed path, sampled every quarter cell, too;
+  keep off them, and the plan's smoothed path, sampled every quarter cell, too (a sample
+  exactly on a cell corner is skipped: a segment through a corner enters neither cell
+  beside it);
 * **planned revisit** (the metrics' rule): waypoint ``k`` is reached at ``t_k`` (leg lengths
   / v_lin + turns / v_ang, turns from the path headings 0.5 m before and after it) and
   sights the zone cells it sees (``judge.seen_from``); a cell's period is its longest cyclic
@@ -129,6 +131,11 @@ def _cell(grid: Any, x: float, y: float) -> tuple[int, int]:
     return math.floor(row_f), math.floor(col_f)
 
 
+def _on_corner(grid: Any, x: float, y: float) -> bool:
+    row_f, col_f = grid.world_to_rc((x, y))
+    return abs(row_f - round(row_f)) < 1e-6 and abs(col_f - round(col_f)) < 1e-6
+
+
 def _cyclic_worst(sightings: dict[int, list[float]], period_s: float) -> dict[int, float]:
     worst = {}
     for cell, times in sightings.items():
@@ -172,6 +179,8 @@ def judge_zoned(plan_path: Path, zones_path: Path, map_path: Path | None = None)
         for s in range(steps + 1):
             px = x[0] + (y[0] - x[0]) * s / steps
             py = x[1] + (y[1] - x[1]) * s / steps
+            if _on_corner(grid, px, py):
+                continue  # a segment through a corner enters neither cell beside it
             if not reach[_cell(grid, px, py)]:
                 problems.append(
                     f"path segment {k} enters an undrivable cell at ({px:.2f}, {py:.2f})"

@@ -18,7 +18,7 @@ sys.path.insert(0, str(HERE.parent))
 
 from benchmarks._common import RESULTS_DIR, machine  # noqa: E402
 
-ORDER = ["planner", "visibility", "bridge", "daemon", "recorder", "report", "soak"]
+ORDER = ["planner", "zones", "visibility", "bridge", "daemon", "recorder", "report", "soak"]
 
 
 def assemble() -> Path:

@@ -54,7 +54,6 @@ ROUNDS = 3
 _BLOCK_ENUMERATE = 7  # blocks up to this many stops get their cheapest open path
 _COVER_TRAVEL_S = 5.0  # set cover: newly seen cells per (this + travel seconds)
 _RELOCATE_PASSES = 3
-_PETAL_SHARE = 0.97  # a petal and its block fill this share of the deadline (estimate slack)
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -354,16 +353,16 @@ def _petal_state(
     The stops not in the block keep their plain-loop order (started just after the block's
     place in it) and are cut into petals, each leaving the block's last stop and returning to
     its first, by an exact split (dynamic programme over the cut points) of least total time
-    such that block + petal fits ``_PETAL_SHARE`` of the deadline (a petal of one stop is
-    always allowed). The first block visit stands for the plain loop's; the others are
-    inserted visits (tagged, so pruning may drop them).
+    such that block + petal fits the deadline (a petal of one stop is always allowed). The
+    first block visit stands for the plain loop's; the others are inserted visits (tagged,
+    so pruning may drop them).
     """
     in_block = set(block)
     last = max(k for k, stop in enumerate(base) if stop in in_block)
     rest = [s for s in (*base[last + 1 :], *base[: last + 1]) if s not in in_block]
     entry, exit_ = block[0], block[-1]
     block_s = float(sum(edge_s[a, b] for a, b in itertools.pairwise(block)))
-    capacity = _PETAL_SHARE * deadline_s - block_s
+    capacity = deadline_s - block_s
     m = len(rest)
     along = np.concatenate(([0.0], np.cumsum([edge_s[a, b] for a, b in itertools.pairwise(rest)])))
     best = np.full(m + 1, np.inf)

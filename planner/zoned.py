@@ -6,13 +6,14 @@ and legs avoid them):
 
 * without a zone deadline the plan is the plain loop, its metrics gaining each zone's
   figures (``zone_metrics.zone_figures`` on the loop's own leg times);
-* with deadlines, ``priority.schedule_visits`` builds the closed sequence of stops on
-  estimated times (geodesics for the pairs the loop does not drive, the loop's exact leg
-  times for the pairs it does); the legs the sequence uses are then computed exactly and the
-  schedule is redone with their exact times, at most ``priority.ROUNDS`` times, keeping
-  the best sequence by its exact score. The plan's waypoints are that sequence (a stop visited
-  twice appears twice), its legs, path and metrics the exact ones, and
-  ``PatrolPlan.zones.stop_index`` says which waypoints are the same stop.
+* with deadlines, ``priority.schedule_visits`` builds the closed sequence of stops, aiming
+  at ``DEADLINE_MARGIN`` under each deadline, on estimated times (geodesics for the pairs
+  the loop does not drive, the loop's exact leg times for the pairs it does); the legs the
+  sequence uses are then computed exactly and the schedule is redone with their exact
+  times, at most ``priority.ROUNDS`` times, keeping the best sequence by its exact score.
+  The plan's waypoints are that sequence (a stop visited twice appears twice), its legs,
+  path and metrics the exact ones, and ``PatrolPlan.zones.stop_index`` says which
+  waypoints are the same stop.
 """
 
 from __future__ import annotations
@@ -45,9 +46,14 @@ from fare_patrol.planner.visibility import Window
 from fare_patrol.planner.zone_metrics import compress, zone_figures, zone_sightings
 from fare_patrol.planner.zones import ZoneMap, ZonePlan
 
-__all__ = ["plan_with_zones"]
+__all__ = ["DEADLINE_MARGIN", "plan_with_zones"]
 
 _ESTIMATE_BLOCK_M = 0.2  # geodesic estimate on blocks of about this size
+#: The schedule aims at this much under each deadline: the plan's time model (travel at
+#: v_lin, turns at the waypoints) is a little optimistic for a robot that accelerates and
+#: turns at sharp path vertices (driven in the simulator: up to 1.2 % slower, docs/zones.md).
+#: Figures and lateness are always reported against the deadline itself.
+DEADLINE_MARGIN = 0.02
 
 
 def _on_floor(windows: Sequence[Window], floor: NDArray[np.bool_]) -> list[Window]:
@@ -115,12 +121,14 @@ def _estimated_edges(
         v_ang_radps=robot.v_ang_radps,
     )
     edge = np.array(edge_cost_s(cost), dtype=np.float64)
+    hints = geo.dist_m / grid.resolution_m
     n = len(cells)
-    legs = plan.metrics.leg_times_s
-    if len(legs) == n:  # the plain loop's own legs are known exactly
+    times, lengths = plan.metrics.leg_times_s, plan.metrics.leg_lengths_m
+    if len(times) == n == len(lengths):  # the plain loop's own legs are known exactly
         for k in range(n):
-            edge[k, (k + 1) % n] = legs[k]
-    return edge, geo.dist_m / grid.resolution_m
+            edge[k, (k + 1) % n] = times[k]
+            hints[k, (k + 1) % n] = lengths[k] / grid.resolution_m  # a tight search crop
+    return edge, hints
 
 
 def _exact_times(plan: PatrolPlan, legs: Sequence[Leg], sequence: Sequence[int]) -> list[float]:
@@ -200,7 +208,7 @@ def plan_with_zones(
     demands = [
         ZoneDemand(
             zone.name,
-            zone.revisit_deadline_s,
+            zone.revisit_deadline_s * (1.0 - DEADLINE_MARGIN),
             zone.weight,
             compress(zone_sightings(np.asarray(zone.cells) & floor, windows))[0],
         )

@@ -74,6 +74,9 @@ def _path_enters(plan: PatrolPlan, blocked: np.ndarray) -> list[tuple[float, flo
         steps = max(1, math.ceil(np.hypot(*(b - a)) / (grid.resolution_m / 8)))
         for t in np.linspace(0.0, 1.0, steps + 1):
             x, y = a + t * (b - a)
+            row_f, col_f = grid.world_to_rc((x, y))
+            if abs(row_f - round(row_f)) < 1e-6 and abs(col_f - round(col_f)) < 1e-6:
+                continue  # through a corner the segment enters neither cell beside it
             cell = grid.world_to_cell((x, y))
             if blocked[cell]:
                 hits.append((float(x), float(y)))
