@@ -79,7 +79,8 @@ def _row(name: str, plan: PatrolPlan, judged: dict[str, Any], driven: dict[str, 
             f"| {name} | {zone} | {'-' if deadline is None else f'{deadline:g}'} | "
             f"{judge['seen_cells'] / max(1, judge['floor_cells']):.1%} | {planned} | "
             f"{judge['worst_revisit_s']:.0f} | "
-            f"{drove['worst_revisit_s']:.0f} / {drove['mean_revisit_s']:.0f} | "
+            f"{drove['worst_revisit_s']:.0f} / {drove['p99_revisit_s']:.0f} / "
+            f"{drove['mean_revisit_s']:.0f} ({drove['cells_missing_a_loop']}) | "
             f"{met} |"
         )
     return rows
@@ -137,10 +138,14 @@ def main(argv: list[str] | None = None) -> int:
         "*judge*: recomputed from the waypoint sequence by `benchmarks/judge_zones.py`; "
         f"*driven*: measured from poses driven in the simulator ({args.loops} loops after a "
         "warm-up loop, sampled every 0.5 s and at each goal), by the judge's visibility rule "
-        "over the cells the waypoints see.",
+        "over the cells the waypoints see. *Cells missing a loop*: cells the waypoints see only "
+        "by the rule's exact ties (a centre exactly on the FoV edge, e.g. the diagonal from a "
+        "stop looking along an axis, or exactly at the range) that the driven pose, a few mrad "
+        "off the planned yaw, did not see for a whole loop; they set the driven worst of a "
+        "zone without a deadline, the p99 shows the rest.",
         "",
         "| plan | zone | deadline [s] | seen | planner worst / mean | judge worst | "
-        "driven worst / mean | deadline met (driven) |",
+        "driven worst / p99 / mean (cells missing a loop) | deadline met (driven) |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for name in ("plain", "zoned"):

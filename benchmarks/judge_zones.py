@@ -391,12 +391,17 @@ def driven_revisit(
         values = np.fmax(worst[targets], np.where(np.isnan(last[targets]), np.nan, open_gap))
         seen_values = values[np.isfinite(values)]
         top = float(seen_values.max()) if seen_values.size else 0.0
+        loop_s = float(np.max(np.diff(driven.loop_starts_s)))
         out[zone.name] = {
             "deadline_s": zone.deadline_s,
             "floor_cells": int(targets.sum()),
             "seen_cells": int(seen_values.size),
             "worst_revisit_s": top,
+            "p99_revisit_s": float(np.percentile(seen_values, 99)) if seen_values.size else 0.0,
             "mean_revisit_s": float(seen_values.mean()) if seen_values.size else 0.0,
+            # cells the waypoints see by the rule's ties (a centre exactly on the FoV edge or
+            # at the range) that the driven pose, a few mrad off, missed for a whole loop
+            "cells_missing_a_loop": int((seen_values > loop_s * 1.01).sum()),
             "lateness": None if zone.deadline_s is None else top / zone.deadline_s,
         }
     return out

@@ -259,3 +259,25 @@ def test_picture_shows_zones_and_keepout(keepout_case: dict[str, Any], tmp_path:
     assert (hall == np.array(KEEPOUT_BGR, np.uint8)).all(axis=2).sum() > 500  # hatching
     plain = render_patrol_plan(keepout_case["plain"])
     assert (plain == np.array(KEEPOUT_BGR, np.uint8)).all(axis=2).sum() == 0
+
+
+def test_bad_zones_in_plan_json_are_one_clear_error(tmp_path: Path) -> None:
+    import json
+
+    from fare_patrol.planner.plan_io import PlanFormatError
+
+    grid, map_yaml, zones_yaml = _site(tmp_path, 120.0)
+    zoned = plan_patrol(grid, OPTIONS, zones=load_zones(_no_deadline(zones_yaml), grid))
+    path = write_plan(zoned, tmp_path / "plan.json", map_yaml)
+    data = json.loads(path.read_text())
+    cases = {
+        "zones.zones[0].cells": lambda d: d["zones"]["zones"][0].update(cells=[[5, 3], [4, 9]]),
+        "zones.stop_index": lambda d: d["zones"].update(stop_index=[0]),
+        "zones.zones[1]: not an object with a name": lambda d: d["zones"]["zones"][1].pop("name"),
+    }
+    for message, spoil in cases.items():
+        broken = json.loads(json.dumps(data))
+        spoil(broken)
+        path.write_text(json.dumps(broken))
+        with pytest.raises(PlanFormatError, match=message.replace("[", r"\[").replace("]", r"\]")):
+            plan_from_file(read_plan(path), grid)
