@@ -8,6 +8,7 @@
     ordering.order_tour             local search + GRASP / ILS on the revisit time, picks yaws
     paths.loop_legs                 8-connected shortest legs, smoothed for driving
     metrics.compute_metrics         the evaluator's figures of the loop
+    zoned.plan_with_zones           with ``zones=``: per-zone figures, the priority cycle
 
 The first waypoint of the loop is the one geodesically nearest the start pose. Failures are
 the typed errors of ``planner.errors``; ``should_stop`` cancels (``PlanningCancelled`` before

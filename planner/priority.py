@@ -11,19 +11,25 @@ rule) within its deadline; when that is impossible, least worst *weighted excess
 the zones that miss), then the least total excess, then the shortest period. Zones without
 a deadline only ever gain sightings.
 
-Algorithm (greedy block insertion; ``schedule_visits``, pure over a cost matrix):
+Algorithm (``schedule_visits``, pure over a cost matrix; constructions + local moves):
 
 1. **Blocks.** Per zone, the stops that see it, thinned by a cost-aware greedy set cover
    (most newly covered cells per second of travel from the stops already taken) to those
    that together see all of its seen cells, in their plain-loop order (small blocks: the
    cheapest open path by enumeration).
-2. **Insertion.** While some zone is late: for the zone of largest weighted excess, insert
-   its block (either direction) after the position that lowers the score most, trying the
-   positions inside that zone's worst gap first and every position when none of those helps;
-   stop when no insertion lowers ``(max excess, total excess)``.
-3. **Relocation.** Each inserted block is taken out and put back at its best position while
-   that lowers the score (evens out the spacing of repeated visits).
-4. **Pruning.** Inserted blocks whose removal does not raise the excess are dropped.
+2. **Constructions.** The plain loop, and per zone with a deadline its *petal cycle* (route
+   first, cluster second: the block, a petal of the other stops, the block again, ...; the
+   petals are cut from the plain loop's order by an exact split of least total time whose
+   every block + petal fits the deadline; ``_petal_state``), in both block directions.
+3. **Insertion.** While some zone is late: for the late zones in order of weighted excess,
+   insert the zone's block (either direction) after the position that lowers the score
+   most, trying the positions inside that zone's worst gap first and every position when
+   none of those helps; stop when no insertion lowers ``(max excess, total excess)``.
+4. **Relocation.** Each inserted block is taken out and put back at its best position in
+   its zone's worst gap while that lowers the score (evens out repeated visits).
+5. **Pruning.** Inserted blocks whose removal does not raise the excess are dropped.
+
+Steps 3-5 refine every construction; the best by (excess, total excess, period) wins.
 
 Times come from ``edge_s[i, j]``: travel plus the turns out of ``i`` and into ``j`` with the
 stops' fixed yaws (``ordering.edge_cost_s`` with one heading option each), the same
@@ -277,7 +283,7 @@ def _without(state: _State, tag: int) -> tuple[list[int], list[int]]:
 
 
 def _relocate(state: _State, evaluator: _Evaluator, out_of_time: Callable[[], bool]) -> None:
-    """Step 3: move each inserted block to its best position in its zone's worst gap (once
+    """Step 4: move each inserted block to its best position in its zone's worst gap (once
     the block is taken out) while that lowers the score."""
     for _ in range(_RELOCATE_PASSES):
         moved = False
@@ -301,7 +307,7 @@ def _relocate(state: _State, evaluator: _Evaluator, out_of_time: Callable[[], bo
 
 
 def _prune(state: _State, evaluator: _Evaluator) -> None:
-    """Step 4: drop inserted blocks whose removal does not raise the excess."""
+    """Step 5: drop inserted blocks whose removal does not raise the excess."""
     changed = True
     while changed:
         changed = False
@@ -320,7 +326,7 @@ def _prune(state: _State, evaluator: _Evaluator) -> None:
 def _next_insertion(
     state: _State, blocks: Sequence[list[int]], evaluator: _Evaluator
 ) -> tuple[tuple[_Score, list[int], list[int]], int] | None:
-    """Step 2: the block insertion that lowers the score most, latest zone first.
+    """Step 3: the block insertion that lowers the score most, latest zone first.
 
     The late zones are tried in order of excess; for each, the positions in its worst gap
     first, then every position. Returns the insertion and its zone, ``None`` when no
@@ -347,7 +353,7 @@ def _petal_state(
     deadline_s: float,
     evaluator: _Evaluator,
 ) -> _State:
-    """Step 0, a second construction: the block, then a *petal* of the other stops, the
+    """Step 2, the second construction: the block, then a *petal* of the other stops, the
     block again, ... (route first, cluster second).
 
     The stops not in the block keep their plain-loop order (started just after the block's
@@ -412,7 +418,7 @@ def _refine(
     out_of_time: Callable[[], bool],
     limit: int,
 ) -> str:
-    """Steps 2-4 on ``state`` (changed in place); returns why the insertion stopped."""
+    """Steps 3-5 on ``state`` (changed in place); returns why the insertion stopped."""
     reason = "every deadline met"
     inserted = 0
     while state.score.excess > 0.0:
