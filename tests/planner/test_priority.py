@@ -110,3 +110,11 @@ def test_two_zones_share_the_cycle() -> None:
     )
     # 40 s is impossible for both (any cycle through both ends is >= 80 s): lateness 2 each
     assert tight.worst_s[0] == pytest.approx(80.0) and tight.worst_s[1] == pytest.approx(80.0)
+
+
+def test_metrics_cell_periods_by_hand_with_a_repeated_stop() -> None:
+    # stop A sees the cell; the loop is A, B, A (times 0, 10, 25; period 40): gaps 25 and 15
+    a = Window(0, 0, np.array([[True]]))
+    b = Window(0, 0, np.array([[False]]))
+    periods = cell_revisit_periods([a, b, a], [0.0, 10.0, 25.0], 40.0, (1, 1))
+    assert periods[0, 0] == 25.0
