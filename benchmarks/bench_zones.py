@@ -35,6 +35,7 @@ sys.path.insert(0, str(ROOT))
 
 from benchmarks import judge_zones  # noqa: E402
 from benchmarks._common import RESULTS_DIR, load_average, machine, write_section  # noqa: E402
+from fare_patrol.planner import zoned as zoned_module  # noqa: E402
 from fare_patrol.planner.map_io import load_map  # noqa: E402
 from fare_patrol.planner.pipeline import plan_patrol  # noqa: E402
 from fare_patrol.planner.plan_io import write_plan  # noqa: E402
@@ -47,22 +48,40 @@ ZONES = ROOT / "configs" / "maps" / "recycling_yard_zones.yaml"
 PICTURE = RESULTS_DIR / "zones_yard.png"
 
 
-def _time_plans(runs: int) -> tuple[list[float], list[float], PatrolPlan, PatrolPlan]:
+def _time_plans(
+    runs: int,
+) -> tuple[list[float], list[float], list[float], PatrolPlan, PatrolPlan]:
+    """Wall times of the plain and the zoned plan (alternating) and of the zoned plan's own
+    last stage (``zoned.plan_with_zones``, timed around the module function)."""
     grid = load_map(MAP)
     options = PlanOptions()
     plain_s: list[float] = []
     zoned_s: list[float] = []
+    stage_s: list[float] = []
+    original = zoned_module.plan_with_zones
+
+    def timed(*args: Any, **kwargs: Any) -> PatrolPlan:
+        started = time.perf_counter()
+        try:
+            return original(*args, **kwargs)
+        finally:
+            stage_s.append(time.perf_counter() - started)
+
+    zoned_module.plan_with_zones = timed  # type: ignore[assignment]
     plain = zoned = None
-    for _ in range(runs):
-        started = time.perf_counter()
-        plain = plan_patrol(grid, options)
-        plain_s.append(time.perf_counter() - started)
-        started = time.perf_counter()
-        zones = load_zones(ZONES, grid)  # reading the zones is part of the zoned plan
-        zoned = plan_patrol(grid, options, zones=zones)
-        zoned_s.append(time.perf_counter() - started)
+    try:
+        for _ in range(runs):
+            started = time.perf_counter()
+            plain = plan_patrol(grid, options)
+            plain_s.append(time.perf_counter() - started)
+            started = time.perf_counter()
+            zones = load_zones(ZONES, grid)  # reading the zones is part of the zoned plan
+            zoned = plan_patrol(grid, options, zones=zones)
+            zoned_s.append(time.perf_counter() - started)
+    finally:
+        zoned_module.plan_with_zones = original  # type: ignore[assignment]
     assert plain is not None and zoned is not None
-    return plain_s, zoned_s, plain, zoned
+    return plain_s, zoned_s, stage_s, plain, zoned
 
 
 def _row(name: str, plan: PatrolPlan, judged: dict[str, Any], driven: dict[str, Any]) -> list[str]:
@@ -92,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--loops", type=int, default=2, help="measured loops after the warm-up")
     args = parser.parse_args(argv)
     load_before = load_average()
-    plain_s, zoned_s, plain, zoned = _time_plans(args.runs)
+    plain_s, zoned_s, stage_s, plain, zoned = _time_plans(args.runs)
     write_png(render_patrol_plan(zoned), PICTURE)
     results: dict[str, tuple[PatrolPlan, dict[str, Any], dict[str, Any], Any]] = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -110,6 +129,7 @@ def main(argv: list[str] | None = None) -> int:
             driven["wall_s"] = time.perf_counter() - started
             results[name] = (plan, judged, driven, drive)
     plain_median, zoned_median = statistics.median(plain_s), statistics.median(zoned_s)
+    stage_median = statistics.median(stage_s)
     zoned_plan, zoned_judged, zoned_driven, zoned_drive = results["zoned"]
     notes = [n for n in zoned_plan.notes if n.startswith(("priority", "zones:"))]
     lines = [
@@ -129,10 +149,15 @@ def main(argv: list[str] | None = None) -> int:
         f"{zoned.metrics.waypoint_count} ({zoned.zones.stop_count if zoned.zones else '-'}) | "
         f"{zoned.metrics.revisit_time_s:.0f} | {zoned.metrics.coverage:.1%} |",
         "",
-        f"Plan time zoned / plain: **{zoned_median / plain_median:.2f}x** (target < 2x; same "
-        "run, alternating). The zoned plan includes reading the zones file, the keepout-aware "
-        "free space, a second (coarser) geodesic matrix for the scheduler and the exact legs "
-        "of the new sequence.",
+        f"Plan time zoned / plain: **{zoned_median / plain_median:.2f}x** of the medians, "
+        f"{min(zoned_s) / min(plain_s):.2f}x of the fastest runs (target < 2x; same run, "
+        "alternating). The machine is shared and its load moves single runs by 2x, so the "
+        "zoned plan's own last stage is also timed inside it: `zoned.plan_with_zones` "
+        f"(per-zone sightings, the scheduler's geodesic estimate, the schedule, the exact "
+        f"legs and metrics of the new sequence) took a median {stage_median:.2f} s "
+        f"({', '.join(f'{t:.2f}' for t in stage_s)}), "
+        f"**{stage_median / plain_median:.2f}x** of the plain plan on top of it; the rest "
+        "of the zoned plan is the plain pipeline on the keepout-aware free space.",
         "",
         "Per zone: worst / mean per-place revisit [s]. *planner*: the plan's own figures; "
         "*judge*: recomputed from the waypoint sequence by `benchmarks/judge_zones.py`; "

@@ -23,7 +23,8 @@ Layout contract:
   vertically beside it, so nothing is cut off at the edges.
 * Zones (``zones``, a ``planner.zones.ZoneMap``): each zone tinted in a colour of its own
   with an outline and its name (and deadline) inside; keepout areas hatched in red with a
-  red outline; one legend entry each.
+  red outline; one legend entry each. A zoned plan that repeats stops labels each stop once,
+  at its first visit, with the visit count (``repeated_stop_labels``: ``"14 x10"``).
 
 ``write_png`` checks ``cv2.imwrite``'s return value.
 """
@@ -52,6 +53,7 @@ __all__ = [
     "plan_figures",
     "render_patrol_plan",
     "render_plan",
+    "repeated_stop_labels",
     "write_png",
 ]
 
@@ -564,6 +566,7 @@ def _draw_map(
     start: PoseLike | None,
     chevrons: bool,
     zones: ZoneMap | None = None,
+    labels: Sequence[str] | None = None,
 ) -> NDArray[np.uint8]:
     rows = slice(view.row0, view.row0 + view.rows)
     cols = slice(view.col0, view.col0 + view.cols)
@@ -652,7 +655,9 @@ def _draw_map(
         taken.take(round(corner[0]), round(corner[1]), round(radius * 3.6), round(radius * 3.6), 6)
     if number_waypoints:
         for index, (centre, heading) in enumerate(zip(centres, headings, strict=True)):
-            label = str(index + first_number)
+            label = str(index + first_number) if labels is None else labels[index]
+            if not label:
+                continue
             text_width, text_height, descent = _text_size(label, font_size)
             box = (text_width + 2, text_height + descent + 2)
             places = _label_places((centre[0], centre[1]), (heading[0], heading[1]), radius, box)
@@ -843,6 +848,7 @@ def render_plan(
     frame: bool = True,
     target_px: int = _TARGET_PX,
     zones: ZoneMap | None = None,
+    waypoint_labels: Sequence[str] | None = None,
 ) -> NDArray[np.uint8]:
     """A BGR image of ``grid`` with the given overlays (every overlay is optional).
 
@@ -854,7 +860,8 @@ def render_plan(
     key figures under the title; ``legend`` adds ``(label, colour)`` dot entries (e.g. what
     ``waypoint_colors_bgr`` mean). ``crop=False`` draws the whole grid. ``frame=False``
     returns the bare map panel (no title, legend or colour bar). ``zones`` draws the zones
-    (tinted, outlined, named) and keepout areas (hatched red) of a ``ZoneMap``.
+    (tinted, outlined, named) and keepout areas (hatched red) of a ``ZoneMap``;
+    ``waypoint_labels`` replaces the numbers (one string per waypoint, ``""``: none).
     Raises ``ValueError`` for overlays of the wrong shape and bad options.
     """
     if wedges not in _WEDGE_MODES:
@@ -868,6 +875,10 @@ def render_plan(
         )
     if seen is not None and seen.shape != grid.shape:
         raise ValueError(f"seen has shape {seen.shape}, the grid {grid.shape}")
+    if waypoint_labels is not None and len(waypoint_labels) != len(waypoints):
+        raise ValueError(
+            f"waypoint_labels has {len(waypoint_labels)} labels for {len(waypoints)} waypoints"
+        )
     if zones is not None and zones.shape != grid.shape:
         raise ValueError(f"zones are for shape {zones.shape}, the grid {grid.shape}")
     values: NDArray[np.float64] | None = None
@@ -921,6 +932,7 @@ def render_plan(
         start=start,
         chevrons=chevrons,
         zones=zones,
+        labels=waypoint_labels,
     )
     if not frame:
         return image
@@ -983,6 +995,22 @@ def plan_figures(plan: PatrolPlan) -> str:
     return text
 
 
+def repeated_stop_labels(stop_index: Sequence[int]) -> list[str]:
+    """Waypoint labels for a sequence that repeats stops: each stop once, at its first
+    visit, as ``"14"`` or ``"14 x10"`` (its first waypoint index, its visits per cycle)."""
+    visits: dict[int, int] = {}
+    for stop in stop_index:
+        visits[stop] = visits.get(stop, 0) + 1
+    labels, done = [], set()
+    for index, stop in enumerate(stop_index):
+        if stop in done:
+            labels.append("")
+            continue
+        done.add(stop)
+        labels.append(str(index) if visits[stop] == 1 else f"{index} x{visits[stop]}")
+    return labels
+
+
 def render_patrol_plan(
     plan: PatrolPlan,
     *,
@@ -999,6 +1027,8 @@ def render_patrol_plan(
     name = source.parent.name if source.stem == "map" and source.parent.name else source.stem
     if "zones" not in options and plan.zones is not None:
         options = {**options, "zones": plan.zones.zone_map}
+        if "waypoint_labels" not in options:
+            options["waypoint_labels"] = repeated_stop_labels(plan.zones.stop_index)
     return render_plan(
         plan.grid,
         seen=plan.seen,

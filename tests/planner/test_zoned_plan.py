@@ -281,3 +281,11 @@ def test_bad_zones_in_plan_json_are_one_clear_error(tmp_path: Path) -> None:
         path.write_text(json.dumps(broken))
         with pytest.raises(PlanFormatError, match=message.replace("[", r"\[").replace("]", r"\]")):
             plan_from_file(read_plan(path), grid)
+
+
+def test_repeated_stops_are_labelled_once() -> None:
+    from fare_patrol.planner.render import render_plan, repeated_stop_labels
+
+    assert repeated_stop_labels([0, 1, 2, 0, 3, 0]) == ["0 x3", "1", "2", "", "4", ""]
+    with pytest.raises(ValueError, match="waypoint_labels has 1 labels for 0 waypoints"):
+        render_plan(zone_site(), waypoint_labels=["a"])
