@@ -121,12 +121,19 @@ class _Evaluator:
         self.edge_s = edge_s
         self.demands = tuple(demands)
         self.evaluations = 0
+        # member[z][stop, unit]: does the stop see the unit (for the worst-gap windows)
+        self.member = []
+        for demand in self.demands:
+            table = np.zeros((len(demand.sightings.per_kind), demand.sightings.units), bool)
+            for stop, ids in enumerate(demand.sightings.per_kind):
+                table[stop, ids] = True
+            self.member.append(table)
 
     def times(self, sequence: Sequence[int]) -> tuple[NDArray[np.float64], float]:
         seq = np.asarray(sequence, dtype=np.intp)
         if seq.size < 2:
             return np.zeros(seq.size), 0.0
-        legs = self.edge_s[seq, np.roll(seq, -1)]
+        legs = self.edge_s[seq, np.concatenate((seq[1:], seq[:1]))]
         times = np.concatenate(([0.0], np.cumsum(legs[:-1])))
         return times, float(legs.sum())
 
@@ -166,8 +173,7 @@ class _Evaluator:
         if not np.isfinite(per_unit).any():
             return []
         unit = int(np.nanargmax(per_unit))
-        sightings = self.demands[z].sightings
-        seen_at = [p for p, stop in enumerate(sequence) if _sees(sightings, stop, unit)]
+        seen_at = np.flatnonzero(self.member[z][np.asarray(sequence, dtype=np.intp), unit]).tolist()
         times, period = self.times(sequence)
         best_gap, best_from, best_to = -1.0, 0, 0
         for a, b in zip(seen_at, [*seen_at[1:], seen_at[0]], strict=True):
@@ -177,12 +183,6 @@ class _Evaluator:
         m = len(sequence)
         span = (best_to - best_from) % m or m
         return [(best_from + k) % m for k in range(span)]
-
-
-def _sees(sightings: ZoneSightings, stop: int, unit: int) -> bool:
-    ids = sightings.per_kind[stop]
-    k = int(np.searchsorted(ids, unit))
-    return k < ids.size and int(ids[k]) == unit
 
 
 def score_sequence(
