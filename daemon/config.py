@@ -2,7 +2,8 @@
 
 ``load_config(path) -> DaemonConfig`` validates the whole file (unknown keys are errors, so a
 typo never silently falls back to a default) and resolves relative paths (``map``,
-``state_dir``, ``logging.mcap_dir``, ``zenoh.file``) against the folder of the config file.
+``zones``, ``state_dir``, ``logging.mcap_dir``, ``zenoh.file``) against the folder of the
+config file.
 Every problem is a ``ConfigError`` whose message is ONE line naming the file, the dotted field
 and what is wrong, e.g. ``configs/robot.yaml: failure.retries: Input should be greater than
 or equal to 0``. Every field, its default and unit is documented in ``docs/config.md``.
@@ -94,10 +95,15 @@ class PatrolConfig(_Section):
 
 class RevisitConfig(_Section):
     """Overdue rule: a waypoint is overdue when idle longer than ``deadline_factor`` x the
-    planned loop (revisit) time; checked every ``check_interval_s`` [wall s]."""
+    planned loop (revisit) time; checked every ``check_interval_s`` [wall s]. A zone with a
+    deadline is overdue when its ``zone_quantile`` quantile of cell idleness is over the
+    zone's deadline (``zone_alerts``: raise ``zone_overdue`` alerts; the figures are reported
+    either way)."""
 
     deadline_factor: Annotated[float, Field(ge=1.0, allow_inf_nan=False)] = 1.5
     check_interval_s: Positive = 1.0
+    zone_alerts: bool = True
+    zone_quantile: Annotated[float, Field(ge=0.5, le=1.0, allow_inf_nan=False)] = 0.95
 
 
 class FailureConfig(_Section):
@@ -152,6 +158,7 @@ class DaemonConfig(_Section):
 
     robot_id: Annotated[str, Field(pattern=ROBOT_ID_PATTERN)]
     map: Path
+    zones: Path | None = None
     sensor: SensorConfig = SensorConfig()
     robot: RobotConfig = RobotConfig()
     planner: PlannerConfig = PlannerConfig()
@@ -174,6 +181,13 @@ class DaemonConfig(_Section):
     def _map_is_yaml(cls, value: Path) -> Path:
         if value.suffix.lower() not in (".yaml", ".yml"):
             raise ValueError(f"{value} is not a map_server YAML file (.yaml)")
+        return value
+
+    @field_validator("zones")
+    @classmethod
+    def _zones_is_yaml(cls, value: Path | None) -> Path | None:
+        if value is not None and value.suffix.lower() not in (".yaml", ".yml"):
+            raise ValueError(f"{value} is not a zones YAML file (.yaml)")
         return value
 
     def plan_options(self) -> PlanOptions:
@@ -238,6 +252,7 @@ def config_from_mapping(
     return config.model_copy(
         update={
             "map": _resolve(base, config.map),
+            "zones": _resolve(base, config.zones) if config.zones is not None else None,
             "state_dir": _resolve(base, config.state_dir),
             "logging": config.logging.model_copy(
                 update={"mcap_dir": _resolve(base, config.logging.mcap_dir)}

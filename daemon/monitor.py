@@ -10,7 +10,9 @@ Split in two (tested apart):
   late-join query of the ``patrol/status`` and ``patrol/plan`` queryables.
 * **View** — ``rows(state)`` (deterministic, sorted by robot id), ``render_text`` (a plain
   table, no ANSI: what ``--once`` prints) and ``render_rich`` (a ``rich`` table for the live
-  view).
+  view). Robots patrolling a zoned plan get a second table, one row per zone
+  (``zone_rows``: idleness now and worst since the plan started against the zone's deadline
+  and the planned worst, from ``RevisitReport.zones``; OVERDUE past the deadline).
 
 A robot is **LOST** when its daemon's liveliness token went away (a crash is seen within
 milliseconds, a hung process after the Zenoh lease), or, when a robot id was named on the
@@ -37,12 +39,14 @@ from fare_patrol.daemon.protocol import (
 
 __all__ = [
     "COLUMNS",
+    "ZONE_COLUMNS",
     "MonitorState",
     "RobotView",
     "attach",
     "render_rich",
     "render_text",
     "rows",
+    "zone_rows",
 ]
 
 COLUMNS = (
@@ -54,6 +58,14 @@ COLUMNS = (
     "loop time / planned",
     "worst idleness / deadline",
     "alerts",
+)
+ZONE_COLUMNS = (
+    "robot",
+    "zone",
+    "idle now / deadline",
+    "worst / planned",
+    "mean idle",
+    "places",
 )
 
 
@@ -253,21 +265,54 @@ def rows(state: MonitorState) -> list[tuple[str, ...]]:
     return out
 
 
-def render_text(state: MonitorState) -> str:
-    """A plain-text table (no colour, no ANSI), one line per robot."""
-    table = [COLUMNS, *rows(state)]
-    widths = [max(len(row[i]) for row in table) for i in range(len(COLUMNS))]
+def zone_rows(state: MonitorState) -> list[tuple[str, ...]]:
+    """One row of ``ZONE_COLUMNS`` per zone of each robot's latest revisit report."""
+    out: list[tuple[str, ...]] = []
+    for view in state.views():
+        for zone in view.revisit.zones if view.revisit else ():
+            idle = f"{_seconds(zone.idleness_s)} / {_seconds(zone.deadline_s)} s"
+            if zone.overdue:
+                idle += " OVERDUE"
+            planned = _seconds(zone.planned_worst_s) if zone.planned_worst_s > 0 else "-"
+            out.append(
+                (
+                    view.robot_id,
+                    zone.name,
+                    idle,
+                    f"{_seconds(zone.worst_idleness_s)} / {planned} s",
+                    f"{_seconds(zone.mean_idleness_s)} s",
+                    str(zone.cells),
+                )
+            )
+    return out
+
+
+def _plain(columns: tuple[str, ...], body: list[tuple[str, ...]]) -> list[str]:
+    table = [columns, *body]
+    widths = [max(len(row[i]) for row in table) for i in range(len(columns))]
     lines = [
         "  ".join(cell.ljust(widths[i]) for i, cell in enumerate(row)).rstrip() for row in table
     ]
     lines.insert(1, "  ".join("-" * w for w in widths))
-    if len(table) == 1:
+    return lines
+
+
+def render_text(state: MonitorState) -> str:
+    """A plain-text table (no colour, no ANSI), one line per robot; then one line per zone
+    of the robots patrolling a zoned plan."""
+    robots = rows(state)
+    lines = _plain(COLUMNS, robots)
+    if not robots:
         lines.append("(no robot seen)")
+    zones = zone_rows(state)
+    if zones:
+        lines += ["", *_plain(ZONE_COLUMNS, zones)]
     return "\n".join(lines) + "\n"
 
 
 def render_rich(state: MonitorState) -> Any:
-    """A ``rich.table.Table`` of the same rows, LOST in red and OVERDUE in yellow."""
+    """A ``rich.table.Table`` of the same rows, LOST in red and OVERDUE in yellow (with a
+    second table of the zones, in a ``rich.console.Group``, when a robot has zones)."""
     from rich.table import Table
 
     table = Table(title="fare-patrol robots", expand=False)
@@ -280,4 +325,14 @@ def render_rich(state: MonitorState) -> Any:
             else ("yellow" if "OVERDUE" in row[6] or row[7] != "-" else "")
         )
         table.add_row(*row, style=style)
-    return table
+    zones = zone_rows(state)
+    if not zones:
+        return table
+    from rich.console import Group
+
+    zone_table = Table(title="zones", expand=False)
+    for column in ZONE_COLUMNS:
+        zone_table.add_column(column)
+    for row in zones:
+        zone_table.add_row(*row, style="yellow" if "OVERDUE" in row[2] else "")
+    return Group(table, zone_table)

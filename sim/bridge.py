@@ -36,6 +36,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
+import numpy as np
+from numpy.typing import NDArray
+
 from fare_patrol.daemon.protocol import (
     Cancel,
     Clock,
@@ -70,7 +73,13 @@ class BusLike(Protocol):
 
 @dataclass(frozen=True, slots=True)
 class SimConfig:
-    """How the simulator runs; every rate and time is in sim time."""
+    """How the simulator runs; every rate and time is in sim time.
+
+    ``keepout`` (grid-shaped, optional): cells the simulated robot must never drive, like a
+    navigation stack's keepout filter; its paths keep the robot radius off them
+    (``planner.free_space.compute_free_space(keepout=...)``, the planner's own rule), so a
+    goal beyond a keepout area is driven around it and a goal inside one fails.
+    """
 
     time_scale: float = 1.0
     dt_s: float = 0.025
@@ -82,6 +91,7 @@ class SimConfig:
     faults: SimFaults = field(default_factory=SimFaults)
     manual: bool = False
     max_lag_s: float = 0.25
+    keepout: NDArray[np.bool_] | None = field(default=None, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         for name in ("time_scale", "dt_s", "pose_rate_hz", "clock_rate_hz", "max_lag_s"):
@@ -120,7 +130,7 @@ class SimBridge:
         self.bus: BusLike | None = bus
         self._bus_factory = bus_factory
         cfg = self.config
-        self.free_space = _free_space(grid, cfg.robot_radius_m, cfg.start)
+        self.free_space = _free_space(grid, cfg.robot_radius_m, cfg.start, cfg.keepout)
         start = cfg.start or start_pose(self.free_space)
         self.faults: SimFaults = cfg.faults
         self.world = World(
@@ -441,19 +451,23 @@ class SimBridge:
             }
 
 
-def _free_space(grid: OccupancyGrid, radius_m: float, start: Pose | None) -> FreeSpace:
-    """Free space for ``start``; a start on a free cell but inside the inflated zone (a robot
-    restarted where it stopped, close to a wall) is allowed: the world steers it back to
-    navigable space at its first goal. A start in an obstacle, unknown space or off the map
-    still raises ``StartNotNavigable``."""
+def _free_space(
+    grid: OccupancyGrid, radius_m: float, start: Pose | None, keepout: NDArray[np.bool_] | None
+) -> FreeSpace:
+    """Free space for ``start`` (off ``keepout``); a start on a free cell but inside the
+    inflated zone (a robot restarted where it stopped, close to a wall or a keepout area) is
+    allowed: the world steers it back to navigable space at its first goal. A start in an
+    obstacle, unknown space or off the map still raises ``StartNotNavigable``."""
+    if keepout is not None and keepout.shape != grid.shape:
+        raise ValueError(f"SimConfig.keepout has shape {keepout.shape}, the map {grid.shape}")
     try:
-        return compute_free_space(grid, radius_m, start)
+        return compute_free_space(grid, radius_m, start, keepout=keepout)
     except StartNotNavigable:
         assert start is not None
         cell = grid.world_to_cell((start.x_m, start.y_m))
         if not (grid.in_bounds(cell) and int(grid.occupancy[cell.row, cell.col]) == FREE):
             raise
-        return compute_free_space(grid, radius_m, None)
+        return compute_free_space(grid, radius_m, None, keepout=keepout)
 
 
 def _next_tick(previous_s: float, now_s: float, period_s: float) -> float:

@@ -1,8 +1,9 @@
 """``fare-patrol daemon --config F``: run the patrol service until SIGTERM/SIGINT (systemd's entry).
 
 Exit codes: 0 after a clean stop (also when SIGTERM/SIGINT came during start-up planning: the
-planner worker is killed and nothing is left behind), 2 for a bad config (the YAML and its
-``zenoh`` section, checked before anything is planned), 1 when the service cannot start.
+planner worker is killed and nothing is left behind), 2 for a bad config (the YAML, its
+``zenoh`` section and its zones file, checked before anything is planned), 1 when the service
+cannot start.
 
 Signals: the handlers, installed before anything else, only set a flag (uvicorn style). The
 start-up plan polls it (the service hands its stop flag to its ``Replanner``, whose
@@ -33,8 +34,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def check_config(path: Path) -> DaemonConfig:
-    """Load the config and build its Zenoh session config (no session is opened), so every
-    refusal comes before planning; raises ``ConfigError`` (one line)."""
+    """Load the config, build its Zenoh session config (no session is opened) and read its
+    zones file onto the map (``check_zones``), so every refusal comes before planning;
+    raises ``ConfigError`` (one line)."""
     from fare_patrol.daemon.bus.zenoh_config import ZenohConfigError, build_config
 
     config = load_config(path)
@@ -42,7 +44,30 @@ def check_config(path: Path) -> DaemonConfig:
         build_config(config.zenoh_settings())
     except ZenohConfigError as error:
         raise ConfigError(str(config.source), "zenoh", str(error)) from None
+    check_zones(config)
     return config
+
+
+def check_zones(config: DaemonConfig) -> None:
+    """The config's zones file, read and validated (``planner.zones_file``) and, when the map
+    can be read, rasterised onto it (a mask of another size, a polygon off the map): a bad
+    zones file is a ``ConfigError`` naming it, before anything is planned. A map that cannot
+    be read is left to the service (it may patrol the last good copy)."""
+    if config.zones is None:
+        return
+    from fare_patrol.planner.errors import PlanningError, ZoneFormatError
+    from fare_patrol.planner.map_io import load_map
+    from fare_patrol.planner.zones_file import load_zones, read_zones
+
+    try:
+        read_zones(config.zones)
+        try:
+            grid = load_map(config.map)
+        except (PlanningError, OSError):
+            return
+        load_zones(config.zones, grid)
+    except ZoneFormatError as error:
+        raise ConfigError(str(config.source), "zones", str(error)) from None
 
 
 def run(args: argparse.Namespace) -> int:

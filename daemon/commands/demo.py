@@ -4,7 +4,9 @@ It runs ``daemon.commands.rig.DemoRig``: the command patrols ``--loops`` loops a
 ``--time-scale`` x real time on the bundled map (or ``--map``), prints a status line
 (rewritten in place on a TTY, one line per loop otherwise), then a summary (loops, measured
 vs planned loop time, revisit figures, alerts), and leaves ``DIR/*.mcap`` and
-``DIR/trajectory.png`` (the driven trajectory over the plan). Exit 0 after the loops, 1 when
+``DIR/trajectory.png`` (the driven trajectory over the plan). ``--zones ZONES.yaml`` patrols
+a zoned plan (``docs/zones.md``; the simulator keeps off its keepout areas) and the summary
+adds each zone's measured idleness against its deadline. Exit 0 after the loops, 1 when
 they did not complete within the wall-time limit, 2 on bad input.
 
 SIGTERM and SIGINT stop it cleanly at any point (exit 0, the summary of what ran, a finished
@@ -27,8 +29,10 @@ from types import FrameType
 from typing import Any
 
 from fare_patrol.daemon import resources
+from fare_patrol.daemon.commands.daemon import check_zones
 from fare_patrol.daemon.commands.rig import DemoRig
 from fare_patrol.daemon.config import ConfigError, DaemonConfig, load_config
+from fare_patrol.daemon.protocol import RevisitReport
 from fare_patrol.daemon.service.startup import ServiceError
 from fare_patrol.planner.errors import PlanningError
 from fare_patrol.planner.map_io import load_map
@@ -62,6 +66,7 @@ def summary_lines(rig: DemoRig) -> list[str]:
             f"{report.average_idleness_s:.1f} s, deadline {report.deadline_s:.1f} s, "
             f"cells seen {report.cells_seen_fraction:.1%}"
         )
+        lines.extend(zone_lines(report))
     raised = [alert for alert in rig.observed.alerts if alert.active]
     lines.append(f"alerts raised: {len(raised)}")
     lines.extend(f"  {alert.kind}: {alert.message}" for alert in raised[:10])
@@ -71,6 +76,19 @@ def summary_lines(rig: DemoRig) -> list[str]:
         f"{len(skipped)} skipped"
     )
     return lines
+
+
+def zone_lines(report: RevisitReport) -> list[str]:
+    """One summary line per zone of a zoned plan's revisit report."""
+    out = []
+    for zone in report.zones:
+        deadline = "no deadline" if zone.deadline_s is None else f"deadline {zone.deadline_s:g} s"
+        late = " OVERDUE" if zone.overdue else ""
+        out.append(
+            f"  zone {zone.name}: worst {zone.worst_idleness_s:.1f} s (planned "
+            f"{zone.planned_worst_s:.1f} s, {deadline}), now {zone.idleness_s:.1f} s{late}"
+        )
+    return out
 
 
 def write_trajectory_png(rig: DemoRig, path: Path) -> Path:
@@ -100,6 +118,12 @@ def write_trajectory_png(rig: DemoRig, path: Path) -> Path:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--map", type=Path, default=None, help="map_server YAML (default: bundled)")
     parser.add_argument("--config", type=Path, default=None, help="daemon config to start from")
+    parser.add_argument(
+        "--zones",
+        type=Path,
+        default=None,
+        help="zones YAML to plan and patrol with (docs/zones.md)",
+    )
     parser.add_argument("--loops", type=int, default=2, help="loops to patrol (default 2)")
     parser.add_argument(
         "--time-scale", type=float, default=DEMO_TIME_SCALE, help="sim speed-up (default 40)"
@@ -120,6 +144,8 @@ def _config(args: argparse.Namespace, out: Path) -> DaemonConfig:
     if not map_path.is_file():
         raise ConfigError(str(map_path), "map", "not found")
     base.pop("robot_id", None)
+    if args.zones is not None:
+        base["zones"] = str(Path(args.zones).resolve())
     base.update({"logging": {"mcap_dir": str(out)}})
     return DemoRig.config_for(out, map_path.resolve(), {"robot_id": "demo", **base})
 
@@ -155,6 +181,7 @@ def _demo(args: argparse.Namespace, stop: threading.Event, rigs: list[DemoRig]) 
             shutil.rmtree(stale, ignore_errors=True)  # a demo always starts cold
         config = _config(args, out)
         load_map(config.map)  # bad map: one line, before anything starts
+        check_zones(config)  # bad zones: likewise
     except (ConfigError, PlanningError, OSError) as error:
         print(f"fare-patrol demo: {error}", file=sys.stderr)
         return 2

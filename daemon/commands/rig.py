@@ -3,8 +3,10 @@
 ``DemoRig`` runs a ``PatrolService`` (its own Zenoh session, a peer listening on a unix
 socket) and an in-process ``sim.bridge.SimBridge`` (a second session connecting to it), with
 the simulator's speed limits taken from the daemon config so the driven loop matches the
-planned one. ``fare-patrol demo`` runs it; the integration tests and the benchmarks use the
-same rig, so what they measure is what the demo shows.
+planned one, and the keepout areas of the daemon's plan (``SimConfig.keepout``), so the
+simulated robot, which plans its own paths between goals, never drives through one.
+``fare-patrol demo`` runs it; the integration tests and the benchmarks use the same rig, so
+what they measure is what the demo shows.
 """
 
 from __future__ import annotations
@@ -141,12 +143,14 @@ class DemoRig:
         self._sim_bus = ZenohBus.open(settings)
         assert self.service.active is not None
         grid = self.service.active.grid
+        zones = self.service.active.plan.zones  # the keepout the daemon planned with
         config = SimConfig(
             time_scale=self.time_scale,
             limits=sim_limits(self.config),
             robot_radius_m=self.config.robot.radius_m,
             start=self._last_pose,
             faults=faults if faults is not None else self.faults,
+            keepout=zones.zone_map.keepout if zones is not None else None,
         )
         self.bridge = SimBridge(self._sim_bus, grid, self.config.robot_id, config).start()
         return self.bridge

@@ -31,12 +31,16 @@ from fare_patrol.daemon.protocol.fare import (
     NonNegative,
     PatrolEvent,
     PatrolStatus,
+    PlanKeepout,
     PlanMessage,
     PlanWaypoint,
+    PlanZone,
+    PlanZones,
     RevisitReport,
     RobotPose,
     Session,
     Stamp,
+    ZoneRevisit,
 )
 
 __all__ = [
@@ -63,11 +67,15 @@ __all__ = [
     "NonNegative",
     "PatrolEvent",
     "PatrolStatus",
+    "PlanKeepout",
     "PlanMessage",
     "PlanWaypoint",
+    "PlanZone",
+    "PlanZones",
     "Rejections",
     "RevisitReport",
     "RobotPose",
     "Session",
     "Stamp",
+    "ZoneRevisit",
 ]

@@ -183,6 +183,52 @@ class PlanWaypoint(BaseModel):
     yaw_rad: Finite
 
 
+CellRun = tuple[Annotated[int, Field(ge=0)], Annotated[int, Field(gt=0)]]
+"""``[start, length]``: ``length`` cells from flat index ``start`` (row-major over the map's
+``rows x cols``, row 0 the top image row, as ``planner.zones.encode_cells``)."""
+
+
+class PlanZone(BaseModel):
+    """One zone of a zoned plan: its name, deadline, cells and the planner's figures for it
+    (``planner.types.ZoneMetrics``; ``docs/zones.md``). ``cells`` are the zone's map cells as
+    row-major runs (plan.json's form); the figures are over the cells the loop sees."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+    name: str = Field(min_length=1, max_length=64)
+    revisit_deadline_s: NonNegative | None = None
+    weight: NonNegative = 1.0
+    cells: list[CellRun] = Field(default_factory=list)
+    floor_cells: int = Field(default=0, ge=0)
+    seen_cells: int = Field(default=0, ge=0)
+    worst_revisit_s: NonNegative = 0.0
+    mean_revisit_s: NonNegative = 0.0
+    lateness: NonNegative | None = None
+    miss_s: NonNegative = 0.0
+    sightings_per_cycle: int = Field(default=0, ge=0)
+
+
+class PlanKeepout(BaseModel):
+    """A keepout area of a zoned plan: never driven (inflated by the robot radius), may be seen."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+    name: str = Field(min_length=1, max_length=64)
+    cells: list[CellRun] = Field(default_factory=list)
+
+
+class PlanZones(BaseModel):
+    """The zones a plan was made for (``PlanMessage.zones``): the map size the cell runs are
+    over, the zones and keepout areas, and ``stop_index[k]``, the distinct stop that waypoint
+    ``k`` is (a zone with a deadline may make the loop visit a stop several times)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+    rows: int = Field(ge=1)
+    cols: int = Field(ge=1)
+    source: str = Field(default="", max_length=4096)
+    zones: list[PlanZone] = Field(default_factory=list)
+    keepout: list[PlanKeepout] = Field(default_factory=list)
+    stop_index: list[Annotated[int, Field(ge=0)]] = Field(default_factory=list)
+
+
 class PlanMessage(Message):
     """The plan the daemon patrols: waypoints in order, the path and the planner's metrics.
 
@@ -190,7 +236,7 @@ class PlanMessage(Message):
     ``/plan`` and read back by the report with this model. The sensor and robot model let a
     reader recompute coverage from driven poses; ``waypoint_path_index[i]`` is the index in
     ``path_m`` where waypoint ``i`` is reached; ``metrics`` holds the finite
-    ``PlanMetrics`` figures by name.
+    ``PlanMetrics`` figures by name. ``zones`` is set for a plan made with zones only.
     """
 
     robot_id: str
@@ -208,6 +254,29 @@ class PlanMessage(Message):
     v_ang_radps: NonNegative = 0.0
     waypoint_path_index: list[int] = Field(default_factory=list)
     notes: list[str] = Field(default_factory=list)
+    zones: PlanZones | None = None
+
+
+class ZoneRevisit(BaseModel):
+    """One zone's idleness now (``daemon.revisit.zones``; ``docs/revisit.md``).
+
+    Over the zone's cells the plan sees (``cells``): ``idleness_s`` is the zone's robust worst
+    idleness now (the ``revisit.zone_quantile`` quantile of now minus last seen over those
+    cells), ``mean_idleness_s`` their mean, ``worst_idleness_s`` the same quantile of each
+    cell's longest unseen stretch since the plan started (the measured counterpart of the
+    planner's ``planned_worst_s``). ``overdue``: ``idleness_s`` is over the deadline (the
+    ``zone_overdue/<name>`` alert is active, when zone alerts are on).
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+    name: str = Field(min_length=1, max_length=64)
+    deadline_s: NonNegative | None = None
+    cells: int = Field(default=0, ge=0)
+    idleness_s: NonNegative = 0.0
+    mean_idleness_s: NonNegative = 0.0
+    worst_idleness_s: NonNegative = 0.0
+    planned_worst_s: NonNegative = 0.0
+    overdue: bool = False
 
 
 class RevisitReport(Message):
@@ -215,7 +284,8 @@ class RevisitReport(Message):
 
     ``average_idleness_s`` / ``worst_idleness_s`` follow the patrolling literature: the
     time-average and the maximum of idleness over waypoints since the plan started.
-    Cell figures are over the plan's seen cells.
+    Cell figures are over the plan's seen cells; ``zones`` has one entry per zone of a zoned
+    plan (empty otherwise).
     """
 
     robot_id: str
@@ -231,10 +301,12 @@ class RevisitReport(Message):
     cell_mean_idleness_s: NonNegative = 0.0
     cells_seen_fraction: Annotated[float, Field(ge=0.0, le=1.0)] = 0.0
     overdue_waypoints: list[int] = Field(default_factory=list)
+    zones: list[ZoneRevisit] = Field(default_factory=list)
 
 
 AlertKind = Literal[
     "waypoint_overdue",
+    "zone_overdue",
     "goal_skipped",
     "bridge_lost",
     "bridge_conflict",

@@ -23,6 +23,8 @@ Definitions (``docs/report.md``; every duration is sim time, from message stamps
 * **cell idleness** (``idleness.png``): per floor cell the longest time it went unseen, from
   the same evaluations, including the time before it was first seen and after it was last
   seen; cells never seen are marked apart.
+* **zones** (a zoned plan): per zone of the last plan its cell idleness against its deadline
+  and the planned worst, and its ``zone_overdue`` alerts (``daemon.report.zones``).
 * **pose gap**: consecutive pose stamps more than ``gap_factor`` x the nominal (median)
   period apart. **stall**: the robot stood still (< 5 cm, < 3 deg) for at least
   ``stall_min_s`` while a goal it had not reached was outstanding.
@@ -45,6 +47,7 @@ from numpy.typing import NDArray
 from fare_patrol.daemon.protocol import Alert
 from fare_patrol.daemon.recording.logread import LogFile
 from fare_patrol.daemon.report.extract import LogData, PlanInfo, read_log
+from fare_patrol.daemon.report.zones import ZoneStat, plan_zone_map, zone_stats
 from fare_patrol.planner.grid import OccupancyGrid, Pose
 from fare_patrol.planner.types import SensorModel
 
@@ -141,6 +144,7 @@ class Report:
     worst_cell_idleness_s: float
     timeline: dict[str, list[float]] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    zones: list[ZoneStat] = field(default_factory=list)
 
     def to_json(self) -> dict[str, Any]:
         out = asdict(self)
@@ -685,6 +689,8 @@ def analyse(
         worst_cell = float(arrays.worst_cell_s[seen_floor].max()) if seen_floor.any() else 0.0
     result = data.result
     timeline = _timeline(data, segments, visits)
+    alerts = _alerts(data)
+    zones = _zones(data, segments, arrays, alerts, notes)
     report = Report(
         robot_ids=data.robot_ids,
         files=[_file_entry(f) for f in result.files],
@@ -698,7 +704,7 @@ def analyse(
         loops=loops,
         waypoints=_waypoint_stats(data, segments, visits),
         problems=_problems(data),
-        alerts=_alerts(data),
+        alerts=alerts,
         replans=_replans(data),
         pose_gaps=gaps,
         pose_period_s=period,
@@ -709,8 +715,30 @@ def analyse(
         worst_cell_idleness_s=worst_cell,
         timeline=timeline,
         notes=notes,
+        zones=zones,
     )
     return report, arrays
+
+
+def _zones(
+    data: LogData,
+    segments: Sequence[tuple[str, float, float]],
+    arrays: CoverageArrays,
+    alerts: Sequence[AlertSpan],
+    notes: list[str],
+) -> list[ZoneStat]:
+    """Per-zone figures of the last plan, when it is zoned (``daemon.report.zones``)."""
+    plan = data.plans.get(segments[-1][0]) if segments else None
+    if plan is None or plan.zones is None:
+        return []
+    zone_map = plan_zone_map(plan, data.grid)
+    if zone_map is None or arrays.floor is None:
+        notes.append(f"plan {plan.plan_id} has zones, but not for the recorded map")
+        return []
+    assert arrays.worst_cell_s is not None and arrays.never_seen is not None
+    return zone_stats(
+        plan, zone_map, arrays.floor, arrays.worst_cell_s, arrays.never_seen, alerts, data.end_s
+    )
 
 
 def build_report(

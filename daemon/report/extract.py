@@ -18,7 +18,14 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import ValidationError
 
-from fare_patrol.daemon.protocol import Alert, Goal, GoalStatus, PatrolEvent, PlanMessage
+from fare_patrol.daemon.protocol import (
+    Alert,
+    Goal,
+    GoalStatus,
+    PatrolEvent,
+    PlanMessage,
+    PlanZones,
+)
 from fare_patrol.daemon.recording.logread import LogFormatError, LogRecord, ReadResult, read_logs
 from fare_patrol.planner.grid import OccupancyGrid
 from fare_patrol.planner.types import SensorModel
@@ -29,7 +36,7 @@ POSE_KEEP_PERIOD_S = 0.2
 
 @dataclass(frozen=True, slots=True)
 class PlanInfo:
-    """A plan as recorded on ``/plan`` (``fare.Plan``)."""
+    """A plan as recorded on ``/plan`` (``fare.Plan``); ``zones`` for a zoned plan."""
 
     plan_id: str
     stamp_s: float
@@ -40,6 +47,7 @@ class PlanInfo:
     coverage: float
     sensor: SensorModel
     robot_radius_m: float
+    zones: PlanZones | None = None
 
     @classmethod
     def from_message(cls, message: PlanMessage) -> PlanInfo:
@@ -60,6 +68,7 @@ class PlanInfo:
                 message.sensor_range_m or default.range_m,
             ),
             robot_radius_m=message.robot_radius_m or 0.15,
+            zones=message.zones,
         )
 
 

@@ -104,6 +104,47 @@ def _loops(report: Report, rel: _Times, limit: int) -> list[str]:
     return _section("Loops: measured vs planned revisit time", _table(header, rows))
 
 
+def _zones(report: Report) -> list[str]:
+    """The per-zone table of a zoned plan (nothing for a plain one)."""
+    if not report.zones:
+        return []
+    rows = (
+        (
+            z.name,
+            _duration(z.deadline_s),
+            _duration(z.planned_worst_s or None),
+            _duration(z.worst_s),
+            _duration(z.max_s),
+            _duration(z.mean_s),
+            f"{z.places} ({z.never_seen} never seen)",
+            z.overdue_alerts,
+            _duration(z.overdue_s) if z.overdue_alerts else MISSING,
+            MISSING if z.met is None else ("yes" if z.met else "**no**"),
+        )
+        for z in report.zones
+    )
+    header = [
+        "zone",
+        "deadline",
+        "planned worst",
+        "worst (p95)",
+        "max",
+        "mean",
+        "places",
+        "overdue alerts",
+        "time overdue",
+        "deadline met",
+    ]
+    text = (
+        f"Plan {report.zones[0].plan_id}. Per zone, over its floor cells: the longest time "
+        "each place went unseen (as on the idleness map, where the zones are drawn), its "
+        "95th percentile over the places (robust to the few places at the exact edge of a "
+        "planned view), the maximum and the mean; the planner's worst revisit; the daemon's "
+        "`zone_overdue` alerts."
+    )
+    return _section("Zones: idleness per zone", [text, "", *_table(header, rows)])
+
+
 def _waypoints(report: Report, rel: _Times) -> list[str]:
     header = [
         "plan",
@@ -187,6 +228,7 @@ def markdown(report: Report, *, limit: int = 50) -> str:
         *_summary(report),
         *_plans(report),
         *_loops(report, rel, limit),
+        *_zones(report),
         *_waypoints(report, rel),
         *_problems(report, rel, limit),
         *_alerts(report, rel, limit),

@@ -6,6 +6,8 @@
   (``fare-patrol plan --report``) and a driven one look the same.
 * ``idleness.png``: per floor cell the longest time it went unseen (``render_plan``'s heat
   map with a colour bar in seconds); a cell never seen counts as unseen for the whole run.
+  A zoned plan's zones (outlined, named with their deadline) and keepout areas (hatched) are
+  drawn on it and on the trajectory.
 * ``timeline.png``: two panels over run time: worst waypoint idleness (with the planned
   revisit time) and measured loop times (with planned); alerts (red), replans (blue), failed
   goals (orange), stalls and pose gaps (shaded) are marked; axes, ticks, labels, legends.
@@ -21,10 +23,12 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from fare_patrol.daemon.report.zones import plan_zone_map
 from fare_patrol.planner.figures import format_duration, nice_ticks, write_png
 from fare_patrol.planner.grid import OccupancyGrid
 from fare_patrol.planner.render import render_plan
 from fare_patrol.planner.types import Waypoint
+from fare_patrol.planner.zones import ZoneMap
 
 if TYPE_CHECKING:
     from fare_patrol.daemon.report.analyse import CoverageArrays, Report
@@ -69,8 +73,10 @@ def render_trajectory(
     *,
     title: str,
     lines: Sequence[str] = (),
+    zones: ZoneMap | None = None,
 ) -> Image:
-    """Map, the plan's loop, the driven trajectory, waypoints coloured by worst idleness."""
+    """Map, the plan's loop, the driven trajectory, waypoints coloured by worst idleness
+    (and ``zones``, a zoned plan's zones and keepout areas)."""
     waypoints = plan.waypoints if plan else ()
     planned = plan.revisit_time_s if plan else 0.0
     colors = [idleness_color_bgr(worst, planned) for worst in waypoint_worst_s]
@@ -91,6 +97,7 @@ def render_trajectory(
         title=title,
         figures="; ".join(lines),
         legend=legend if waypoints else (),
+        zones=zones,
     )
 
 
@@ -102,8 +109,10 @@ def render_idleness(
     waypoints: Sequence[tuple[float, float, float]],
     *,
     title: str,
+    zones: ZoneMap | None = None,
 ) -> Image:
-    """Heat map of the longest time each floor cell went unseen (seconds scale at the side).
+    """Heat map of the longest time each floor cell went unseen (seconds scale at the side),
+    with ``zones`` (a zoned plan's zones and keepout areas) drawn over it.
 
     Cells never seen went unseen for the whole run and get that value (the top of the scale).
     """
@@ -113,6 +122,7 @@ def render_idleness(
         heat=np.where(floor, worst_s, np.nan),
         heat_label="longest time unseen [s]",
         title=f"{title}; {int(never_seen.sum())} floor cells never seen",
+        zones=zones,
     )
 
 
@@ -362,6 +372,7 @@ def write_pictures(
     robot = ", ".join(report.robot_ids) or "robot"
     plan_id = report.plans[-1]["plan_id"] if report.plans else ""
     plan = data.plans.get(plan_id)
+    zones = plan_zone_map(plan, data.grid)
     if data.grid is not None:
         worst = [w.worst_idleness_s for w in report.waypoints if w.plan_id == plan_id]
         lines = [
@@ -375,6 +386,7 @@ def write_pictures(
             worst,
             title=f"{robot}: driven trajectory, plan {plan_id}",
             lines=lines,
+            zones=zones,
         )
         written.append(write_png(image, out_dir / "trajectory.png"))
         if (
@@ -389,6 +401,7 @@ def write_pictures(
                 arrays.never_seen,
                 plan.waypoints if plan else (),
                 title=f"{robot}: longest time unseen per place",
+                zones=zones,
             )
             written.append(write_png(image, out_dir / "idleness.png"))
     written.append(write_png(render_timeline(report), out_dir / "timeline.png"))

@@ -25,6 +25,10 @@ an injected ``Clock`` (never wall time). Definitions (docs/revisit.md):
   the plan has no revisit time). ``check()`` raises ``Alert(kind="waypoint_overdue")`` when a
   waypoint's idleness exceeds it and clears it (``active=False``, same ``alert_id``) once the
   waypoint is seen again.
+* **Zones** of a zoned plan (``daemon.revisit.zones.ZoneWatch``): per zone a robust worst
+  idleness (a quantile over the zone's cells the plan sees), its mean and worst since the
+  plan started in ``RevisitReport.zones``, and ``zone_overdue`` alerts against each zone's
+  own deadline.
 
 ``swap_plan`` keeps the cell history (mapped by world position if the map geometry
 changed); a new waypoint's last-seen time is the time by which ``footprint_fraction`` of its
@@ -48,7 +52,8 @@ from numpy.typing import NDArray
 from fare_patrol.daemon.clock import Clock
 from fare_patrol.daemon.protocol import MAX_STAMP_S, Alert, RevisitReport, RobotPose
 from fare_patrol.daemon.revisit.sight import Sight, footprint_last_seen
-from fare_patrol.daemon.revisit.snapshot import decode_cells, encode_cells
+from fare_patrol.daemon.revisit.snapshot import decode_cells, encode_cells, remap_cells
+from fare_patrol.daemon.revisit.zones import DEFAULT_QUANTILE, ZoneWatch
 from fare_patrol.planner.grid import Cell, OccupancyGrid, Pose, wrap_angle
 from fare_patrol.planner.types import PatrolPlan
 
@@ -111,6 +116,8 @@ class RevisitMonitor:
         min_turn_rad: float = math.radians(15.0),
         refresh_s: float = 1.0,
         footprints_per_pose: int = 1,
+        zone_quantile: float = DEFAULT_QUANTILE,
+        zone_alerts: bool = True,
     ) -> None:
         if not deadline_factor > 0:
             raise ValueError(f"deadline_factor must be positive, got {deadline_factor}")
@@ -134,6 +141,7 @@ class RevisitMonitor:
         self._cell_last = np.full(grid.rows * grid.cols, now, dtype=np.float64)
         self._cell_ever = np.zeros(grid.rows * grid.cols, dtype=np.bool_)
         self._pending_alerts: list[Alert] = []
+        self.zones = ZoneWatch(robot_id, quantile=zone_quantile, alerts=zone_alerts)
         self._install_plan(plan, plan_id, now, initial_last_seen=None)
         if plan.waypoints:
             # warm the visibility kernel's per-range cache here, not on the first pose
@@ -200,6 +208,7 @@ class RevisitMonitor:
         revisit = float(plan.metrics.revisit_time_s)
         self.planned_revisit_s = revisit if math.isfinite(revisit) and revisit > 0 else 0.0
         self.deadline_s = self.deadline_factor * self.planned_revisit_s
+        self._pending_alerts += self.zones.install(plan, plan_id, now)
 
     def _footprint(self, index: int) -> IndexArray:
         """The cells seen from waypoint ``index`` (computed on first use, then kept)."""
@@ -245,6 +254,7 @@ class RevisitMonitor:
                 self._last_pose = Pose(x_m, y_m, yaw_rad)
                 self._last_compute_s = now
                 self.visibility_computations += 1
+                self.zones.seen(visible, self._cell_last, now)
                 self._cell_last[visible] = now
                 self._cell_ever[visible] = True
                 self._visible_until_s = self._visible_stamped_s = now
@@ -358,6 +368,7 @@ class RevisitMonitor:
                 cell_mean_idleness_s=cell_mean,
                 cells_seen_fraction=min(1.0, max(0.0, seen_fraction)),
                 overdue_waypoints=[int(i) for i in overdue],
+                zones=self.zones.figures(self._cell_last, now),
             )
 
     def worst_idleness_s(self) -> float:
@@ -404,6 +415,8 @@ class RevisitMonitor:
         with self._lock:
             now = self._clock.now_s()
             alerts, self._pending_alerts = self._pending_alerts, []
+            self._stamp_visible()
+            alerts += self.zones.check(self._cell_last, now)
             if self.deadline_s <= 0:
                 return alerts
             idleness = now - self._wp_last
@@ -428,7 +441,8 @@ class RevisitMonitor:
     @property
     def active_alerts(self) -> list[str]:
         with self._lock:
-            return [f"{ALERT_KIND}/{self.plan_id}/{i}" for i in sorted(self._overdue)]
+            ids = [f"{ALERT_KIND}/{self.plan_id}/{i}" for i in sorted(self._overdue)]
+            return ids + self.zones.active_alerts
 
     # --- plan swap ----------------------------------------------------------------------
     def swap_plan(self, plan: PatrolPlan, plan_id: str, grid: OccupancyGrid | None = None) -> None:
@@ -455,21 +469,9 @@ class RevisitMonitor:
 
     def _remap_cells(self, grid: OccupancyGrid, now: float) -> None:
         self._stamp_visible()
-        old = self.grid
-        rows, cols = np.divmod(np.arange(grid.rows * grid.cols), grid.cols)
-        xs, ys = grid.cells_to_world(rows, cols)
-        new_last = np.full(grid.rows * grid.cols, now, dtype=np.float64)
-        new_ever = np.zeros(grid.rows * grid.cols, dtype=np.bool_)
-        fx, fy = _world_to_grid_vec(old, xs, ys)
-        old_rows = np.floor(old.rows - fy).astype(np.int64)
-        old_cols = np.floor(fx).astype(np.int64)
-        inside = (old_rows >= 0) & (old_rows < old.rows) & (old_cols >= 0) & (old_cols < old.cols)
-        flat = old_rows[inside] * old.cols + old_cols[inside]
-        new_last[inside] = self._cell_last[flat]
-        new_ever[inside] = self._cell_ever[flat]
+        last, ever = remap_cells(self.grid, grid, self._cell_last, self._cell_ever, now)
         self._set_grid(grid)
-        self._cell_last = new_last
-        self._cell_ever = new_ever
+        self._cell_last, self._cell_ever = last, ever
 
     # --- persistence ----------------------------------------------------------------------
     def snapshot(self) -> dict[str, Any]:
@@ -558,11 +560,3 @@ class RevisitMonitor:
 
 def _same_geometry(a: OccupancyGrid, b: OccupancyGrid) -> bool:
     return a.shape == b.shape and a.resolution_m == b.resolution_m and a.origin == b.origin
-
-
-def _world_to_grid_vec(
-    grid: OccupancyGrid, xs: FloatArray, ys: FloatArray
-) -> tuple[FloatArray, FloatArray]:
-    cos, sin = math.cos(grid.origin.yaw_rad), math.sin(grid.origin.yaw_rad)
-    dx, dy = xs - grid.origin.x_m, ys - grid.origin.y_m
-    return (cos * dx + sin * dy) / grid.resolution_m, (-sin * dx + cos * dy) / grid.resolution_m

@@ -3,7 +3,7 @@
 Per ``block x block`` square of the map the oldest last-seen time of its ever-seen cells
 (zlib + base64 of little-endian float64), at most ~150k blocks; and one bit per cell for
 "ever seen". Taking the oldest is conservative: idleness is never understated after a
-restore.
+restore. ``remap_cells`` carries the history over to a map of another geometry.
 """
 
 from __future__ import annotations
@@ -98,3 +98,29 @@ def decode_cells(
     per_cell = np.repeat(np.repeat(blocks, block, axis=0), block, axis=1)
     cell_last = np.where(cell_ever, per_cell[: grid.rows, : grid.cols].reshape(-1), start_s)
     return cell_last.astype(np.float64), cell_ever
+
+
+def remap_cells(
+    old: OccupancyGrid,
+    new: OccupancyGrid,
+    cell_last: FloatArray,
+    cell_ever: NDArray[np.bool_],
+    now_s: float,
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """The cell history of ``old`` on ``new`` by world position: each cell of ``new`` takes
+    the times of the ``old`` cell under its centre; cells off ``old`` start at ``now_s``."""
+    rows, cols = np.divmod(np.arange(new.rows * new.cols), new.cols)
+    xs, ys = new.cells_to_world(rows, cols)
+    new_last = np.full(new.rows * new.cols, now_s, dtype=np.float64)
+    new_ever = np.zeros(new.rows * new.cols, dtype=np.bool_)
+    cos, sin = math.cos(old.origin.yaw_rad), math.sin(old.origin.yaw_rad)
+    dx, dy = xs - old.origin.x_m, ys - old.origin.y_m
+    fx = (cos * dx + sin * dy) / old.resolution_m
+    fy = (-sin * dx + cos * dy) / old.resolution_m
+    old_rows = np.floor(old.rows - fy).astype(np.int64)
+    old_cols = np.floor(fx).astype(np.int64)
+    inside = (old_rows >= 0) & (old_rows < old.rows) & (old_cols >= 0) & (old_cols < old.cols)
+    flat = old_rows[inside] * old.cols + old_cols[inside]
+    new_last[inside] = cell_last[flat]
+    new_ever[inside] = cell_ever[flat]
+    return new_last, new_ever

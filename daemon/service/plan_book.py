@@ -80,6 +80,8 @@ class ActivePlan:
     content_digest: str
     map_path: str
     nearest: WarmNearest | None = None
+    zones_digest: str = ""
+    """``map_watch.zones_digest`` of the zones file it was planned with ('' without zones)."""
 
     @property
     def ref(self) -> pm.PlanRef:
@@ -88,11 +90,15 @@ class ActivePlan:
 
 
 class PlanBook:
-    """``active`` (patrolled now) and ``pending`` plans; numbered ``PlanRequest``s."""
+    """``active`` (patrolled now) and ``pending`` plans; numbered ``PlanRequest``s (every one
+    with the zones file ``zones_path``, if any)."""
 
-    def __init__(self, options: PlanOptions, planner: str | None = None) -> None:
+    def __init__(
+        self, options: PlanOptions, planner: str | None = None, zones_path: str | None = None
+    ) -> None:
         self.options = options
         self.planner = planner
+        self.zones_path = zones_path
         self.active: ActivePlan | None = None
         self.pending: dict[str, ActivePlan] = {}
         self._requests = 0
@@ -110,7 +116,9 @@ class PlanBook:
     ) -> PlanRequest:
         """The next ``PlanRequest`` (a map file, or an upload's YAML text and image)."""
         self._requests += 1
-        extra = {"planner": self.planner} if self.planner else {}
+        extra: dict[str, str] = {"planner": self.planner} if self.planner else {}
+        if self.zones_path is not None:
+            extra["zones_path"] = self.zones_path
         return PlanRequest(
             self._requests,
             self.options,
@@ -148,6 +156,7 @@ class PlanBook:
             result.content_digest,
             result.map_path or default_map_path,
             WarmNearest(GeodesicNearest(result.plan)),
+            result.zones_digest,
         )
 
     def hold(self, plan: ActivePlan) -> None:

@@ -5,10 +5,11 @@ worker, kept warm between jobs). A job (``PlanRequest``) loads a map (a map_serv
 disk, or an uploaded YAML + image held in memory), checks that planning it fits in the memory
 the worker may use (``daemon.service.memory_budget``), plans it with ``plan_patrol`` and
 returns a ``PlanResult`` (the grid, the plan, a fresh ``plan_id`` and the map's sha256) or the
-one-line error that stopped it; the job itself never raises. The parent only unpickles the
-result (on the executor's own thread; ~32 MB and ~60 ms for a 4000 x 4000 map) and hands it
-to ``on_result``. At most one job runs; triggers that arrive meanwhile coalesce into one
-queued job (the newest wins).
+one-line error that stopped it (a zones file is read onto the map in the job too, so a mask
+that does not fit an uploaded map is such an error); the job itself never raises. The parent
+only unpickles the result (on the executor's own thread; ~32 MB and ~60 ms for a 4000 x 4000
+map) and hands it to ``on_result``. At most one job runs; triggers that arrive meanwhile
+coalesce into one queued job (the newest wins).
 
 Process hygiene (no worker outlives the daemon, however the daemon dies):
 
@@ -50,7 +51,7 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import dataclass
 
-from fare_patrol.daemon.service.map_watch import map_digest
+from fare_patrol.daemon.service.map_watch import map_digest, zones_digest
 from fare_patrol.daemon.service.memory_budget import check_memory_for
 from fare_patrol.planner.grid import OccupancyGrid
 from fare_patrol.planner.types import PatrolPlan, PlanOptions
@@ -68,7 +69,8 @@ _PR_SET_PDEATHSIG = 1
 
 @dataclass(frozen=True, slots=True)
 class PlanRequest:
-    """One planning job: a map file (``map_path``) or an upload (``yaml_text`` + ``image``)."""
+    """One planning job: a map file (``map_path``) or an upload (``yaml_text`` + ``image``);
+    ``zones_path``: a zones YAML (``docs/zones.md``) read onto that map and planned for."""
 
     request_id: int
     options: PlanOptions
@@ -79,6 +81,7 @@ class PlanRequest:
     label: str = "<uploaded map>"
     save_to: str | None = None
     planner: str = DEFAULT_PLANNER
+    zones_path: str | None = None
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -90,6 +93,7 @@ class PlanResult:
     plan_id: str = ""
     map_sha256: str = ""
     content_digest: str = ""
+    zones_digest: str = ""
     grid: OccupancyGrid | None = None
     plan: PatrolPlan | None = None
     map_path: str | None = None
@@ -112,12 +116,25 @@ def new_plan_id(map_sha256: str) -> str:
     return f"{(map_sha256 or 'nomap')[:8]}-{secrets.token_hex(3)}"
 
 
-def _planner(spec: str) -> Callable[[OccupancyGrid, PlanOptions], PatrolPlan]:
+def _planner(spec: str) -> Callable[..., PatrolPlan]:
+    """The planning function ``plan(grid, options)`` (``zones=`` too when there are zones)."""
     module_name, _, attr = spec.partition(":")
-    function: Callable[[OccupancyGrid, PlanOptions], PatrolPlan] = getattr(
-        importlib.import_module(module_name), attr
-    )
+    function: Callable[..., PatrolPlan] = getattr(importlib.import_module(module_name), attr)
     return function
+
+
+def _plan(request: PlanRequest, grid: OccupancyGrid) -> tuple[PatrolPlan, str]:
+    """The plan of ``grid``, with the request's zones if it has any, and their digest. A
+    zones file that does not fit the map (a mask of another size, a polygon off it) raises
+    ``ZoneFormatError``: the job fails in one line and the old plan is kept."""
+    planner = _planner(request.planner)
+    if request.zones_path is None:
+        return planner(grid, request.options), ""
+    from fare_patrol.planner.zones_file import load_zones
+
+    digest = zones_digest(request.zones_path)
+    zones = load_zones(request.zones_path, grid)
+    return planner(grid, request.options, zones=zones), digest
 
 
 def _load(request: PlanRequest) -> tuple[OccupancyGrid, str, str | None]:
@@ -145,7 +162,7 @@ def plan_job(request: PlanRequest) -> PlanResult:
     try:
         grid, digest, map_path = _load(request)
         check_memory_for(grid)
-        plan = _planner(request.planner)(grid, request.options)
+        plan, zones = _plan(request, grid)
         if request.save_to is not None:
             map_path = str(save_map(grid, request.save_to))
         sha = grid.sha256 or digest
@@ -154,6 +171,7 @@ def plan_job(request: PlanRequest) -> PlanResult:
             plan_id=new_plan_id(sha),
             map_sha256=sha,
             content_digest=digest,
+            zones_digest=zones,
             grid=grid,
             plan=plan,
             map_path=map_path,

@@ -4,6 +4,8 @@
 a worker process) and the intake of new maps: the watched file changing (``map_changed``),
 an operator's upload (``accept_upload``), a map from the robot's navigation
 (``map_received``, saved as map_server files in the state dir) and an operator's ``replan``.
+The zones file (``zones`` in the config) is watched like the map: a change replans the
+patrolled map (every plan is made with the zones, ``PlanBook.zones_path``).
 
 A finished job is prepared on the replanner's result thread, off the patrol loop: its
 ``ActivePlan`` is built and checked against the robot's current position and the old plan
@@ -25,7 +27,7 @@ from fare_patrol.daemon.protocol import Decoder, MapUpload
 from fare_patrol.daemon.service import map_check, uploads
 from fare_patrol.daemon.service.effects import Alerts, Events
 from fare_patrol.daemon.service.inbox import Inbox, MapChanged, PlanFinished
-from fare_patrol.daemon.service.map_watch import MapWatcher
+from fare_patrol.daemon.service.map_watch import MapWatcher, ZonesWatcher
 from fare_patrol.daemon.service.plan_book import ActivePlan, PlanBook
 from fare_patrol.daemon.service.replanner import PlanResult, Replanner
 from fare_patrol.planner.grid import OccupancyGrid
@@ -56,6 +58,7 @@ class Replans:
         self.robot_xy = robot_xy
         self.map_path = Path(config.map)
         self.watcher: MapWatcher | None = None
+        self.zones_watcher: ZonesWatcher | None = None
         self.replanner: Replanner | None = None
         self.map_decoder = Decoder(
             MapUpload, max_bytes=config.remote_commands.max_map_bytes * 4 // 3 + 65536
@@ -72,6 +75,8 @@ class Replans:
         """Patrol ``active``'s map from now on (watching its file for changes)."""
         self.map_path = Path(active.map_path)
         self.watcher = MapWatcher(self.map_path, active.content_digest)
+        if self.config.zones is not None:
+            self.zones_watcher = ZonesWatcher(self.config.zones, active.zones_digest)
 
     def close(self) -> None:
         if self.replanner is not None:
@@ -84,13 +89,15 @@ class Replans:
         self.replanner.submit(self.plans.request(reason, map_path=str(self.map_path)))
 
     def check_map_file(self) -> None:
-        """Job thread: queue ``MapChanged`` when the watched file's content changed."""
-        watcher = self.watcher
-        if watcher is not None and watcher.check():
-            self.inbox.put(MapChanged(str(watcher.path)))
+        """Job thread: queue ``MapChanged`` when the watched map's (or zones file's) content
+        changed."""
+        for watcher in (self.watcher, self.zones_watcher):
+            if watcher is not None and watcher.check():
+                self.inbox.put(MapChanged(str(watcher.path)))
 
     def map_changed(self, path: str) -> None:
-        self.events.emit("map_changed", f"map file {path} changed; replanning")
+        what = "zones" if self.zones_watcher and path == str(self.zones_watcher.path) else "map"
+        self.events.emit("map_changed", f"{what} file {path} changed; replanning")
         self.submit("map_changed")
 
     def map_received(self, grid: OccupancyGrid, label: str) -> None:

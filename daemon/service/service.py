@@ -140,8 +140,11 @@ class PatrolService:
         self.clock: Clock = clock
         self.time = PatrolTime(clock, wall or MonotonicClock())
         self.recorder: RecordSink | None = recorder
-        self.store = StateStore(Path(config.state_dir), config.robot_id, config.plan_options())
-        self.plans = PlanBook(config.plan_options(), planner)
+        zones = str(config.zones) if config.zones is not None else None
+        self.store = StateStore(
+            Path(config.state_dir), config.robot_id, config.plan_options(), zones
+        )
+        self.plans = PlanBook(config.plan_options(), planner, zones)
         self.patrol = pm.Patrol(policy=pm.Policy.from_config(config))
         self.inbox = Inbox()
         self.outbox = Outbox(None, recorder)

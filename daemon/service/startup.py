@@ -124,6 +124,8 @@ def revisit_monitor(
         deadline_factor=config.revisit.deadline_factor,
         clock=clock,
         robot_id=config.robot_id,
+        zone_quantile=config.revisit.zone_quantile,
+        zone_alerts=config.revisit.zone_alerts,
     )
     if persisted is not None and persisted.plan_id == active.plan_id and persisted.revisit:
         monitor.restore(persisted.revisit)

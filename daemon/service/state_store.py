@@ -8,9 +8,10 @@ fsync, rename):
   file that is missing, unreadable, of another version or robot, or wrong in any field is
   not used (``StateStore.problem`` says why, in one line).
 * ``plan.json``: the plan as ``planner.plan_io`` JSON (never a pickle) plus a ``daemon``
-  section (plan id, map digests, options key, map path). It is used only when the map content
-  and the planner options are unchanged since it was written, and the map file is the
-  configured one or one in the state directory; anything else means: plan afresh.
+  section (plan id, map digests, options key, map path, zones digest). It is used only when
+  the map content, the planner options and the zones file (``map_watch.zones_digest``) are
+  unchanged since it was written, and the map file is the configured one or one in the state
+  directory; anything else means: plan afresh.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from fare_patrol.daemon.revisit import RevisitMonitor
-from fare_patrol.daemon.service.map_watch import image_sha256, map_digest
+from fare_patrol.daemon.service.map_watch import image_sha256, map_digest, zones_digest
 from fare_patrol.daemon.service.plan_book import ActivePlan, WarmNearest
 from fare_patrol.planner.nearest import GeodesicNearest
 from fare_patrol.planner.types import PlanOptions
@@ -90,10 +91,13 @@ def _one_line(text: str, limit: int = 300) -> str:
 class StateStore:
     """``state.json`` and the plan cache of one robot in ``state_dir`` (see the module)."""
 
-    def __init__(self, state_dir: Path, robot_id: str, options: PlanOptions) -> None:
+    def __init__(
+        self, state_dir: Path, robot_id: str, options: PlanOptions, zones_path: str | None = None
+    ) -> None:
         self.state_dir = state_dir
         self.robot_id = robot_id
         self.options_key = options_key(options)
+        self.zones_path = zones_path
         self.problem = ""
         """Why the last ``load`` returned nothing or a save failed (one line; empty when all
         went well)."""
@@ -198,6 +202,7 @@ class StateStore:
                 "map_copy": str(copy),
                 "map_copy_digest": map_digest(copy),
                 "options_key": self.options_key,
+                "zones_digest": active.zones_digest,
             }
             atomic_write(self.state_dir / PLAN_CACHE, json.dumps(data).encode())
         except (OSError, TypeError, ValueError) as error:
@@ -242,6 +247,8 @@ class StateStore:
             digest = map_digest(cached_map)
             if not digest or digest != extra.get("content_digest"):
                 return None
+            if str(extra.get("zones_digest", "")) != zones_digest(self.zones_path):
+                return None  # planned for other zones (or without them)
             return self._active(plan_file, extra, cached_map, str(extra.get("image_sha256")))
         except Exception as error:  # noqa: BLE001 - a damaged cache is ignored: plan afresh
             log.info("plan cache not used: %s", _one_line(str(error)))
@@ -292,4 +299,5 @@ class StateStore:
             map_digest(map_file),
             str(map_file),
             WarmNearest(GeodesicNearest(plan)),
+            str(extra.get("zones_digest", "")),
         )
