@@ -213,10 +213,12 @@ def test_a_swap_keeps_the_alert_of_a_zone_still_there_and_clears_the_others() ->
     assert mon.check() == [] and mon.active_alerts == ["zone_overdue/hot"]
     mon.swap_plan(make_plan(grid, name="other"), "p3", grid)  # 'hot' gone: cleared
     cleared = mon.check()
-    assert [(a.alert_id, a.active) for a in cleared][0] == ("zone_overdue/hot", False)
-    assert "plan replaced by p3" in cleared[0].message
     # the cell history is kept: the new zone over the same cells is late at once
-    assert [(a.alert_id, a.active) for a in cleared][1:] == [("zone_overdue/other", True)]
+    assert [(a.alert_id, a.active) for a in cleared] == [
+        ("zone_overdue/hot", False),
+        ("zone_overdue/other", True),
+    ]
+    assert "plan replaced by p3" in cleared[0].message
 
 
 def test_the_watch_refuses_a_bad_quantile() -> None:
