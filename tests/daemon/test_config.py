@@ -91,3 +91,15 @@ def test_zenoh_file_is_resolved_against_the_config(tmp_path: Path) -> None:
     config = load_config(write(tmp_path, "robot_id: r1\nmap: m.yaml\nzenoh:\n  file: z.json5\n"))
     assert config.zenoh.file == tmp_path / "z.json5"
     assert config.zenoh_settings().file == str(tmp_path / "z.json5")
+
+
+def test_zones_are_optional_resolved_against_the_config_and_yaml_only(tmp_path: Path) -> None:
+    plain = load_config(write(tmp_path, "robot_id: r1\nmap: m.yaml\n"))
+    assert plain.zones is None
+    assert plain.revisit.zone_alerts is True and plain.revisit.zone_quantile == 0.95
+    zoned = load_config(write(tmp_path, "robot_id: r1\nmap: m.yaml\nzones: maps/z.yaml\n"))
+    assert zoned.zones == tmp_path / "maps" / "z.yaml"
+    with pytest.raises(ConfigError, match=r"zones: .*not a zones YAML"):
+        load_config(write(tmp_path, "robot_id: r1\nmap: m.yaml\nzones: z.png\n"))
+    with pytest.raises(ConfigError, match=r"revisit.zone_quantile: .*greater than or equal"):
+        load_config(write(tmp_path, "robot_id: r1\nmap: m.yaml\nrevisit:\n  zone_quantile: 0.2\n"))

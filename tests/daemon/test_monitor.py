@@ -114,3 +114,38 @@ def test_render_text_is_plain_and_aligned() -> None:
     assert "\x1b" not in text and lines[2].startswith("r1")
     assert render_text(MonitorState()).endswith("(no robot seen)\n")
     assert render_rich(state).row_count == 1
+
+
+def test_zones_get_a_table_of_their_own() -> None:
+    from fare_patrol.daemon.monitor import ZONE_COLUMNS, zone_rows
+    from fare_patrol.daemon.protocol import ZoneRevisit
+
+    state = MonitorState()
+    zones = [
+        ZoneRevisit(
+            name="bays",
+            deadline_s=300.0,
+            cells=812,
+            idleness_s=320.5,
+            mean_idleness_s=140.0,
+            worst_idleness_s=320.5,
+            planned_worst_s=294.0,
+            overdue=True,
+        ),
+        ZoneRevisit(name="office", cells=90, idleness_s=10.0, worst_idleness_s=2700.0),
+    ]
+    report = revisit("r1", 30.0).model_copy(update={"zones": zones})
+    state.feed_revisit(Keys("r1").patrol_revisit, report.to_bytes())
+    assert zone_rows(state) == [
+        ("r1", "bays", "320.5 / 300.0 s OVERDUE", "320.5 / 294.0 s", "140.0 s", "812"),
+        ("r1", "office", "10.0 / - s", "2700.0 / - s", "0.0 s", "90"),
+    ]
+    text = render_text(state)
+    assert "\x1b" not in text
+    blocks = text.split("\n\n")
+    assert len(blocks) == 2 and blocks[1].startswith(ZONE_COLUMNS[0])
+    assert "bays" in blocks[1] and "OVERDUE" in blocks[1]
+    assert type(render_rich(state)).__name__ == "Group"  # robots table, then zones table
+    plain = MonitorState()
+    plain.feed_revisit(Keys("r1").patrol_revisit, revisit("r1", 30.0).to_bytes())
+    assert zone_rows(plain) == [] and "\n\n" not in render_text(plain)
