@@ -19,7 +19,14 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from fare_patrol.daemon.protocol import MAX_MAP_UPLOAD_BYTES, ROBOT_ID_PATTERN
 from fare_patrol.planner.types import PlanOptions, RobotModel, SensorModel
@@ -118,16 +125,130 @@ class FailureConfig(_Section):
     max_resends: Annotated[int, Field(ge=0, le=100)] = 3
 
 
-class BridgeConfig(_Section):
-    """Bridge loss: no pose for ``lost_after_s`` [bridge s] (and at least ``lost_after_wall_s``
-    [wall s], so a fast sim's jitter is no outage), or the liveliness token gone and no pose
-    for ``presence_grace_wall_s`` [wall s] (a starved process may miss its lease while its
-    poses still flow)."""
+def _ros_name(value: str) -> str:
+    """A ROS name (relative ``amcl_pose`` or absolute ``/clock``), checked."""
+    from fare_patrol.daemon.protocol.ros2.keys import Ros2NameError, resolve_name
 
+    try:
+        resolve_name("/", value)
+    except Ros2NameError as error:
+        raise ValueError(str(error)) from None
+    return value
+
+
+def _ros_namespace(value: str) -> str:
+    """A ROS namespace (``/`` or ``/bot1``), checked."""
+    from fare_patrol.daemon.protocol.ros2.keys import Ros2NameError, resolve_name
+
+    try:
+        resolve_name(value, "x")
+    except Ros2NameError as error:
+        raise ValueError(str(error)) from None
+    return value
+
+
+FrameId = Annotated[str, Field(min_length=1, max_length=128, pattern=r"^[A-Za-z0-9_/\-.]+$")]
+
+
+class Nav2BridgeConfig(_Section):
+    """The ``nav2`` motion bridge (``daemon.bridges.nav2``): NavigateToPose over Zenoh.
+
+    Topic and action names are ROS names resolved under ``namespace`` (relative) or used as
+    they are (absolute, e.g. ``/clock``). Timeouts of requests and backoffs are wall seconds;
+    pose rates and skews are bridge seconds (ROS time). See docs/nav2.md and docs/config.md.
+    """
+
+    flavour: Literal["ros2dds", "rmw_zenoh"] = "ros2dds"
+    namespace: str = "/"
+    bridge_namespace: str = "/"
+    domain_id: Annotated[int, Field(ge=0, le=232)] = 0
+    distro: Literal["humble", "jazzy", "kilted"] = "jazzy"
+    action: str = "navigate_to_pose"
+    frame_id: FrameId = "map"
+    base_frame: FrameId = "base_link"
+    odom_frame: FrameId = "odom"
+    pose_source: Literal["amcl_pose", "tf", "feedback"] = "amcl_pose"
+    amcl_topic: str = "amcl_pose"
+    tf_topic: str = "tf"
+    map_topic: str | None = None
+    clock_topic: str = "/clock"
+    behavior_tree: Annotated[str, Field(max_length=4096)] = ""
+    use_sim_time: bool = False
+    send_timeout_s: Positive = 5.0
+    result_wait_s: Positive = 60.0
+    cancel_timeout_s: Positive = 5.0
+    retry_initial_s: Positive = 0.5
+    retry_max_s: Positive = 10.0
+    pose_rate_hz: Annotated[float, Field(gt=0.0, le=200.0, allow_inf_nan=False)] = 10.0
+    pose_hold_s: Positive = 1.0
+    tf_stale_s: Positive = 2.0
+    max_clock_skew_s: Positive = 1.0
+    max_map_cells: Annotated[int, Field(ge=1, le=100_000_000)] = 25_000_000
+    map_wait_s: NonNegative = 30.0
+
+    @field_validator("action", "amcl_topic", "tf_topic", "map_topic", "clock_topic")
+    @classmethod
+    def _names(cls, value: str | None) -> str | None:
+        return None if value is None else _ros_name(value)
+
+    @field_validator("namespace", "bridge_namespace")
+    @classmethod
+    def _namespaces(cls, value: str) -> str:
+        return _ros_namespace(value)
+
+    @model_validator(mode="after")
+    def _backoff(self) -> Nav2BridgeConfig:
+        if self.retry_max_s < self.retry_initial_s:
+            raise ValueError("retry_max_s must be >= retry_initial_s")
+        return self
+
+
+_NAV2_FIELDS = frozenset(Nav2BridgeConfig.model_fields)
+
+
+class BridgeConfig(_Section):
+    """Which motion bridge (``kind``: ``fare``, the project's JSON protocol, or ``nav2``, a
+    Nav2 robot over Zenoh with its settings in ``nav2``), and bridge loss: no pose for
+    ``lost_after_s`` [bridge s] (and at least ``lost_after_wall_s`` [wall s], so a fast sim's
+    jitter is no outage), or the liveliness token gone and no pose for
+    ``presence_grace_wall_s`` [wall s] (a starved process may miss its lease while its poses
+    still flow). ``use_bridge_clock`` (fare) / ``nav2.use_sim_time`` (nav2): follow the
+    bridge's clock instead of the wall clock."""
+
+    kind: Literal["fare", "nav2"] = "fare"
     lost_after_s: Positive = 5.0
     lost_after_wall_s: NonNegative = 0.5
     presence_grace_wall_s: NonNegative = 0.25
     use_bridge_clock: bool = True
+    nav2: Nav2BridgeConfig = Nav2BridgeConfig()
+
+    @model_validator(mode="before")
+    @classmethod
+    def _flat_nav2_keys(cls, data: Any) -> Any:
+        if isinstance(data, dict):
+            for key in data:
+                if key in _NAV2_FIELDS and key not in cls.model_fields:
+                    raise ValueError(
+                        f"{key!r} belongs under bridge.nav2 (bridge: {{kind: nav2, nav2: "
+                        f"{{{key}: ...}}}})"
+                    )
+        return data
+
+    @model_validator(mode="after")
+    def _kind_fields(self) -> BridgeConfig:
+        if self.kind == "fare" and self.nav2 != Nav2BridgeConfig():
+            raise ValueError("nav2 settings are given but kind is 'fare' (set kind: nav2)")
+        if self.kind == "nav2" and not self.use_bridge_clock:
+            raise ValueError(
+                "use_bridge_clock is for kind 'fare'; with kind 'nav2' set nav2.use_sim_time"
+            )
+        return self
+
+    @property
+    def follows_bridge_clock(self) -> bool:
+        """Whether the daemon follows the bridge's clock (fare: ``use_bridge_clock``; nav2:
+        ROS ``/clock`` when ``nav2.use_sim_time``) rather than the wall clock."""
+        return self.nav2.use_sim_time if self.kind == "nav2" else self.use_bridge_clock
 
 
 class LoggingConfig(_Section):

@@ -14,7 +14,7 @@ not listed for a state changes nothing but the bookkeeping of the last pose and 
                  times; then skipped with a ``goal_skipped`` alert and the next waypoint)
     patrolling ──bridge lost (no pose for lost_after_s, or the liveliness token gone and no
                  pose for presence_grace_wall_s)──▶ paused(bridge)
-    patrolling ──Pause──▶ paused(operator)
+    patrolling ──Pause──▶ paused(operator, or navigation: the bridge says it is not ready)
     paused ──bridge back / Resume──▶ patrolling, at the waypoint nearest the robot
     any ──Stop──▶ stopped (terminal; the outstanding goal is cancelled)
 
@@ -61,6 +61,9 @@ class PatrolState(StrEnum):
 
 BRIDGE = "bridge"
 OPERATOR = "operator"
+NAVIGATION = "navigation"
+"""The pause reason of a navigation that refuses goals (Nav2 lifecycle inactive): the bridge
+says so with a ``bridge_not_ready`` alert and the service pauses until it clears."""
 
 
 # --- plan and policy ----------------------------------------------------------------------
@@ -680,7 +683,8 @@ def _hold_plan(p: Patrol, e: NewPlan) -> Outcome:
 
 
 def _pause_operator(p: Patrol, e: Pause) -> Outcome:
-    return _pause(p, e.source, f"requested by {e.source}")
+    why = "navigation not ready" if e.source == NAVIGATION else f"requested by {e.source}"
+    return _pause(p, e.source, why)
 
 
 def _stop(p: Patrol, e: Stop) -> Outcome:

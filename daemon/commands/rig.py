@@ -1,9 +1,12 @@
 """The rig: the patrol daemon and the simulator over real Zenoh on this machine.
 
 ``DemoRig`` runs a ``PatrolService`` (its own Zenoh session, a peer listening on a unix
-socket) and an in-process ``sim.bridge.SimBridge`` (a second session connecting to it), with
-the simulator's speed limits taken from the daemon config so the driven loop matches the
-planned one. ``fare-patrol demo`` runs it; the integration tests and the benchmarks use the
+socket) and an in-process simulator (a second session connecting to it), with the
+simulator's speed limits taken from the daemon config so the driven loop matches the
+planned one. The simulator is ``sim.bridge.SimBridge`` for the ``fare`` bridge, or the fake
+Nav2 (``sim.nav2.FakeNav2``, NavigateToPose as zenoh-bridge-ros2dds or rmw_zenoh put it on
+the wire) when the config's ``bridge.kind`` is ``nav2`` (``nav2_overrides`` makes such a
+config). ``fare-patrol demo`` runs it; the integration tests and the benchmarks use the
 same rig, so what they measure is what the demo shows.
 """
 
@@ -22,13 +25,36 @@ from fare_patrol.daemon.bus.zenoh import ZenohBus
 from fare_patrol.daemon.bus.zenoh_config import ZenohSettings, socket_endpoint
 from fare_patrol.daemon.config import DaemonConfig, config_from_mapping
 from fare_patrol.daemon.protocol import Alert, PatrolEvent, RevisitReport, RobotPose
+from fare_patrol.daemon.protocol.ros2 import Distro, Flavour
 from fare_patrol.daemon.service.service import PatrolService
 from fare_patrol.planner.grid import Pose
 from fare_patrol.sim.bridge import SimBridge, SimConfig
 from fare_patrol.sim.faults import SimFaults
 from fare_patrol.sim.kinematics import Limits
+from fare_patrol.sim.nav2 import FakeNav2, Nav2SimConfig
 
-__all__ = ["DemoRig", "Observed", "sim_limits", "socket_endpoint"]
+__all__ = ["BRIDGES", "DemoRig", "Observed", "nav2_overrides", "sim_limits", "socket_endpoint"]
+
+BRIDGES = ("fare", "nav2-ros2dds", "nav2-rmw-zenoh")
+"""What ``fare-patrol demo --bridge`` drives: the fare protocol or a fake Nav2 of each
+deployment."""
+
+
+def nav2_overrides(bridge: str, **nav2: Any) -> dict[str, Any]:
+    """Config overrides of a rig on the fake Nav2 (``bridge`` is ``nav2-ros2dds`` or
+    ``nav2-rmw-zenoh``): Jazzy, namespace ``/demo``, sim time (the fake runs faster than real
+    time and publishes ``/clock``), the ROS map on ``map``; ``nav2`` overrides those."""
+    flavour = {"nav2-ros2dds": "ros2dds", "nav2-rmw-zenoh": "rmw_zenoh"}[bridge]
+    settings = {
+        "flavour": flavour,
+        "namespace": "/demo",
+        "distro": "jazzy",
+        "use_sim_time": True,
+        "map_topic": "map",
+        "pose_source": "amcl_pose",
+        **nav2,
+    }
+    return {"bridge": {"kind": "nav2", "nav2": settings}}
 
 
 def sim_limits(config: DaemonConfig) -> Limits:
@@ -75,10 +101,14 @@ class DemoRig:
         time_scale: float = 20.0,
         faults: SimFaults | None = None,
         keep_poses: int = 200_000,
+        feedback_rate_hz: float = 10.0,
     ) -> None:
         self.config = config
         self.time_scale = time_scale
         self.faults = faults or SimFaults()
+        self.feedback_rate_hz = feedback_rate_hz
+        self.nav2: FakeNav2 | None = None
+        """The fake Nav2 (``bridge.kind: nav2``), for its fault switches."""
         self.keep_poses = keep_poses
         self.endpoint = (config.zenoh.listen or [""])[0]
         self.service = PatrolService(config)
@@ -135,8 +165,10 @@ class DemoRig:
             self.start_bridge()
         return self
 
-    def start_bridge(self, faults: SimFaults | None = None) -> SimBridge:
+    def start_bridge(self, faults: SimFaults | None = None) -> SimBridge | FakeNav2:
         """Open the simulator's session and start the bridge (at the last pose, if any)."""
+        if self.config.bridge.kind == "nav2":
+            return self.start_nav2(faults)
         settings = ZenohSettings(mode="peer", listen=(), connect=(self.endpoint,), lease_ms=1000)
         self._sim_bus = ZenohBus.open(settings)
         assert self.service.active is not None
@@ -151,8 +183,39 @@ class DemoRig:
         self.bridge = SimBridge(self._sim_bus, grid, self.config.robot_id, config).start()
         return self.bridge
 
+    def start_nav2(self, faults: SimFaults | None = None) -> FakeNav2:
+        """The fake Nav2 of the config's ``bridge.nav2`` on its own session (a new session
+        each time it reappears: ``bus_factory``), at the last pose, driving the daemon's map
+        at the daemon's speeds and goal tolerances."""
+        settings = ZenohSettings(
+            mode="peer", listen=(), connect=(self.endpoint,), lease_ms=1000,
+            options={"timestamping/enabled": True},  # cached (transient-local) publishers
+        )  # fmt: skip
+
+        def open_bus() -> ZenohBus:
+            return ZenohBus.open(settings)
+
+        assert self.service.active is not None
+        nav2, config = self.config.bridge.nav2, self.config
+        fake_config = Nav2SimConfig(
+            flavour=Flavour(nav2.flavour), distro=Distro(nav2.distro), namespace=nav2.namespace,
+            action=nav2.action, domain_id=nav2.domain_id, bridge_namespace=nav2.bridge_namespace,
+            time_scale=self.time_scale, dt_s=min(0.025, 1.0 / self.feedback_rate_hz),
+            feedback_rate_hz=self.feedback_rate_hz, limits=sim_limits(config),
+            robot_radius_m=config.robot.radius_m, start=self._last_pose,
+            xy_goal_tolerance_m=config.patrol.xy_tolerance_m,
+            yaw_goal_tolerance_rad=config.patrol.yaw_tolerance_rad,
+            blocked=tuple((faults or self.faults).blocked),
+        )  # fmt: skip
+        grid = self.service.active.grid
+        self.nav2 = FakeNav2(open_bus(), grid, fake_config, bus_factory=open_bus).start()
+        return self.nav2
+
     def kill_bridge(self) -> None:
         """Stop the bridge and close its session (its liveliness token goes away)."""
+        if self.nav2 is not None:
+            self.nav2.stop()  # closes its own session
+            self.nav2 = None
         if self.bridge is not None:
             self.bridge.stop()
             self.bridge = None

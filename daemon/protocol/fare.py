@@ -244,7 +244,14 @@ AlertKind = Literal[
     "state_problem",
     "logging_degraded",
     "bad_input",
+    "bridge_not_ready",
+    "bridge_config",
+    "clock_skew",
 ]
+"""``bridge_not_ready``: the navigation refuses goals (Nav2's lifecycle nodes inactive);
+``bridge_config``: the bridge and the robot disagree (distro, type hashes, frames, no
+``/clock`` with ``use_sim_time``); ``clock_skew``: the robot's stamps are off the daemon's
+clock (docs/daemon.md lists every kind)."""
 
 
 class Alert(Message):

@@ -3,7 +3,8 @@
 Topics that start with ``/`` are the recorder's own (map, plan, pose, log and the other
 pictures for Foxglove-compatible viewers); everything sent or received on the bus is recorded
 under its key, ``fare/<robot_id>/...``, with the ``fare.<Message>`` schema of its protocol
-message.
+message — except the ``nav2`` bridge's Nav2 traffic, recorded decoded on fixed ``/nav2/...``
+topics whatever the deployment's keys (``daemon/bridges/nav2_records.py``).
 """
 
 from __future__ import annotations
@@ -22,6 +23,15 @@ TOPIC_ALERTS = "/patrol/alerts"
 TOPIC_STATUS = "/patrol/status"
 TOPIC_REVISIT = "/patrol/revisit"
 TOPIC_IDLENESS = "/revisit/idleness"
+# the nav2 bridge's traffic, decoded (daemon/bridges/nav2_records.py)
+TOPIC_NAV2_GOAL = "/nav2/goal"
+TOPIC_NAV2_GOAL_RESPONSE = "/nav2/goal_response"
+TOPIC_NAV2_RESULT = "/nav2/result"
+TOPIC_NAV2_CANCEL = "/nav2/cancel"
+TOPIC_NAV2_STATUS = "/nav2/status"
+TOPIC_NAV2_FEEDBACK = "/nav2/feedback"
+TOPIC_NAV2_AMCL = "/nav2/amcl_pose"
+TOPIC_NAV2_MAP = "/nav2/map"
 
 FOREIGN_PROFILES = frozenset({"ros1", "ros2"})
 SCHEMA_PREFIXES = ("fare.", "foxglove.")
@@ -41,6 +51,14 @@ EXPECTED_SCHEMAS: dict[str, str] = {
     TOPIC_STATUS: "fare.PatrolStatus",
     TOPIC_REVISIT: "fare.RevisitReport",
     TOPIC_IDLENESS: "foxglove.Grid",
+    TOPIC_NAV2_GOAL: "fare.Nav2GoalSent",
+    TOPIC_NAV2_GOAL_RESPONSE: "fare.Nav2GoalResponse",
+    TOPIC_NAV2_RESULT: "fare.Nav2Result",
+    TOPIC_NAV2_CANCEL: "fare.Nav2Cancel",
+    TOPIC_NAV2_STATUS: "fare.Nav2StatusArray",
+    TOPIC_NAV2_FEEDBACK: "fare.Nav2Feedback",
+    TOPIC_NAV2_AMCL: "fare.Nav2Pose",
+    TOPIC_NAV2_MAP: "fare.Nav2MapInfo",
     "bridge/goal": "fare.Goal",
     "bridge/cancel": "fare.Cancel",
     "bridge/status": "fare.GoalStatus",

@@ -19,6 +19,8 @@ import logging
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
+
 from fare_patrol.daemon.config import DaemonConfig
 from fare_patrol.daemon.protocol import Decoder, MapUpload
 from fare_patrol.daemon.service import map_check, uploads
@@ -27,6 +29,7 @@ from fare_patrol.daemon.service.inbox import Inbox, MapChanged, PlanFinished
 from fare_patrol.daemon.service.map_watch import MapWatcher
 from fare_patrol.daemon.service.plan_book import ActivePlan, PlanBook
 from fare_patrol.daemon.service.replanner import PlanResult, Replanner
+from fare_patrol.planner.errors import PlanningError
 from fare_patrol.planner.grid import OccupancyGrid
 from fare_patrol.planner.map_io import save_map
 
@@ -94,14 +97,17 @@ class Replans:
     def map_received(self, grid: OccupancyGrid, label: str) -> None:
         """A map from the robot's navigation: saved as map_server files in the state dir (a
         restart without the navigation stack still has it) and planned like a changed file;
-        the same map again is ignored."""
+        the same map again, or the map the active plan was made from, is not replanned."""
         try:
             saved = save_map(grid, uploads.upload_path(self.state_dir, label))
-        except (OSError, ValueError) as error:
+        except (OSError, ValueError, PlanningError) as error:
             self.alerts.raise_alert("state_problem", "state_problem", f"map {label}: {error}")
             return
         if self.watcher is not None and saved == self.map_path and not self.watcher.check():
             return
+        active = self.plans.active
+        if active is not None and same_cells(active.grid, grid):
+            return  # e.g. the robot publishing the map the daemon was configured with
         self.map_path = saved
         self.watcher = MapWatcher(saved)
         self.events.emit("map_received", f"map {label} ({grid.cols} x {grid.rows}) received")
@@ -165,3 +171,15 @@ class Replans:
         text = f"plan {active.plan_id} ({reason}) in {result.compute_s:.1f} s"
         self.events.emit("plan_ready", text, data)
         return active
+
+
+def same_cells(first: OccupancyGrid, second: OccupancyGrid, tolerance: float = 1e-6) -> bool:
+    """Whether two grids hold the same cells at the same place (resolution and origin equal
+    within ``tolerance``: a ROS map carries them as float32)."""
+    a, b = first.origin, second.origin
+    return (
+        first.occupancy.shape == second.occupancy.shape
+        and abs(first.resolution_m - second.resolution_m) <= tolerance
+        and max(abs(a.x_m - b.x_m), abs(a.y_m - b.y_m), abs(a.yaw_rad - b.yaw_rad)) <= tolerance
+        and bool(np.array_equal(first.occupancy, second.occupancy))
+    )

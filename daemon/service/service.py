@@ -90,6 +90,7 @@ from fare_patrol.daemon.service.startup import (
     open_bus,
     open_recorder,
     revisit_monitor,
+    robot_map_at_start,
 )
 from fare_patrol.daemon.service.state_store import PersistedState, StateStore
 from fare_patrol.daemon.service.status import Publications, build_status, status_line
@@ -136,7 +137,7 @@ class PatrolService:
         self._bus = bus
         self._own_bus = bus is None
         if clock is None:
-            clock = BridgeClock() if config.bridge.use_bridge_clock else MonotonicClock()
+            clock = BridgeClock() if config.bridge.follows_bridge_clock else MonotonicClock()
         self.clock: Clock = clock
         self.time = PatrolTime(clock, wall or MonotonicClock())
         self.recorder: RecordSink | None = recorder
@@ -228,21 +229,21 @@ class PatrolService:
         if state_problem:
             log.warning("persisted state not used: %s", state_problem)
         replanner = self.replans.start()
+        robot_map = robot_map_at_start(self.config, self.store.state_dir, self._open_bus)
         active, map_problem = initial_plan(
-            self.config, self.store, self.plans, replanner, self._persisted
+            self.config, self.store, self.plans, replanner, self._persisted, robot_map
         )
         self.plans.active = active
         self.replans.watch(active)
-        time_line = self.time.stamp_s if self.config.bridge.use_bridge_clock else None
+        time_line = self.time.stamp_s if self.config.bridge.follows_bridge_clock else None
         recorder = self.recorder or open_recorder(self.config, self.inbox, time_line)
         self.recorder = self.outbox.recorder = recorder
         recorder.record_map(active.grid, stamp_s=self.stamp_s())
         recorder.record_plan(self._plan_message(active))
         self._install_monitor(active)
         now = self.now_s()
-        self._bus = self._bus or open_bus(self.config)
-        self.outbox.bus = self._bus
-        self._declare(self._bus)
+        self.outbox.bus = self._open_bus()
+        self._declare(self.outbox.bus)
         if state_problem:
             self.alerts.raise_alert("state_problem", "state_problem", f"not used: {state_problem}")
         if map_problem:
@@ -255,6 +256,12 @@ class PatrolService:
         self._started = True
         self.systemd.ready(self._status_line())
         log.info("started: plan %s, %d waypoints", active.plan_id, len(active.plan.waypoints))
+
+    def _open_bus(self) -> Bus:
+        """The bus (opened from the config on first use, unless one was injected)."""
+        if self._bus is None:
+            self._bus = open_bus(self.config)
+        return self._bus
 
     def _install_monitor(self, active: ActivePlan) -> None:
         """A fresh revisit monitor for ``active`` on the clock's time line, with the persisted
@@ -362,8 +369,12 @@ class PatrolService:
                 self.conflict.occurred(detail, self.time.wall_s())
             case BridgeAlert(kind=kind, message=text, active=True):
                 self.alerts.raise_alert(kind, kind, text)
+                if kind == "bridge_not_ready":  # no goal can be taken: wait, do not fail them
+                    self._apply(pm.Pause(self.now_s(), pm.NAVIGATION))
             case BridgeAlert(kind=kind, message=text, active=False):
                 self.alerts.clear(kind, kind, text)
+                if kind == "bridge_not_ready":
+                    self._apply(pm.Resume(self.now_s(), pm.NAVIGATION))
             case MapReceived(grid=grid, label=label):
                 self.replans.map_received(grid, label)
             case PlanFinished():

@@ -72,12 +72,46 @@ def _time_line(stamp_s: Callable[[], float] | None) -> dict[str, Any]:
     return {"log_ns": lambda: int(stamp_s() * 1e9), "time_base": "bridge"}
 
 
+def robot_map_at_start(
+    config: DaemonConfig, state_dir: Path, open_bus: Callable[[], Bus]
+) -> Path | None:
+    """The map to start with when the configured file is missing but the robot publishes
+    one (``bridge.nav2.map_topic``): the copy of it an earlier run saved in the state dir,
+    else the robot's map now (waiting up to ``bridge.nav2.map_wait_s``, then saved there).
+    ``None`` when the configured map is used. ``ServiceError`` when there is no map at all."""
+    settings = config.bridge.nav2
+    if config.bridge.kind != "nav2" or settings.map_topic is None or Path(config.map).is_file():
+        return None
+    from fare_patrol.daemon.bridges.nav2 import wire_of
+    from fare_patrol.daemon.bridges.nav2_map import MapCheck, MapWaitError, map_label, wait_for_map
+    from fare_patrol.daemon.protocol.ros2 import definitions as defs
+    from fare_patrol.daemon.service.uploads import upload_path
+    from fare_patrol.planner.errors import PlanningError
+    from fare_patrol.planner.map_io import save_map
+
+    wire = wire_of(settings)
+    endpoint = wire.topic(settings.map_topic, defs.OCCUPANCY_GRID, transient_local=True)
+    label = map_label(endpoint.ros_name)
+    saved = upload_path(state_dir, label)
+    if saved.is_file():
+        log.info("map %s not found: starting with the robot's map saved in %s", config.map, saved)
+        return saved
+    check = MapCheck(wire.distro, settings.frame_id, settings.max_map_cells, label)
+    log.info("map %s not found: waiting for the robot's map on %s", config.map, endpoint.key)
+    try:
+        grid = wait_for_map(open_bus(), endpoint.key, check, settings.map_wait_s)
+        return save_map(grid, saved)
+    except (MapWaitError, PlanningError) as error:
+        raise ServiceError(f"{config.source}: map: {config.map} not found and {error}") from None
+
+
 def initial_plan(
     config: DaemonConfig,
     store: StateStore,
     plans: PlanBook,
     replanner: Replanner,
     persisted: PersistedState | None,
+    configured: Path | None = None,
 ) -> tuple[ActivePlan, str]:
     """The plan to start with, and a problem to alert on (empty if none).
 
@@ -86,8 +120,9 @@ def initial_plan(
     planned now in the replanner's worker (and cached). When that map cannot be planned
     (gone, unreadable, corrupt) but the plan cache has a copy of the last good map, that is
     patrolled instead of failing the start: a daemon that exits here would only be restarted
-    into the same failure by systemd."""
-    map_path = Path(config.map)
+    into the same failure by systemd. ``configured`` replaces the config's map (the robot's
+    map, ``robot_map_at_start``)."""
+    map_path = configured or Path(config.map)
     kept = Path(persisted.map_path) if persisted is not None and persisted.map_path else None
     if kept is not None and store.in_state_dir(kept) and kept.is_file():
         map_path = kept  # an operator's upload or the robot's map: it outlives restarts
