@@ -12,8 +12,10 @@ too (their GIDs sign our requests). Then:
   attempt of each; outcomes are mapped onto accepted / active / reached / failed /
   canceled with reasons; refused goals mean "not ready" (alert, probes with backoff).
 * **Poses** (``nav2_pose``): feedback ``current_pose`` while navigating, plus ``/amcl_pose``
-  or the ``/tf`` composition per ``pose_source``, reported at ``pose_rate_hz`` and held
-  (re-reported every ``pose_hold_s``) while the server is present when the source is sparse.
+  or the ``/tf`` composition per ``pose_source`` (``feedback``: feedback alone, with the
+  latched ``/amcl_pose`` only as the pose before the first goal), reported at
+  ``pose_rate_hz`` and held (re-reported every ``pose_hold_s``) while the server is present
+  when the source is sparse.
   Poses are stamped on the daemon's time line; only poses in ``frame_id`` are taken.
 * **Time** (``nav2_time``): ``use_sim_time`` -> ``/clock`` drives ``clock.observe``;
   otherwise the robot's stamps are checked against the wall clock; either way a skew raises
@@ -186,7 +188,7 @@ class Nav2Bridge:
             subscribe(wire.feedback.key, self._on_feedback),
             subscribe(wire.status.key, self._on_status, history=1),
         ]
-        if settings.pose_source == "amcl_pose":
+        if settings.pose_source in ("amcl_pose", "feedback"):  # feedback: AMCL for the start
             self._handles.append(subscribe(self.topics["amcl_pose"].key, self._on_amcl, history=1))
         elif settings.pose_source == "tf":
             self._handles.append(subscribe(self.topics["tf"].key, self._on_tf))
@@ -376,7 +378,9 @@ class Nav2Bridge:
         if message is None or not self._in_frame(message.pose.frame_id, "amcl_pose"):
             return
         pose, covariance = message.pose.pose, message.covariance
-        self._offer(Estimate(pose.x_m, pose.y_m, pose.yaw_rad, "amcl"))
+        latest = self.tracker.latest
+        if self.settings.pose_source == "amcl_pose" or latest is None or latest.source == "amcl":
+            self._offer(Estimate(pose.x_m, pose.y_m, pose.yaw_rad, "amcl"))
         self.record(
             TOPIC_NAV2_AMCL,
             Nav2Pose(
@@ -521,7 +525,7 @@ class Nav2Bridge:
 
     def _declare_rmw_tokens(self) -> dict[str, SequenceCounter]:
         """Our node's rmw_zenoh tokens (``nav2_presence.client_tokens``); the request senders."""
-        read = {"amcl_pose": "amcl_pose", "tf": "tf"}.get(self.settings.pose_source)
+        read = "tf" if self.settings.pose_source == "tf" else "amcl_pose"
         topics = [
             endpoint
             for name, endpoint in self.topics.items()

@@ -13,8 +13,8 @@ SendGoal accepted                           ``accepted``
 status array EXECUTING                      ``active``
 GetResult SUCCEEDED                         ``reached``
 GetResult CANCELED                          ``canceled``
-GetResult ABORTED, another client's goal    ``canceled`` (preempted: not a failure of the
-accepted after ours                          robot)
+GetResult ABORTED, a newer goal of ours or  ``canceled`` (preempted: not a failure of the
+another client's accepted after it          robot)
 GetResult ABORTED                           ``failed``, with Jazzy's ``error_code`` (name)
                                              and ``error_msg``; Humble has no code
 GetResult UNKNOWN (result expired, server   the status array's final status of the goal if
@@ -55,6 +55,8 @@ class Attempt:
     goal: Goal
     run: str
     probe: bool = False
+    order: int = 0
+    """Send order among all our attempts (a newer accepted one preempts an older one)."""
     accepted: bool = False
     accepted_stamp: Stamp = field(default_factory=Stamp)
     status: GoalStatusCode = GoalStatusCode.UNKNOWN
@@ -134,12 +136,14 @@ class GoalBook:
         self._attempts: OrderedDict[bytes, Attempt] = OrderedDict()
         self._latest: OrderedDict[str, bytes] = OrderedDict()
         self._foreign: OrderedDict[bytes, Stamp] = OrderedDict()
+        self._sent = 0
 
     # --- sending ----------------------------------------------------------------------------
     def start(self, goal: Goal, run: str, *, probe: bool = False) -> Attempt:
         """A new attempt (fresh UUID) for ``goal``; it is the goal's latest unless a probe."""
-        attempt = Attempt(self._new_id(), goal, run, probe=probe)
         with self._lock:
+            self._sent += 1
+            attempt = Attempt(self._new_id(), goal, run, probe=probe, order=self._sent)
             self._attempts[attempt.uuid] = attempt
             if not probe:
                 self._latest[goal.goal_id] = attempt.uuid
@@ -249,8 +253,11 @@ class GoalBook:
                     "server restarted)"
                 )
                 return self._end(attempt, "failed", reason)
-            preempted_by = self._preempted_by(attempt)
-            mapped = result_outcome(result, preempted_by)
+            newer = self._newer_of_ours(attempt)
+            if result.status is GoalStatusCode.ABORTED and newer is not None:
+                attempt.status = result.status  # preempted by our own newer goal: expected
+                return self._end(attempt, "canceled", f"nav2: preempted by our newer {newer}")
+            mapped = result_outcome(result, self._preempted_by(attempt))
             if mapped is None:
                 return None
             attempt.status = result.status
@@ -289,11 +296,27 @@ class GoalBook:
             return self._end(attempt, "reached", f"nav2: succeeded ({source})")
         if status is GoalStatusCode.CANCELED:
             return self._end(attempt, "canceled", f"nav2: canceled ({source})")
+        newer = self._newer_of_ours(attempt)
+        if newer is not None:
+            return self._end(attempt, "canceled", f"nav2: preempted by our newer {newer}")
         preempted_by = self._preempted_by(attempt)
         if preempted_by is not None:
             reason = f"nav2: preempted by goal {preempted_by} of another client ({source})"
             return self._end(attempt, "canceled", reason)
         return self._end(attempt, "failed", f"nav2: aborted ({source})")
+
+    def _newer_of_ours(self, attempt: Attempt) -> str | None:
+        """An attempt of ours sent after ``attempt`` and accepted or still unanswered (Nav2
+        runs one goal at a time: the newer one preempted it; its SendGoal reply may come
+        after the preempted goal's result), named for the record."""
+        for newer in reversed(self._attempts.values()):
+            if newer.order <= attempt.order:
+                return None
+            if newer.accepted or not newer.final:
+                if newer.goal.goal_id == attempt.goal.goal_id:
+                    return f"try {newer.text} of the same goal"
+                return f"goal {newer.goal.goal_id}"
+        return None
 
     def _preempted_by(self, attempt: Attempt) -> str | None:
         """Another client's goal accepted at or after ours (Nav2 aborts ours for it)."""

@@ -15,7 +15,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -183,10 +183,14 @@ class DemoRig:
         self.bridge = SimBridge(self._sim_bus, grid, self.config.robot_id, config).start()
         return self.bridge
 
-    def start_nav2(self, faults: SimFaults | None = None) -> FakeNav2:
+    def start_nav2(
+        self, faults: SimFaults | None = None, *, active: bool = True, **overrides: Any
+    ) -> FakeNav2:
         """The fake Nav2 of the config's ``bridge.nav2`` on its own session (a new session
         each time it reappears: ``bus_factory``), at the last pose, driving the daemon's map
-        at the daemon's speeds and goal tolerances."""
+        at the daemon's speeds and goal tolerances; ``overrides`` replace fields of its
+        ``Nav2SimConfig`` (e.g. another ``distro``), ``active=False`` starts its lifecycle
+        inactive (it refuses goals until ``set_active(True)``)."""
         settings = ZenohSettings(
             mode="peer", listen=(), connect=(self.endpoint,), lease_ms=1000,
             options={"timestamping/enabled": True},  # cached (transient-local) publishers
@@ -207,9 +211,12 @@ class DemoRig:
             yaw_goal_tolerance_rad=config.patrol.yaw_tolerance_rad,
             blocked=tuple((faults or self.faults).blocked),
         )  # fmt: skip
-        grid = self.service.active.grid
-        self.nav2 = FakeNav2(open_bus(), grid, fake_config, bus_factory=open_bus).start()
-        return self.nav2
+        fake_config = replace(fake_config, **overrides)
+        self.nav2 = FakeNav2(
+            open_bus(), self.service.active.grid, fake_config, bus_factory=open_bus
+        )
+        self.nav2.set_active(active)
+        return self.nav2.start()
 
     def kill_bridge(self) -> None:
         """Stop the bridge and close its session (its liveliness token goes away)."""

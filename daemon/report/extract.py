@@ -7,6 +7,7 @@ reads and salvages the files).
 
 from __future__ import annotations
 
+import json
 import math
 from array import array
 from collections.abc import Sequence
@@ -20,6 +21,7 @@ from pydantic import ValidationError
 
 from fare_patrol.daemon.protocol import Alert, Goal, GoalStatus, PatrolEvent, PlanMessage
 from fare_patrol.daemon.recording.logread import LogFormatError, LogRecord, ReadResult, read_logs
+from fare_patrol.daemon.recording.topics import TOPIC_NAV2_GOAL
 from fare_patrol.planner.grid import OccupancyGrid
 from fare_patrol.planner.types import SensorModel
 
@@ -118,7 +120,7 @@ def _suffix(topic: str) -> tuple[str | None, str]:
 _WANTED_SUFFIXES = frozenset(
     {"bridge/pose", "bridge/goal", "bridge/status", "patrol/event", "patrol/alert"}
 )
-_WANTED_TOPICS = frozenset({"/map", "/map/info", "/plan", "/robot/pose", "/log"})
+_WANTED_TOPICS = frozenset({"/map", "/map/info", "/plan", "/robot/pose", "/log", TOPIC_NAV2_GOAL})
 
 
 def _wanted(topic: str) -> bool:
@@ -199,6 +201,9 @@ def extract(result: ReadResult, *, keep_period_s: float = POSE_KEEP_PERIOD_S) ->
                 data.events.append(PatrolEvent.model_validate_json(record.data))
             elif suffix == "bridge/goal":
                 goal = Goal.model_validate_json(record.data)
+                data.goals[goal.goal_id] = goal
+            elif record.topic == TOPIC_NAV2_GOAL:  # the nav2 bridge's goals (daemon's view)
+                goal = Goal.model_validate(json.loads(record.data)["goal"])
                 data.goals[goal.goal_id] = goal
             elif suffix == "bridge/status":
                 data.statuses.append(GoalStatus.model_validate_json(record.data))

@@ -17,9 +17,11 @@ bt_navigator and rclcpp_action:
   Return codes: NONE, REJECTED (nothing to cancel), UNKNOWN_GOAL_ID, GOAL_TERMINATED.
 * ``GetResult``: answered when the goal ends (deferred), at once for an ended goal, and with
   ``STATUS_UNKNOWN`` for an unknown or expired one (``result_timeout_s``, Nav2: 900 s).
-* Reached -> SUCCEEDED; a failure of the world -> ABORTED with ``error_code`` UNKNOWN (9000)
-  or TIMEOUT (9003) and the world's reason as ``error_msg`` (Jazzy and later; Humble results
-  carry no code). The fake's choice of codes: real Nav2 reports the failing BT node's code.
+* Reached -> SUCCEEDED, as Nav2's goal checker says it: once the robot is within
+  ``xy_goal_tolerance_m`` and ``yaw_goal_tolerance_rad`` of the goal. A failure of the world
+  -> ABORTED with ``error_code`` UNKNOWN (9000) or TIMEOUT (9003) and the world's reason as
+  ``error_msg`` (Jazzy and later; Humble results carry no code). The fake's choice of
+  codes: real Nav2 reports the failing BT node's code.
 * Feedback at ``feedback_rate_hz`` (up to 100 Hz) while EXECUTING; status (transient local)
   after every change (published by the loop: the transitions of one step come as one array);
   ``/amcl_pose`` (transient local) on AMCL updates; ``/tf`` map->odom and odom->base_link
@@ -66,7 +68,7 @@ from fare_patrol.daemon.protocol.ros2 import (
 from fare_patrol.daemon.protocol.ros2.maps import from_planner_grid
 from fare_patrol.daemon.protocol.ros2.messages import goal_id_hex
 from fare_patrol.planner.free_space import compute_free_space, start_pose
-from fare_patrol.planner.grid import OccupancyGrid, Pose
+from fare_patrol.planner.grid import OccupancyGrid, Pose, wrap_angle
 from fare_patrol.planner.paths import graph_of
 from fare_patrol.sim.faults import BlockedRegion
 from fare_patrol.sim.kinematics import Limits, RobotState
@@ -503,6 +505,7 @@ class FakeNav2:
                     self._end(goal_id, GoalResult(GoalStatusCode.CANCELED, 0, ""))
             self._cancel_pending.clear()
         self._on_world(self.world.step())
+        self._check_goal()
         state = self.world.state
         self.odometry.update(state.x_m, state.y_m, state.yaw_rad)
         if not self.present:
@@ -512,6 +515,22 @@ class FakeNav2:
         if self.goals.expire(self.world.time_s):
             self._publish_status()
         self._flush_status()
+
+    def _check_goal(self) -> None:
+        """Nav2's goal checker (``SimpleGoalChecker``): the goal SUCCEEDS as soon as the robot
+        is within ``xy_goal_tolerance_m`` and ``yaw_goal_tolerance_rad`` of it, before the
+        follower's final turn has closed the last of the heading error."""
+        goal_id, goal = self._current, self.world.goal
+        record = self.goals.get(goal_id) if goal_id is not None else None
+        if goal is None or record is None or record.status != GoalStatusCode.EXECUTING:
+            return
+        assert goal_id is not None
+        target, state, config = goal.request, self.world.state, self.config
+        yaw_error = abs(wrap_angle(state.yaw_rad - target.yaw_rad))
+        near = math.hypot(state.x_m - target.x_m, state.y_m - target.y_m)
+        if near <= config.xy_goal_tolerance_m and yaw_error <= config.yaw_goal_tolerance_rad:
+            self.world.drop_goal()  # the controller stops
+            self._end(goal_id, GoalResult(GoalStatusCode.SUCCEEDED, 0, ""))
 
     def advance(self, sim_s: float) -> None:
         """Manual mode: step ``sim_s`` of sim time now."""
