@@ -1,6 +1,10 @@
 """``fare-patrol demo``: the daemon and the simulator over real Zenoh on this machine.
 
-It runs ``daemon.commands.rig.DemoRig``: the command patrols ``--loops`` loops at
+It runs ``daemon.commands.rig.DemoRig`` with ``--bridge fare`` (the simulator speaks the
+fare protocol, the default) or ``--bridge nav2-ros2dds | nav2-rmw-zenoh`` (the daemon speaks
+NavigateToPose to the fake Nav2, as a robot behind zenoh-bridge-ros2dds or on rmw_zenoh
+would put it on the wire, at ROS sim time, with the ROS map as map source): the command
+patrols ``--loops`` loops at
 ``--time-scale`` x real time on the bundled map (or ``--map``), prints a status line
 (rewritten in place on a TTY, one line per loop otherwise), then a summary (loops, measured
 vs planned loop time, revisit figures, alerts), and leaves ``DIR/*.mcap`` and
@@ -19,7 +23,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from fare_patrol.daemon.commands.rig import DemoRig
+from fare_patrol.daemon.commands.rig import BRIDGES, DemoRig, nav2_overrides
 from fare_patrol.daemon.config import ConfigError, DaemonConfig, load_config
 from fare_patrol.daemon.service.startup import ServiceError
 from fare_patrol.planner.errors import PlanningError
@@ -65,6 +69,17 @@ def summary_lines(rig: DemoRig) -> list[str]:
         f"goals: {service.patrol.goals_sent} sent, {service.patrol.goals_reached} reached, "
         f"{len(skipped)} skipped"
     )
+    bridge = service.bridge
+    stats = getattr(bridge, "stats", None)
+    if bridge is not None and bridge.kind == "nav2" and callable(stats):
+        figures = stats()
+        nav2 = service.config.bridge.nav2
+        lines.append(
+            f"nav2 ({nav2.flavour}, {nav2.distro}): {figures['sent']:.0f} goals sent, "
+            f"{figures['accepted']:.0f} accepted, {figures['results']:.0f} results, "
+            f"{figures['decoded']['feedback']} feedback messages decoded, max SendGoal "
+            f"round trip {1e3 * figures['send_latency_max_s']:.1f} ms"
+        )
     return lines
 
 
@@ -104,6 +119,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--max-wall-s", type=float, default=600.0, help="give up after this many wall seconds"
     )
     parser.add_argument("--quiet", action="store_true", help="no status lines, only the summary")
+    parser.add_argument(
+        "--bridge",
+        choices=BRIDGES,
+        default="fare",
+        help="the robot: the fare-protocol simulator (default) or the fake Nav2 of a deployment",
+    )
 
 
 def _config(args: argparse.Namespace, out: Path) -> DaemonConfig:
@@ -123,6 +144,10 @@ def _config(args: argparse.Namespace, out: Path) -> DaemonConfig:
         raise ConfigError(str(map_path), "map", "not found")
     base.pop("robot_id", None)
     base.update({"logging": {"mcap_dir": str(out)}})
+    if args.bridge != "fare":
+        settings = {key: value for key, value in base.get("bridge", {}).items() if key != "nav2"}
+        nav2 = nav2_overrides(args.bridge)["bridge"]
+        base["bridge"] = {**settings, **nav2, "use_bridge_clock": True}
     return DemoRig.config_for(out, map_path.resolve(), {"robot_id": "demo", **base})
 
 

@@ -10,6 +10,9 @@ from fare_patrol.daemon.config import ConfigError, DaemonConfig, load_config
 from tests.helpers.maps import ROOT
 
 
+NAV2 = "robot_id: r1\nmap: m.yaml\nbridge:\n  kind: nav2\n  nav2:\n"
+
+
 def write(tmp_path: Path, text: str) -> Path:
     path = tmp_path / "c.yaml"
     path.write_text(text)
@@ -55,6 +58,30 @@ def test_minimal_config_gets_the_documented_defaults(tmp_path: Path) -> None:
         ("", "<top level>", "empty"),
         ("robot_id: [\n", "line", "invalid YAML"),
         ("robot_id: r1\nmap: m.yaml\nsource: x\n", "source", "Extra"),
+        ("robot_id: r1\nmap: m.yaml\nbridge:\n  kind: ros\n", "bridge.kind", "'fare' or 'nav2'"),
+        (NAV2 + "    flavour: dds\n", "bridge.nav2.flavour", "'ros2dds' or 'rmw_zenoh'"),
+        (NAV2 + "    namespace: bot1\n", "bridge.nav2.namespace", "must be '/' or like '/bot1'"),
+        (NAV2 + "    map_topic: /my map\n", "bridge.nav2.map_topic", "letters, digits"),
+        (NAV2 + "    distro: iron\n", "bridge.nav2.distro", "'humble', 'jazzy' or 'kilted'"),
+        (NAV2 + "    domain_id: 300\n", "bridge.nav2.domain_id", "less than or equal to 232"),
+        (NAV2 + "    pose_source: odom\n", "bridge.nav2.pose_source", "amcl_pose"),
+        (NAV2 + "    frame_id: 'm a p'\n", "bridge.nav2.frame_id", "pattern"),
+        (NAV2 + "    retry_max_s: 0.1\n", "bridge.nav2", "retry_max_s must be >= retry_initial_s"),
+        (
+            "robot_id: r1\nmap: m.yaml\nbridge:\n  kind: nav2\n  flavour: rmw_zenoh\n",
+            "bridge",
+            "'flavour' belongs under bridge.nav2",
+        ),
+        (
+            "robot_id: r1\nmap: m.yaml\nbridge:\n  nav2:\n    distro: humble\n",
+            "bridge",
+            "kind is 'fare' (set kind: nav2)",
+        ),
+        (
+            "robot_id: r1\nmap: m.yaml\nbridge:\n  kind: nav2\n  use_bridge_clock: false\n",
+            "bridge",
+            "set nav2.use_sim_time",
+        ),
     ],
 )
 def test_each_error_is_one_line_naming_file_and_field(
@@ -80,7 +107,9 @@ def test_several_errors_report_the_first_and_count_the_rest(tmp_path: Path) -> N
         load_config(path)
 
 
-@pytest.mark.parametrize("name", ["default.yaml", "robot.yaml", "warehouse.yaml"])
+@pytest.mark.parametrize(
+    "name", ["default.yaml", "robot.yaml", "warehouse.yaml", "nav2_robot.yaml"]
+)
 def test_the_shipped_configs_load(name: str) -> None:
     config = load_config(ROOT / "configs" / name)
     assert isinstance(config, DaemonConfig)
@@ -91,3 +120,22 @@ def test_zenoh_file_is_resolved_against_the_config(tmp_path: Path) -> None:
     config = load_config(write(tmp_path, "robot_id: r1\nmap: m.yaml\nzenoh:\n  file: z.json5\n"))
     assert config.zenoh.file == tmp_path / "z.json5"
     assert config.zenoh_settings().file == str(tmp_path / "z.json5")
+
+
+def test_the_nav2_bridge_settings_and_which_clock_is_followed(tmp_path: Path) -> None:
+    fare = load_config(write(tmp_path, "robot_id: r1\nmap: m.yaml\n"))
+    assert fare.bridge.kind == "fare" and fare.bridge.follows_bridge_clock
+    nav2 = load_config(write(tmp_path, NAV2 + "    namespace: /bot1\n    map_topic: null\n"))
+    settings = nav2.bridge.nav2
+    assert nav2.bridge.kind == "nav2" and not nav2.bridge.follows_bridge_clock  # wall clock
+    assert (settings.flavour, settings.distro, settings.namespace) == ("ros2dds", "jazzy", "/bot1")
+    assert (settings.pose_source, settings.frame_id, settings.map_topic) == (
+        "amcl_pose",
+        "map",
+        None,
+    )
+    sim = load_config(write(tmp_path, NAV2 + "    use_sim_time: true\n"))
+    assert sim.bridge.follows_bridge_clock
+    # a dumped config loads again (the demo re-validates dumps)
+    again = DaemonConfig.model_validate(nav2.model_dump(mode="json"))
+    assert again.bridge == nav2.bridge

@@ -29,3 +29,19 @@ def test_demo_writes_its_files_under_a_relative_out_dir(
     assert {"/map", "/plan", "/robot/pose"} <= topics
     assert "loops completed: 1" in capsys.readouterr().out
     assert os.getcwd() == str(tmp_path)
+
+
+@pytest.mark.parametrize("bridge", ["nav2-ros2dds", "nav2-rmw-zenoh"])
+def test_demo_through_the_fake_nav2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], bridge: str
+) -> None:
+    room = write_room(tmp_path / "maps")
+    out = tmp_path / "run"
+    argv = ["demo", "--map", str(room), "--loops", "1", "--time-scale", "40", "--out", str(out)]
+    assert main([*argv, "--bridge", bridge, "--quiet", "--max-wall-s", "120"]) == 0
+    printed = capsys.readouterr().out
+    assert "loops completed: 1" in printed and "alerts raised: 0" in printed
+    flavour = "ros2dds" if bridge == "nav2-ros2dds" else "rmw_zenoh"
+    assert f"nav2 ({flavour}, jazzy): " in printed
+    topics = {record.topic for record in read_logs(sorted(out.glob("*.mcap"))).records}
+    assert {"/nav2/goal", "/nav2/result", "/nav2/feedback", "/robot/pose"} <= topics
