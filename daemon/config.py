@@ -179,6 +179,7 @@ class Nav2BridgeConfig(_Section):
     cancel_timeout_s: Positive = 5.0
     retry_initial_s: Positive = 0.5
     retry_max_s: Positive = 10.0
+    feedback_max_hz: NonNegative = 20.0
     pose_rate_hz: Annotated[float, Field(gt=0.0, le=200.0, allow_inf_nan=False)] = 10.0
     pose_hold_s: Positive = 1.0
     tf_stale_s: Positive = 2.0
@@ -195,6 +196,19 @@ class Nav2BridgeConfig(_Section):
     @classmethod
     def _namespaces(cls, value: str) -> str:
         return _ros_namespace(value)
+
+    def wire(self) -> Any:
+        """The deployment's keys and tokens (``daemon.protocol.ros2.Nav2Wire``)."""
+        from fare_patrol.daemon.protocol.ros2 import Distro, Flavour, Nav2Wire
+
+        return Nav2Wire(
+            Flavour(self.flavour),
+            Distro(self.distro),
+            self.namespace,
+            self.action,
+            self.domain_id,
+            self.bridge_namespace,
+        )
 
     @model_validator(mode="after")
     def _backoff(self) -> Nav2BridgeConfig:
@@ -322,8 +336,22 @@ class DaemonConfig(_Section):
             lease_ms=section.lease_ms,
             scouting_delay_ms=section.scouting_delay_ms,
             allow_remote=section.allow_remote,
-            options=dict(section.options),
+            options={**section.options, **self._downsampling(section.options)},
         )
+
+    def _downsampling(self, options: dict[str, Any]) -> dict[str, Any]:
+        """The session's ingress downsampling of Nav2 feedback (``bridge.nav2.feedback_max_hz``,
+        wall Hz): messages beyond the rate are dropped by Zenoh before they cost Python time.
+        Added to any ``downsampling`` rules the ``zenoh.options`` give."""
+        nav2 = self.bridge.nav2
+        if self.bridge.kind != "nav2" or nav2.feedback_max_hz <= 0.0:
+            return {}
+        rule = {
+            "flows": ["ingress"],
+            "messages": ["put"],
+            "rules": [{"key_expr": nav2.wire().feedback.key, "freq": nav2.feedback_max_hz}],
+        }
+        return {"downsampling": [*options.get("downsampling", []), rule]}
 
 
 def _resolve(base: Path, value: Path) -> Path:

@@ -67,7 +67,6 @@ from fare_patrol.daemon.protocol import (
 from fare_patrol.daemon.protocol.ros2 import (
     AttachmentError,
     CdrDecoder,
-    Distro,
     Flavour,
     GridMessage,
     Nav2Wire,
@@ -95,14 +94,8 @@ NODE_NAME = "fare_patrol"
 
 def wire_of(settings: Nav2BridgeConfig) -> Nav2Wire:
     """The deployment's keys and tokens for the config's ``bridge.nav2`` section."""
-    return Nav2Wire(
-        Flavour(settings.flavour),
-        Distro(settings.distro),
-        settings.namespace,
-        settings.action,
-        settings.domain_id,
-        settings.bridge_namespace,
-    )
+    wire: Nav2Wire = settings.wire()
+    return wire
 
 
 class Nav2Bridge:
@@ -409,8 +402,9 @@ class Nav2Bridge:
         if entries is None:
             return
         news = self.book.on_status_array(entries)
-        for attempt in news.adopted:
-            self.lane.adopt(attempt)
+        for attempt in news.adopted:  # before (or without) their SendGoal reply
+            if not attempt.probe:
+                self.lane.accepted(attempt)
         for attempt in news.activated:
             self.report(attempt.goal.goal_id, "active", f"nav2 goal {attempt.text} executing")
         for outcome in news.outcomes:

@@ -89,9 +89,9 @@ class Outcome:
 @dataclass(slots=True)
 class StatusNews:
     """What a status array told: ``activated`` — latest attempts now EXECUTING (report
-    ``active``); ``adopted`` — attempts the server accepted though their SendGoal reply was
-    lost (they need a result waiter); ``outcomes`` — attempts ended by the array (their
-    results cannot be read)."""
+    ``active``); ``adopted`` — attempts the server accepted before their SendGoal reply came
+    (or whose reply was lost): report ``accepted`` and wait for their results; ``outcomes``
+    — attempts ended by the array (their results cannot be read)."""
 
     activated: list[Attempt] = field(default_factory=list)
     adopted: list[Attempt] = field(default_factory=list)
@@ -152,10 +152,11 @@ class GoalBook:
         return attempt
 
     def accepted(self, uuid: bytes, stamp: Stamp) -> Attempt | None:
-        """The server took the attempt; it is returned (``None``: unknown or already ended)."""
+        """The server took the attempt; it is returned (``None``: unknown, ended, or already
+        known accepted from the status array, which came before the SendGoal reply)."""
         with self._lock:
             attempt = self._attempts.get(uuid)
-            if attempt is None or attempt.final:
+            if attempt is None or attempt.final or attempt.accepted:
                 return None
             attempt.accepted, attempt.accepted_stamp = True, stamp
             if attempt.status is GoalStatusCode.UNKNOWN:

@@ -130,10 +130,6 @@ class GoalLane:
     def cancel(self, cancel: Cancel) -> None:
         self._calls.put(lambda: self._cancel(cancel))
 
-    def adopt(self, attempt: Attempt) -> None:
-        """The server accepted ``attempt`` though its reply was lost: wait for its result."""
-        self._start_waiter(attempt)
-
     def tick(self) -> None:
         """Ticker thread: send a readiness probe when one is due."""
         now = self._wall_s()
@@ -203,13 +199,18 @@ class GoalLane:
             self._refused(goal, attempt)
             return
         self.stats["accepted"] += 1
-        self.book.accepted(attempt.uuid, reply.stamp)
+        taken = self.book.accepted(attempt.uuid, reply.stamp)
         self._ready()
         if probe:
             self._cancel_attempt(attempt, "readiness probe accepted")
             return
+        if taken is not None:  # else the status array told first (the bridge adopted it)
+            self.accepted(attempt)
+
+    def accepted(self, attempt: Attempt) -> None:
+        """Report an accepted attempt (when it speaks for its goal) and wait for its result."""
         if self.book.is_latest(attempt):
-            self.hooks.report(goal.goal_id, "accepted", f"nav2 goal {attempt.text}")
+            self.hooks.report(attempt.goal.goal_id, "accepted", f"nav2 goal {attempt.text}")
         self._start_waiter(attempt)
 
     def _cancel(self, cancel: Cancel) -> None:

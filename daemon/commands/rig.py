@@ -43,7 +43,8 @@ deployment."""
 def nav2_overrides(bridge: str, **nav2: Any) -> dict[str, Any]:
     """Config overrides of a rig on the fake Nav2 (``bridge`` is ``nav2-ros2dds`` or
     ``nav2-rmw-zenoh``): Jazzy, namespace ``/demo``, sim time (the fake runs faster than real
-    time and publishes ``/clock``), the ROS map on ``map``; ``nav2`` overrides those."""
+    time and publishes ``/clock``), the ROS map on ``map``, and no feedback downsampling
+    (its limit is wall Hz: at 20x, 10 Hz of sim time is 200 Hz); ``nav2`` overrides those."""
     flavour = {"nav2-ros2dds": "ros2dds", "nav2-rmw-zenoh": "rmw_zenoh"}[bridge]
     settings = {
         "flavour": flavour,
@@ -52,6 +53,7 @@ def nav2_overrides(bridge: str, **nav2: Any) -> dict[str, Any]:
         "use_sim_time": True,
         "map_topic": "map",
         "pose_source": "amcl_pose",
+        "feedback_max_hz": 0.0,
         **nav2,
     }
     return {"bridge": {"kind": "nav2", "nav2": settings}}

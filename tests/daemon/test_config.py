@@ -9,7 +9,6 @@ import pytest
 from fare_patrol.daemon.config import ConfigError, DaemonConfig, load_config
 from tests.helpers.maps import ROOT
 
-
 NAV2 = "robot_id: r1\nmap: m.yaml\nbridge:\n  kind: nav2\n  nav2:\n"
 
 

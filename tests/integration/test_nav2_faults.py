@@ -13,18 +13,23 @@ from pathlib import Path
 
 import pytest
 
+from fare_patrol.daemon.bridges.nav2 import Nav2Bridge
 from fare_patrol.daemon.bridges.nav2_records import Nav2Cancel
 from fare_patrol.daemon.bus.zenoh import ZenohBus
+from fare_patrol.daemon.clock import BridgeClock
 from fare_patrol.daemon.commands.rig import DemoRig
+from fare_patrol.daemon.config import config_from_mapping
+from fare_patrol.daemon.protocol import Goal
 from fare_patrol.daemon.protocol.ros2 import Distro, GoalStatusCode
 from fare_patrol.daemon.recording.logread import read_logs
 from fare_patrol.daemon.service.startup import ServiceError
+from fare_patrol.planner.grid import Pose
 from fare_patrol.planner.map_io import load_map
 from fare_patrol.sim.faults import BlockedRegion, SimFaults
 from fare_patrol.sim.nav2 import FakeNav2, Nav2SimConfig
 from tests.helpers.maps import room_grid, write_room
 from tests.helpers.rig import NAV2_BRIDGES, make_nav2_rig
-from tests.helpers.zenoh import TIMESTAMPING, connector
+from tests.helpers.zenoh import TIMESTAMPING, connector, listener, unix_endpoint, wait_until
 
 pytestmark = pytest.mark.integration
 
@@ -268,3 +273,50 @@ def test_without_a_map_file_the_daemon_plans_the_robots_map_and_keeps_a_copy(
     with pytest.raises(ServiceError, match=r"site\.yaml not found and no good map on .* 0\.3 s"):
         lonely.service.start()
     lonely.service.stop()
+
+
+def test_feedback_beyond_feedback_max_hz_is_dropped_by_zenoh_before_python(
+    tmp_path: Path,
+) -> None:
+    endpoint = unix_endpoint(tmp_path, "ds")
+    bridge_section = {
+        "kind": "nav2",
+        "nav2": {"namespace": "/bot1", "use_sim_time": True, "feedback_max_hz": 10.0},
+    }
+    config = config_from_mapping(
+        {"robot_id": "r", "map": "m.yaml", "bridge": bridge_section,
+         "zenoh": {"mode": "peer", "listen": [], "connect": [endpoint]}}
+    )  # fmt: skip
+    server = ZenohBus.open(listener(endpoint, options=TIMESTAMPING))
+    client = ZenohBus.open(config.zenoh_settings())
+    fake_config = Nav2SimConfig(
+        namespace="/bot1", feedback_rate_hz=100.0, dt_s=0.01, start=Pose(1.0, 1.0, 0.0),
+        robot_radius_m=0.1,
+    )  # fmt: skip
+    fake = FakeNav2(server, room_grid(), fake_config).start()  # 1x: 100 Hz of wall time
+    bridge = Nav2Bridge(client, config.bridge.nav2, _Quiet())
+    bridge.open(_Quiet(), BridgeClock())  # type: ignore[arg-type]
+    try:
+        assert wait_until(lambda: bridge.present, 10.0)
+        bridge.send_goal(Goal(goal_id="g", seq=0, plan_id="p", x_m=4.8, y_m=3.0, yaw_rad=0.0))
+        assert wait_until(lambda: fake.stats()["wire"]["published"].get("feedback", 0) > 20, 10.0)
+        sent0 = fake.stats()["wire"]["published"]["feedback"]
+        got0 = bridge.stats()["decoded"]["feedback"]
+        assert wait_until(
+            lambda: fake.stats()["wire"]["published"]["feedback"] >= sent0 + 150, 10.0
+        )
+        sent = fake.stats()["wire"]["published"]["feedback"] - sent0
+        got = bridge.stats()["decoded"]["feedback"] - got0
+        assert 5 <= got <= sent * 0.2, (got, sent)  # ~10 of every 100
+    finally:
+        bridge.close()
+        fake.stop()
+        client.close()
+        server.close()
+
+
+class _Quiet:
+    """A sink and an outbox that take everything and keep nothing."""
+
+    def __getattr__(self, name: str) -> object:
+        return lambda *args, **kwargs: None
