@@ -165,14 +165,18 @@ def service_config(
     return DemoRig.config_for(directory, map_path, overrides)
 
 
-def feedback_cpu(flavour: str, rate_hz: float, window_s: float) -> tuple[float, float]:
-    """(% of a core this process used, feedback messages decoded per s) while patrolling."""
+def feedback_cpu(
+    flavour: str, rate_hz: float, window_s: float, max_hz: float = 0.0
+) -> tuple[float, float]:
+    """(% of a core this process used, feedback messages decoded per s) while patrolling;
+    ``max_hz``: the daemon's ``bridge.nav2.feedback_max_hz`` (0: no downsampling)."""
     with tempfile.TemporaryDirectory(prefix="fp-nav2c-") as name:
         directory = Path(name)
         map_path = room_map(directory)
         extra = ("--feedback-rate", f"{rate_hz:g}", "--radius", "0.15")
         with fake_nav2(flavour, map_path, *extra) as endpoint:
-            service = PatrolService(service_config(directory, map_path, flavour, endpoint))
+            config = service_config(directory, map_path, flavour, endpoint, feedback_max_hz=max_hz)
+            service = PatrolService(config)
             service.start()
             loop = threading.Thread(target=service.run, daemon=True)
             loop.start()
@@ -282,26 +286,32 @@ def main() -> int:
             + " | p99 < 5 ms |"
         )
     for flavour in FACES:
-        pairs = [
-            (feedback_cpu(flavour, 100.0, args.window_s), feedback_cpu(flavour, 1.0, args.window_s))
+        triples = [
+            (
+                feedback_cpu(flavour, 100.0, args.window_s),
+                feedback_cpu(flavour, 100.0, args.window_s, max_hz=20.0),
+                feedback_cpu(flavour, 1.0, args.window_s),
+            )
             for _ in range(args.runs)
         ]
-        busy = [fast[0] for fast, _ in pairs]
-        idle = [slow[0] for _, slow in pairs]
-        rates = [fast[1] for fast, _ in pairs]
-        extra = [fast[0] - slow[0] for fast, slow in pairs]
+        cpu = [[run[k][0] for run in triples] for k in range(3)]
+        rates = [[run[k][1] for run in triples] for k in range(3)]
         lines.append(
-            f"| daemon process CPU, feedback 100 Hz / 1 Hz, {flavour} [% of a core] | "
-            f"{statistics.median(busy):.1f} / {statistics.median(idle):.1f} | "
-            + ", ".join(f"{b:.1f}/{i:.1f}" for b, i in zip(busy, idle, strict=True))
+            f"| daemon process CPU, feedback 100 Hz / 100 Hz with feedback_max_hz 20 / 1 Hz, "
+            f"{flavour} [% of a core] | "
+            + " / ".join(f"{statistics.median(values):.1f}" for values in cpu)
+            + " | "
+            + ", ".join("/".join(f"{run[k][0]:.1f}" for k in range(3)) for run in triples)
             + " | |"
         )
-        lines.append(
-            f"| of which the 100 Hz feedback ({statistics.median(rates):.0f} msg/s decoded), "
-            f"{flavour} [% of a core] | {statistics.median(extra):.1f} | "
-            + ", ".join(f"{e:.1f}" for e in extra)
-            + " | < 3 % |"
-        )
+        for index, label in ((0, "all 100 Hz decoded"), (1, "feedback_max_hz 20 (default)")):
+            extra = [run[index][0] - run[2][0] for run in triples]
+            lines.append(
+                f"| of which the feedback, {label}: {statistics.median(rates[index]):.0f} msg/s "
+                f"decoded, {flavour} [% of a core] | {statistics.median(extra):.1f} | "
+                + ", ".join(f"{e:.1f}" for e in extra)
+                + " | < 3 % |"
+            )
     for flavour in FACES:
         times = [map_to_planning(flavour, args.grid) * 1e3 for _ in range(args.runs)]
         lines.append(
@@ -326,8 +336,12 @@ def main() -> int:
         "the bridge's callbacks and ticker, the patrol loop, the revisit monitor, the MCAP",
         "recorder, the jobs); the fake Nav2 and the planner worker are other processes. The",
         "daemon hands poses on at the bridge's `pose_rate_hz` (10 Hz), whatever the feedback",
-        "rate. The map figure includes the 16 MB transfer between the two sessions and saving",
-        f"the map as map_server files. Load average after: {load_average()}.",
+        "rate. Most of a delivered message's cost is Zenoh's receive path into Python (about",
+        "0.4 ms of CPU per message at 100 Hz, measured with a bare subscriber; the bridge's",
+        "decode and handling is ~45 us), so `feedback_max_hz` drops the excess in Zenoh's",
+        "ingress downsampling, before Python. The map figure includes the 16 MB transfer",
+        "between the two sessions and saving the map as map_server files.",
+        f"Load average after: {load_average()}.",
     ]
     write_section("nav2_bridge", lines)
     return 0

@@ -18,7 +18,17 @@ sys.path.insert(0, str(HERE.parent))
 
 from benchmarks._common import RESULTS_DIR, machine  # noqa: E402
 
-ORDER = ["planner", "visibility", "bridge", "daemon", "recorder", "report", "soak"]
+ORDER = [
+    "planner",
+    "visibility",
+    "bridge",
+    "daemon",
+    "recorder",
+    "report",
+    "soak",
+    "nav2_wire",
+    "nav2_bridge",
+]
 
 
 def assemble() -> Path:
