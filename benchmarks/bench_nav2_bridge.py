@@ -6,7 +6,8 @@ socket; this process connects), through the daemon's own code:
 1. Goal sent -> accepted: ``Nav2Bridge.send_goal(goal)`` on the caller's thread until the
    bridge hands ``accepted`` to its sink (the lane thread, the SendGoal query, the fake's
    reply, decode, goal book); each goal is sent once the previous one is ``active`` (and
-   preempts it). Median and p99 [ms] per run, both deployments.
+   preempts it). Median and p99 [ms] per run, both deployments; in the same run the bare
+   query of ``bench_nav2_wire`` (our codec, no bridge) for the share of the bridge's code.
 2. Feedback at 100 Hz, decoded and handled: a whole ``PatrolService`` (nav2 bridge, revisit
    monitor, recorder, jobs) patrols a room at 1x while the fake publishes feedback at 100 Hz,
    and, in the same run, at 1 Hz; this process's CPU time (every thread, Zenoh's included)
@@ -41,6 +42,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from benchmarks._common import load_average, machine, percentile, write_section  # noqa: E402
+from benchmarks.bench_nav2_wire import goal_round_trips  # noqa: E402
 from fare_patrol.daemon.bridges.nav2 import Nav2Bridge  # noqa: E402
 from fare_patrol.daemon.bridges.nav2_map import MapCheck  # noqa: E402
 from fare_patrol.daemon.bus.zenoh import ZenohBus  # noqa: E402
@@ -49,7 +51,7 @@ from fare_patrol.daemon.clock import BridgeClock  # noqa: E402
 from fare_patrol.daemon.commands.rig import DemoRig, nav2_overrides  # noqa: E402
 from fare_patrol.daemon.config import Nav2BridgeConfig  # noqa: E402
 from fare_patrol.daemon.protocol import Goal, GoalStatus  # noqa: E402
-from fare_patrol.daemon.protocol.ros2 import Distro, GridMessage, Pose3, codec  # noqa: E402
+from fare_patrol.daemon.protocol.ros2 import Distro, Flavour, GridMessage, Pose3, codec  # noqa: E402
 from fare_patrol.daemon.protocol.ros2.maps import to_planner_grid  # noqa: E402
 from fare_patrol.daemon.service.service import PatrolService  # noqa: E402
 from fare_patrol.planner.grid import OccupancyGrid  # noqa: E402
@@ -263,7 +265,11 @@ def main() -> int:
     parser.add_argument("--goals", type=int, default=200)
     parser.add_argument("--window-s", type=float, default=15.0)
     parser.add_argument("--grid", type=int, default=4000)
+    parser.add_argument(
+        "--parts", default="goals,feedback,map", help="which measures (comma-separated)"
+    )
     args = parser.parse_args()
+    parts = set(args.parts.split(","))
     load = load_average()
     lines = [
         "## Nav2 bridge of the daemon (`benchmarks/bench_nav2_bridge.py`)",
@@ -275,17 +281,22 @@ def main() -> int:
         "| measure | median of runs | each run | target |",
         "|---|---|---|---|",
     ]
-    for flavour in FACES:
-        runs = [goal_to_accepted(flavour, args.goals) for _ in range(args.runs)]
-        medians = [statistics.median(run) * 1e3 for run in runs]
-        p99s = [percentile(run, 99) * 1e3 for run in runs]
-        lines.append(
-            f"| goal sent -> accepted through the bridge, {flavour}: median / p99 [ms] | "
-            f"{statistics.median(medians):.2f} / {statistics.median(p99s):.2f} | "
-            + ", ".join(f"{m:.2f}/{p:.2f}" for m, p in zip(medians, p99s, strict=True))
-            + " | p99 < 5 ms |"
-        )
-    for flavour in FACES:
+    for flavour in FACES if "goals" in parts else ():
+        pairs = [
+            (goal_to_accepted(flavour, args.goals), goal_round_trips(Flavour(flavour), args.goals))
+            for _ in range(args.runs)
+        ]
+        for index, label in ((0, "through the bridge"), (1, "raw query, same run")):
+            runs = [pair[index] for pair in pairs]
+            medians = [statistics.median(run) * 1e3 for run in runs]
+            p99s = [percentile(run, 99) * 1e3 for run in runs]
+            lines.append(
+                f"| goal sent -> accepted {label}, {flavour}: median / p99 [ms] | "
+                f"{statistics.median(medians):.2f} / {statistics.median(p99s):.2f} | "
+                + ", ".join(f"{m:.2f}/{p:.2f}" for m, p in zip(medians, p99s, strict=True))
+                + (" | p99 < 5 ms |" if index == 0 else " | |")
+            )
+    for flavour in FACES if "feedback" in parts else ():
         triples = [
             (
                 feedback_cpu(flavour, 100.0, args.window_s),
@@ -312,7 +323,7 @@ def main() -> int:
                 + ", ".join(f"{e:.1f}" for e in extra)
                 + " | < 3 % |"
             )
-    for flavour in FACES:
+    for flavour in FACES if "map" in parts else ():
         times = [map_to_planning(flavour, args.grid) * 1e3 for _ in range(args.runs)]
         lines.append(
             f"| OccupancyGrid {args.grid} x {args.grid} put -> planning starts, {flavour} [ms] | "
@@ -320,9 +331,11 @@ def main() -> int:
             + ", ".join(f"{t:.0f}" for t in times)
             + " | < 500 ms |"
         )
-    pieces = [decode_convert_ms(args.grid) for _ in range(args.runs)]
+    pieces = [decode_convert_ms(args.grid) for _ in range(args.runs if "map" in parts else 0)]
     for index, name in enumerate(("decode (CdrDecoder)", "conversion to the planner grid")):
         values = [piece[index] for piece in pieces]
+        if not values:
+            break
         target = "< 50 ms" if index == 0 else ""
         lines.append(
             f"| OccupancyGrid {args.grid} x {args.grid} {name} [ms] | "

@@ -280,6 +280,9 @@ class GoalBook:
         """The server is a new run: every attempt of an earlier run that had not ended is
         lost with it (``failed``)."""
         with self._lock:
+            for attempt in self._attempts.values():
+                if not attempt.run:  # sent before the server's presence was known: its run
+                    attempt.run = run
             lost = [a for a in self._attempts.values() if not a.final and a.run != run]
             return [
                 self._end(attempt, "failed", "nav2: the navigation server restarted; goal lost")

@@ -105,18 +105,20 @@ class GoalLane:
         self._results_unreadable = False
         self.stats = dict.fromkeys(
             ("sent", "accepted", "refused", "no_reply", "probes", "requeries", "results",
-             "canceled", "waiters_skipped", "send_latency_max_s"), 0.0,
+             "canceled", "waiters_skipped", "errors", "send_latency_max_s"), 0.0,
         )  # fmt: skip
 
     # --- lifecycle -------------------------------------------------------------------------
     def start(self) -> None:
         self._thread.start()
 
-    def close(self) -> None:
-        self._closed.set()
+    def close(self, timeout_s: float = 2.0) -> None:
+        """Finish the calls queued (the daemon's last cancel at its stop), for at most
+        ``timeout_s``, then stop the result waiters."""
         self._calls.put(None)
         if self._thread.is_alive() and self._thread is not threading.current_thread():
-            self._thread.join(timeout=1.0)
+            self._thread.join(timeout=timeout_s)
+        self._closed.set()
 
     @property
     def not_ready(self) -> bool:
@@ -148,12 +150,12 @@ class GoalLane:
     def _serve(self) -> None:
         while True:
             job = self._calls.get()
-            if job is None or self._closed.is_set():
+            if job is None:
                 return
             try:
                 job()
             except Exception:  # noqa: BLE001 - one bad call must not end the lane
-                self.stats["errors"] = self.stats.get("errors", 0.0) + 1
+                self.stats["errors"] += 1
 
     def _target(self, goal: Goal) -> PoseStamped:
         # stamp 0: "the latest transform" for tf2, as ROS tools send goals

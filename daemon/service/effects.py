@@ -3,7 +3,9 @@
 * ``Outbox``: ``publish`` puts a message on the bus (a dead session is counted, never raised),
   records it and tells the listeners; ``record`` does the last two for traffic that did not
   go through the bus here (received messages, a bridge's own traffic). Listeners are
-  ``listener(key, message)`` on the loop thread; one that raises is logged and skipped.
+  ``listener(key, message)`` on the loop thread (on a bridge's own threads for the traffic
+  a bridge records itself, e.g. the ``nav2`` bridge's ``/nav2/...``); one that raises is
+  logged and skipped.
 * ``Alerts``: raises and clears ``Alert``s by id (published, recorded as a log line, kept in
   ``active`` while raised, the last few in ``history``).
 * ``Events``: ``PatrolEvent``s (published, recorded as a log line, the last few in

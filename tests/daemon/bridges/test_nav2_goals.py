@@ -137,6 +137,10 @@ def test_unreadable_results_are_decided_by_the_status_array() -> None:
 
 def test_a_new_server_run_ends_the_goals_of_the_old_one() -> None:
     book = counting_ids()
+    early = book.start(goal("s-0"), "")  # sent before the server's presence was heard
+    book.accepted(early.uuid, Stamp(1, 0))
+    assert book.run_changed("zid.1") == [] and early.run == "zid.1"
+    book.end_quietly(early.uuid)
     attempt = book.start(goal(), "zid.1")
     book.accepted(attempt.uuid, Stamp(1, 0))
     assert book.run_changed("zid.1") == []

@@ -12,6 +12,7 @@ import pytest
 from pydantic import BaseModel
 
 from fare_patrol.daemon import protocol
+from fare_patrol.daemon.bridges import nav2_records
 from fare_patrol.daemon.recording import foxglove
 from fare_patrol.daemon.recording.schemas import (
     ViewerSchemaError,
@@ -28,7 +29,12 @@ def models() -> list[type[BaseModel]]:
         for _, obj in inspect.getmembers(protocol, inspect.isclass)
         if issubclass(obj, BaseModel) and obj is not BaseModel
     ]
-    return [*found, foxglove.MapInfo]
+    nav2 = [
+        obj
+        for name, obj in inspect.getmembers(nav2_records, inspect.isclass)
+        if issubclass(obj, BaseModel) and name.startswith("Nav2")
+    ]
+    return [*found, foxglove.MapInfo, *nav2]
 
 
 def raw(model: type[BaseModel]) -> dict[str, Any]:

@@ -1,0 +1,47 @@
+"""Acceptance: the MCAP of a patrol through the fake Nav2 (rmw_zenoh) opened in the real
+viewer (Lichtblick 1.28.1 web, headless Chromium): the decoded Nav2 traffic on ``/nav2/...``
+is listed with no topic alert (the viewer rejects a whole channel whose schema it cannot
+parse), and a screenshot is left for a person to look at."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from tests.helpers.rig import make_nav2_rig
+from tests.helpers.viewer import RangeServer, Viewer, artifact_dir, copy_into
+
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
+
+NAV2_TOPICS = (
+    "/nav2/goal",
+    "/nav2/goal_response",
+    "/nav2/result",
+    "/nav2/status",
+    "/nav2/feedback",
+    "/nav2/amcl_pose",
+    "/nav2/map",
+    "/robot/pose",
+)
+
+
+def test_a_nav2_log_loads_without_alerts_and_lists_the_nav2_traffic(
+    tmp_path: Path, viewer_web: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with make_nav2_rig(tmp_path / "run", "nav2-rmw-zenoh") as rig:
+        assert rig.wait(lambda: len(rig.observed.kinds("goal_reached")) >= 4, 60.0)
+    (mcap,) = rig.service.recorder.files  # type: ignore[union-attr]
+    data = tmp_path / "served"
+    (name,) = copy_into(data, Path(mcap))
+    with (
+        RangeServer({"/data/": data, "/": viewer_web}) as server,
+        Viewer(server.url("/")) as viewer,
+    ):
+        viewer.open_mcap(server.url(f"/data/{name}"))
+        topics = viewer.wait_ready(NAV2_TOPICS)
+        assert set(NAV2_TOPICS) <= set(topics), topics
+        assert viewer.alerts() == [], "topic alerts in the viewer"
+        shot = viewer.screenshot(artifact_dir("viewer-nav2") / "nav2-mcap.png")
+    with capsys.disabled():
+        print(f"\nviewer screenshot: {shot}")
