@@ -16,7 +16,8 @@ import pytest
 from fare_patrol.daemon.commands.rig import DemoRig
 from fare_patrol.daemon.recording.logread import read_logs
 from fare_patrol.daemon.report.extract import read_log
-from tests.helpers.rig import make_nav2_rig
+from tests.helpers.maps import write_room
+from tests.helpers.rig import make_nav2_rig, make_rig
 
 pytestmark = pytest.mark.integration
 
@@ -114,3 +115,31 @@ def test_two_loops_of_the_bundled_map_through_the_fake_nav2(
     with make_nav2_rig(tmp_path, bridge, bundled_map, overrides, time_scale=50.0) as rig:
         check_patrol(rig, loops=2, timeout_s=300.0)
     check_log(rig)
+
+
+def test_revisit_figures_through_nav2_match_those_through_the_fare_bridge(
+    tmp_path: Path,
+) -> None:
+    """The same room and speeds patrolled through the fare simulator and through the fake
+    Nav2: two loops each, then the same revisit figures per planned loop (within the few per
+    cent that the two robots' arrivals differ by)."""
+    map_path = write_room(tmp_path / "maps")
+    reports = {}
+    for name, rig in (
+        ("fare", make_rig(tmp_path / "fare", map_path)),
+        ("nav2", make_nav2_rig(tmp_path / "nav2", "nav2-rmw-zenoh", map_path)),
+    ):
+        with rig:
+            assert rig.wait(lambda r=rig: len(r.observed.kinds("loop_completed")) >= 2, 90.0)  # type: ignore[misc]
+            assert rig.wait(lambda r=rig: r.observed.revisit is not None, 10.0)  # type: ignore[misc]
+            reports[name] = rig.observed.revisit
+    fare, nav2 = reports["fare"], reports["nav2"]
+    assert fare is not None and nav2 is not None
+    # each run plans afresh (the ordering search has a time budget): compare per planned loop
+    assert abs(nav2.planned_revisit_s - fare.planned_revisit_s) <= 0.1 * fare.planned_revisit_s
+    assert abs(nav2.cells_seen_fraction - fare.cells_seen_fraction) <= 0.03
+    for report in (fare, nav2):
+        assert report.worst_idleness_s <= report.deadline_s and not report.overdue_waypoints
+    worst = [r.worst_idleness_s / r.planned_revisit_s for r in (fare, nav2)]
+    average = [r.average_idleness_s / r.planned_revisit_s for r in (fare, nav2)]
+    assert abs(worst[0] - worst[1]) <= 0.1 and abs(average[0] - average[1]) <= 0.1, (worst, average)
