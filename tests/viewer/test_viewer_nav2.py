@@ -9,11 +9,13 @@ from pathlib import Path
 
 import pytest
 
+from tests.helpers.maps import ROOT
 from tests.helpers.rig import make_nav2_rig
 from tests.helpers.viewer import RangeServer, Viewer, artifact_dir, copy_into
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
+LAYOUT = ROOT / "docs" / "foxglove-layout.json"
 NAV2_TOPICS = (
     "/nav2/goal",
     "/nav2/goal_response",
@@ -34,14 +36,16 @@ def test_a_nav2_log_loads_without_alerts_and_lists_the_nav2_traffic(
     (mcap,) = rig.service.recorder.files  # type: ignore[union-attr]
     data = tmp_path / "served"
     (name,) = copy_into(data, Path(mcap))
+    copy_into(data, LAYOUT)
     with (
         RangeServer({"/data/": data, "/": viewer_web}) as server,
         Viewer(server.url("/")) as viewer,
     ):
-        viewer.open_mcap(server.url(f"/data/{name}"))
+        viewer.open_mcap(server.url(f"/data/{name}"), server.url(f"/data/{LAYOUT.name}"))
         topics = viewer.wait_ready(NAV2_TOPICS)
         assert set(NAV2_TOPICS) <= set(topics), topics
-        assert viewer.alerts() == [], "topic alerts in the viewer"
+        alerts = viewer.alerts()
+        assert alerts == [], f"topic alerts in the viewer: {alerts}"
         shot = viewer.screenshot(artifact_dir("viewer-nav2") / "nav2-mcap.png")
     with capsys.disabled():
         print(f"\nviewer screenshot: {shot}")
