@@ -74,10 +74,13 @@ def check_log(rig: DemoRig) -> None:
     reached = len(rig.observed.kinds("goal_reached"))
     assert topics["/nav2/goal"] == topics["/nav2/goal_response"] == len(uuids) == sent
     # Nav2's SUCCEEDED is the arrival (its goal checker answers before the daemon's pose
-    # rule); nothing failed or was preempted; the goal outstanding at the stop is cancelled
+    # rule); nothing failed; only the daemon's own re-sends (a slow ack) preempt a try; the
+    # goal outstanding at the stop is cancelled
     succeeded = results.pop(("succeeded", "nav2: succeeded"), 0)
-    assert reached - 1 <= succeeded <= reached and sum(results.values()) <= 1, results
-    assert set(results) <= {("canceled", "nav2: canceled")}, results
+    preempted = results.pop(("aborted", "nav2: preempted"), 0)
+    assert reached - 1 <= succeeded <= reached, results
+    assert preempted <= len(rig.observed.kinds("goal_resent")), results
+    assert set(results) <= {("canceled", "nav2: canceled")} and sum(results.values()) <= 1
     for topic in ("/nav2/status", "/nav2/feedback", "/robot/pose", "/nav2/map"):
         assert topics[topic] > 0, topic
     data = read_log(files)
