@@ -63,6 +63,7 @@ def check_log(rig: DemoRig) -> None:
     topics: Counter[str] = Counter()
     results: Counter[tuple[str, str]] = Counter()
     uuids: set[str] = set()
+    events: Counter[str] = Counter()
     for record in read_logs(files).records:
         topics[record.topic] += 1
         if record.topic == "/nav2/result":
@@ -70,8 +71,9 @@ def check_log(rig: DemoRig) -> None:
             results[(result["status_name"], result["reason"].split(" by ")[0])] += 1
         elif record.topic == "/nav2/goal":
             uuids.add(record.json()["uuid"])
-    sent = len(rig.observed.kinds("goal_sent")) + len(rig.observed.kinds("goal_resent"))
-    reached = len(rig.observed.kinds("goal_reached"))
+        elif record.topic.endswith("/patrol/event"):
+            events[record.json()["kind"]] += 1
+    sent, reached = events["goal_sent"] + events["goal_resent"], events["goal_reached"]
     assert topics["/nav2/goal"] == topics["/nav2/goal_response"] == len(uuids) == sent
     # Nav2's SUCCEEDED is the arrival (its goal checker answers before the daemon's pose
     # rule); nothing failed; only the daemon's own re-sends (a slow ack) preempt a try; the
@@ -79,7 +81,7 @@ def check_log(rig: DemoRig) -> None:
     succeeded = results.pop(("succeeded", "nav2: succeeded"), 0)
     preempted = results.pop(("aborted", "nav2: preempted"), 0)
     assert reached - 1 <= succeeded <= reached, results
-    assert preempted <= len(rig.observed.kinds("goal_resent")), results
+    assert preempted <= events["goal_resent"], results
     assert set(results) <= {("canceled", "nav2: canceled")} and sum(results.values()) <= 1
     for topic in ("/nav2/status", "/nav2/feedback", "/robot/pose", "/nav2/map"):
         assert topics[topic] > 0, topic
