@@ -33,6 +33,7 @@ import os
 import platform
 import random
 import signal
+import statistics
 import subprocess
 import sys
 import threading
@@ -267,8 +268,11 @@ def run_soak(
         result.alive_at_end = daemon.poll() is None
         warm = [mb for t_s, mb in rss if t_s >= sim0 + 0.1 * sim_hours * 3600.0]
         if warm:
-            result.rss_mb_warm = min(warm[: max(1, len(warm) // 10)])
-            result.rss_mb_end = warm[-1]
+            # medians of the first and the last tenth: a leak moves both windows, a passing
+            # burst (a replan, a backlog on a starved core) moves neither
+            tenth = max(1, len(warm) // 10)
+            result.rss_mb_warm = statistics.median(warm[:tenth])
+            result.rss_mb_end = statistics.median(warm[-tenth:])
             result.rss_mb_max = max(warm)
     finally:
         if daemon.poll() is None:

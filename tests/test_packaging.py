@@ -8,7 +8,8 @@ from pathlib import Path
 
 from fare_patrol.daemon import resources
 from fare_patrol.daemon.commands.init_robot import files_to_write
-from tests.helpers.maps import ROOT
+from fare_patrol.planner.map_io import load_map
+from tests.helpers.maps import BUNDLED_HOUSE, ROOT, SHARED_MAPS
 
 TOPS = ("configs", "daemon", "planner", "sim", "systemd")
 
@@ -38,3 +39,12 @@ def test_the_shipped_files_are_found_through_the_package() -> None:
 def test_the_version_is_the_one_in_pyproject() -> None:
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
     assert resources.version() == project["version"]
+
+
+def test_the_bundled_house_map_is_the_papers_house_unchanged() -> None:
+    grid = load_map(BUNDLED_HOUSE)
+    assert grid.occupancy.shape == (500, 500) and grid.resolution_m == 0.05
+    shared = SHARED_MAPS / "house"
+    if shared.is_dir():  # the copy must not drift from the source it names
+        assert BUNDLED_HOUSE.with_suffix(".pgm").read_bytes() == (shared / "map.pgm").read_bytes()
+        assert load_map(shared / "map.yaml").origin == grid.origin

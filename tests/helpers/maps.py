@@ -17,9 +17,15 @@ SHARED_MAPS = ROOT.parent / "shared" / "maps"
 BUNDLED_MAP = ROOT / "configs" / "maps" / "recycling_yard.yaml"
 
 
+BUNDLED_HOUSE = ROOT / "configs" / "maps" / "house.yaml"
+
+
 def shared_map(name: str) -> Path:
-    """``../shared/maps/<name>/map.yaml``, or skip the test with a reason."""
+    """``../shared/maps/<name>/map.yaml``, or skip the test with a reason; the house map is
+    also bundled (MIT-0, ``configs/maps/house.yaml``), so its tests run from a fresh clone."""
     path = SHARED_MAPS / name / "map.yaml"
+    if not path.exists() and name == "house":
+        return BUNDLED_HOUSE
     if not path.exists():
         pytest.skip(f"real map {path} not present (../shared/maps is outside the repo)")
     return path

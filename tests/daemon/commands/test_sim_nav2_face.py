@@ -64,7 +64,8 @@ def test_the_fake_nav2_runs_standalone(
                 GoalStatusCode.SUCCEEDED, *((0, "") if distro.has_error_code else ())
             )
             assert client.get_result(goal_id, 60.0) == expected
-            assert client.feedback
+            # feedback rides a DROP publisher and its own callback thread: wait, don't race
+            assert wait_until(lambda: bool(client.feedback), 30.0)
         finally:
             bus.close()
         proc.send_signal(signal.SIGTERM)
