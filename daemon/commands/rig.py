@@ -1,12 +1,15 @@
 """The rig: the patrol daemon and the simulator over real Zenoh on this machine.
 
 ``DemoRig`` runs a ``PatrolService`` (its own Zenoh session, a peer listening on a unix
-socket) and an in-process ``sim.bridge.SimBridge`` (a second session connecting to it), with
-the simulator's speed limits taken from the daemon config so the driven loop matches the
-planned one, and the keepout areas of the daemon's plan (``SimConfig.keepout``), so the
-simulated robot, which plans its own paths between goals, never drives through one.
-``fare-patrol demo`` runs it; the integration tests and the benchmarks use the same rig, so
-what they measure is what the demo shows.
+socket) and an in-process simulator (a second session connecting to it), with the
+simulator's speed limits taken from the daemon config so the driven loop matches the
+planned one. The simulator is ``sim.bridge.SimBridge`` for the ``fare`` bridge, which is
+also given the keepout areas of the daemon's plan (``SimConfig.keepout``) so the simulated
+robot, which plans its own paths between goals, never drives through one; or the fake
+Nav2 (``sim.nav2.FakeNav2``, NavigateToPose as zenoh-bridge-ros2dds or rmw_zenoh put it on
+the wire) when the config's ``bridge.kind`` is ``nav2`` (``nav2_overrides`` makes such a
+config). ``fare-patrol demo`` runs it; the integration tests and the benchmarks use the
+same rig, so what they measure is what the demo shows.
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -24,13 +27,38 @@ from fare_patrol.daemon.bus.zenoh import ZenohBus
 from fare_patrol.daemon.bus.zenoh_config import ZenohSettings, socket_endpoint
 from fare_patrol.daemon.config import DaemonConfig, config_from_mapping
 from fare_patrol.daemon.protocol import Alert, PatrolEvent, RevisitReport, RobotPose
+from fare_patrol.daemon.protocol.ros2 import Distro, Flavour
 from fare_patrol.daemon.service.service import PatrolService
 from fare_patrol.planner.grid import Pose
 from fare_patrol.sim.bridge import SimBridge, SimConfig
 from fare_patrol.sim.faults import SimFaults
 from fare_patrol.sim.kinematics import Limits
+from fare_patrol.sim.nav2 import FakeNav2, Nav2SimConfig
 
-__all__ = ["DemoRig", "Observed", "sim_limits", "socket_endpoint"]
+__all__ = ["BRIDGES", "DemoRig", "Observed", "nav2_overrides", "sim_limits", "socket_endpoint"]
+
+BRIDGES = ("fare", "nav2-ros2dds", "nav2-rmw-zenoh")
+"""What ``fare-patrol demo --bridge`` drives: the fare protocol or a fake Nav2 of each
+deployment."""
+
+
+def nav2_overrides(bridge: str, **nav2: Any) -> dict[str, Any]:
+    """Config overrides of a rig on the fake Nav2 (``bridge`` is ``nav2-ros2dds`` or
+    ``nav2-rmw-zenoh``): Jazzy, namespace ``/demo``, sim time (the fake runs faster than real
+    time and publishes ``/clock``), the ROS map on ``map``, and no feedback downsampling
+    (its limit is wall Hz: at 20x, 10 Hz of sim time is 200 Hz); ``nav2`` overrides those."""
+    flavour = {"nav2-ros2dds": "ros2dds", "nav2-rmw-zenoh": "rmw_zenoh"}[bridge]
+    settings = {
+        "flavour": flavour,
+        "namespace": "/demo",
+        "distro": "jazzy",
+        "use_sim_time": True,
+        "map_topic": "map",
+        "pose_source": "amcl_pose",
+        "feedback_max_hz": 0.0,
+        **nav2,
+    }
+    return {"bridge": {"kind": "nav2", "nav2": settings}}
 
 
 def sim_limits(config: DaemonConfig) -> Limits:
@@ -77,10 +105,14 @@ class DemoRig:
         time_scale: float = 20.0,
         faults: SimFaults | None = None,
         keep_poses: int = 200_000,
+        feedback_rate_hz: float = 10.0,
     ) -> None:
         self.config = config
         self.time_scale = time_scale
         self.faults = faults or SimFaults()
+        self.feedback_rate_hz = feedback_rate_hz
+        self.nav2: FakeNav2 | None = None
+        """The fake Nav2 (``bridge.kind: nav2``), for its fault switches."""
         self.keep_poses = keep_poses
         self.endpoint = (config.zenoh.listen or [""])[0]
         self.service = PatrolService(config)
@@ -137,8 +169,10 @@ class DemoRig:
             self.start_bridge()
         return self
 
-    def start_bridge(self, faults: SimFaults | None = None) -> SimBridge:
+    def start_bridge(self, faults: SimFaults | None = None) -> SimBridge | FakeNav2:
         """Open the simulator's session and start the bridge (at the last pose, if any)."""
+        if self.config.bridge.kind == "nav2":
+            return self.start_nav2(faults)
         settings = ZenohSettings(mode="peer", listen=(), connect=(self.endpoint,), lease_ms=1000)
         self._sim_bus = ZenohBus.open(settings)
         assert self.service.active is not None
@@ -155,8 +189,46 @@ class DemoRig:
         self.bridge = SimBridge(self._sim_bus, grid, self.config.robot_id, config).start()
         return self.bridge
 
+    def start_nav2(
+        self, faults: SimFaults | None = None, *, active: bool = True, **overrides: Any
+    ) -> FakeNav2:
+        """The fake Nav2 of the config's ``bridge.nav2`` on its own session (a new session
+        each time it reappears: ``bus_factory``), at the last pose, driving the daemon's map
+        at the daemon's speeds and goal tolerances; ``overrides`` replace fields of its
+        ``Nav2SimConfig`` (e.g. another ``distro``), ``active=False`` starts its lifecycle
+        inactive (it refuses goals until ``set_active(True)``)."""
+        settings = ZenohSettings(
+            mode="peer", listen=(), connect=(self.endpoint,), lease_ms=1000,
+            options={"timestamping/enabled": True},  # cached (transient-local) publishers
+        )  # fmt: skip
+
+        def open_bus() -> ZenohBus:
+            return ZenohBus.open(settings)
+
+        assert self.service.active is not None
+        nav2, config = self.config.bridge.nav2, self.config
+        fake_config = Nav2SimConfig(
+            flavour=Flavour(nav2.flavour), distro=Distro(nav2.distro), namespace=nav2.namespace,
+            action=nav2.action, domain_id=nav2.domain_id, bridge_namespace=nav2.bridge_namespace,
+            time_scale=self.time_scale, dt_s=min(0.025, 1.0 / self.feedback_rate_hz),
+            feedback_rate_hz=self.feedback_rate_hz, limits=sim_limits(config),
+            robot_radius_m=config.robot.radius_m, start=self._last_pose,
+            xy_goal_tolerance_m=config.patrol.xy_tolerance_m,
+            yaw_goal_tolerance_rad=config.patrol.yaw_tolerance_rad,
+            blocked=tuple((faults or self.faults).blocked),
+        )  # fmt: skip
+        fake_config = replace(fake_config, **overrides)
+        self.nav2 = FakeNav2(
+            open_bus(), self.service.active.grid, fake_config, bus_factory=open_bus
+        )
+        self.nav2.set_active(active)
+        return self.nav2.start()
+
     def kill_bridge(self) -> None:
         """Stop the bridge and close its session (its liveliness token goes away)."""
+        if self.nav2 is not None:
+            self.nav2.stop()  # closes its own session
+            self.nav2 = None
         if self.bridge is not None:
             self.bridge.stop()
             self.bridge = None
