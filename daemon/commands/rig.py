@@ -3,7 +3,9 @@
 ``DemoRig`` runs a ``PatrolService`` (its own Zenoh session, a peer listening on a unix
 socket) and an in-process simulator (a second session connecting to it), with the
 simulator's speed limits taken from the daemon config so the driven loop matches the
-planned one. The simulator is ``sim.bridge.SimBridge`` for the ``fare`` bridge, or the fake
+planned one. The simulator is ``sim.bridge.SimBridge`` for the ``fare`` bridge, which is
+also given the keepout areas of the daemon's plan (``SimConfig.keepout``) so the simulated
+robot, which plans its own paths between goals, never drives through one; or the fake
 Nav2 (``sim.nav2.FakeNav2``, NavigateToPose as zenoh-bridge-ros2dds or rmw_zenoh put it on
 the wire) when the config's ``bridge.kind`` is ``nav2`` (``nav2_overrides`` makes such a
 config). ``fare-patrol demo`` runs it; the integration tests and the benchmarks use the
@@ -175,12 +177,14 @@ class DemoRig:
         self._sim_bus = ZenohBus.open(settings)
         assert self.service.active is not None
         grid = self.service.active.grid
+        zones = self.service.active.plan.zones  # the keepout the daemon planned with
         config = SimConfig(
             time_scale=self.time_scale,
             limits=sim_limits(self.config),
             robot_radius_m=self.config.robot.radius_m,
             start=self._last_pose,
             faults=faults if faults is not None else self.faults,
+            keepout=zones.zone_map.keepout if zones is not None else None,
         )
         self.bridge = SimBridge(self._sim_bus, grid, self.config.robot_id, config).start()
         return self.bridge
