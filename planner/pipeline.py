@@ -26,13 +26,13 @@ from numpy.typing import NDArray
 
 from fare_patrol.planner.errors import NoReachableFreeSpace, PlanningCancelled
 from fare_patrol.planner.grid import Cell, OccupancyGrid, Pose
-from fare_patrol.planner.metrics import (
-    LoopRotation,
-    best_yaws,
-    compute_metrics,
-    loop_rotation,
-    pose_sightings,
+from fare_patrol.planner.headings import (
+    fallback_to_selected_yaws,
+    heading_options,
+    reselect_yaws,
+    waypoint_pose,
 )
+from fare_patrol.planner.metrics import compute_metrics
 from fare_patrol.planner.paths import Leg, geodesic_matrix, loop_legs
 from fare_patrol.planner.types import (
     FreeSpace,
@@ -42,7 +42,6 @@ from fare_patrol.planner.types import (
     Viewpoint,
     Waypoint,
 )
-from fare_patrol.planner.visibility import Window
 
 __all__ = ["Progress", "plan_from_viewpoints", "plan_patrol"]
 
@@ -141,7 +140,7 @@ def plan_from_viewpoints(
                 f"{grid.source}: viewpoint {tuple(vp.cell)} is not in the reachable free space"
             )
     cells = [Cell(int(vp.cell[0]), int(vp.cell[1])) for vp in viewpoints]
-    options_rad = [_heading_options(vp) for vp in viewpoints]
+    options_rad = [heading_options(vp) for vp in viewpoints]
     n = len(cells)
     report("ordering", 0.0)
     # the start cell rides along as an extra source: its row gives "nearest to the start"
@@ -179,16 +178,16 @@ def plan_from_viewpoints(
     report("paths", 1.0)
     # the exact legs may leave a waypoint at another heading than the coarse geodesics
     # said: pick each yaw again from its options against the exact headings
-    ordered_options = [options_rad[k] for k in tour.order]
-    rotation = loop_rotation(grid, legs, list(tour.yaw_rad))
-    yaws = best_yaws(rotation, ordered_options)
-    poses = [_waypoint_pose(grid, c, y) for c, y in zip(ordered_cells, yaws, strict=True)]
-    sightings = pose_sightings(grid, poses, options.sensor)
-    selected_yaws = [float(viewpoints[k].yaw_rad) for k in tour.order]
-    yaws, sightings = _repair_yaws(
-        free, ordered_cells, yaws, selected_yaws, sightings, rotation, options
+    yaws, sightings = reselect_yaws(
+        free,
+        ordered_cells,
+        [options_rad[k] for k in tour.order],
+        [float(viewpoints[k].yaw_rad) for k in tour.order],
+        legs,
+        list(tour.yaw_rad),
+        options,
     )
-    poses = [_waypoint_pose(grid, c, y) for c, y in zip(ordered_cells, yaws, strict=True)]
+    poses = [waypoint_pose(grid, c, y) for c, y in zip(ordered_cells, yaws, strict=True)]
     report("metrics", 0.0)
     path_m, path_index = _path_points(grid, legs)
     metrics, seen = compute_metrics(
@@ -200,7 +199,7 @@ def plan_from_viewpoints(
         driven_path_m=path_m,
         sightings=sightings,
     )
-    fallback = _fallback_to_selected_yaws(
+    fallback = fallback_to_selected_yaws(
         free, viewpoints, tour.order, legs, options, metrics.coverage, path_m
     )
     if fallback is not None:
@@ -233,18 +232,6 @@ def plan_from_viewpoints(
     )
 
 
-def _heading_options(vp: Viewpoint) -> tuple[float, ...]:
-    options = tuple(float(y) for y in vp.heading_options)
-    if not any(math.isclose(y, vp.yaw_rad, abs_tol=1e-12) for y in options):
-        options = (float(vp.yaw_rad), *options)
-    return options
-
-
-def _waypoint_pose(grid: OccupancyGrid, cell: Cell, yaw_rad: float) -> Pose:
-    point = grid.cell_to_world(cell)
-    return Pose(point.x_m, point.y_m, yaw_rad)
-
-
 def _path_points(
     grid: OccupancyGrid, legs: Sequence[Leg]
 ) -> tuple[NDArray[np.float64], tuple[int, ...]]:
@@ -263,117 +250,6 @@ def _path_points(
         cols.append(cols[0])
     xs, ys = grid.cells_to_world(np.asarray(rows), np.asarray(cols))
     return np.column_stack((xs, ys)), tuple(index)
-
-
-_REPAIR_MAX_STEPS = 64
-
-
-def _repair_yaws(
-    free: FreeSpace,
-    cells: Sequence[Cell],
-    yaws: list[float],
-    selected_yaws: list[float],
-    sightings: list[Window],
-    rotation: LoopRotation,
-    options: PlanOptions,
-) -> tuple[list[float], list[Window]]:
-    """Give back selected yaws, one at a time, until the loop sees the coverage target.
-
-    Each heading option keeps the target when swapped in alone, but several swaps together
-    can lose it. Greedy repair: revert the waypoint whose selected yaw regains the most
-    unseen floor per radian of extra turning, until the target is met (at most
-    ``_REPAIR_MAX_STEPS`` reverts; ``_fallback_to_selected_yaws`` is the last resort).
-    """
-    floor = np.asarray(free.floor, dtype=bool)
-    floor_cells = int(floor.sum())
-    need = math.ceil(options.coverage_target * floor_cells - 1e-9)
-    counts = np.zeros(floor.shape, dtype=np.int32)
-
-    def on_floor(window: Window) -> tuple[tuple[slice, slice], NDArray[np.bool_]]:
-        rows, cols = window.shape
-        box = (
-            slice(window.row0, window.row0 + rows),
-            slice(window.col0, window.col0 + cols),
-        )
-        return box, window.mask & floor[box]
-
-    for window in sightings:
-        box, mask = on_floor(window)
-        counts[box] += mask
-    seen = int((counts > 0).sum())
-    changed = [k for k, (a, b) in enumerate(zip(yaws, selected_yaws, strict=True)) if a != b]
-    if seen >= need or not changed:
-        return yaws, sightings
-    grid = free.grid
-    back = pose_sightings(
-        grid, [_waypoint_pose(grid, cells[k], selected_yaws[k]) for k in changed], options.sensor
-    )
-    alternative = dict(zip(changed, back, strict=True))
-    yaws, sightings = list(yaws), list(sightings)
-
-    def turn(k: int, yaw: float) -> float:
-        return _turn_rad(rotation.arrive_rad[k], yaw) + _turn_rad(yaw, rotation.depart_rad[k])
-
-    for _ in range(_REPAIR_MAX_STEPS):
-        best, best_score = -1, 0.0
-        for k in alternative:
-            box, new = on_floor(alternative[k])
-            box_old, old = on_floor(sightings[k])
-            if box != box_old:  # both are the visible disk around one cell: never
-                continue
-            here = counts[box]
-            # regained: unseen cells the selected yaw sees; lost: cells only the current
-            # yaw sees that the selected one does not
-            net = int((new & (here == 0)).sum()) - int((old & ~new & (here == 1)).sum())
-            if net <= 0:
-                continue
-            score = net / (1e-6 + max(0.0, turn(k, selected_yaws[k]) - turn(k, yaws[k])))
-            if score > best_score:
-                best, best_score = k, score
-        if best < 0:
-            break
-        box_old, old = on_floor(sightings[best])
-        counts[box_old] -= old
-        box_new, new = on_floor(alternative.pop(best))
-        counts[box_new] += new
-        sightings[best] = back[changed.index(best)]
-        yaws[best] = selected_yaws[best]
-        seen = int((counts > 0).sum())
-        if seen >= need or not alternative:
-            break
-    return yaws, sightings
-
-
-def _turn_rad(a: float, b: float) -> float:
-    if math.isnan(a) or math.isnan(b):
-        return 0.0
-    return abs((b - a + math.pi) % (2.0 * math.pi) - math.pi)
-
-
-def _fallback_to_selected_yaws(
-    free: FreeSpace,
-    viewpoints: Sequence[Viewpoint],
-    order: Sequence[int],
-    legs: Sequence[Leg],
-    options: PlanOptions,
-    coverage: float,
-    path_m: NDArray[np.float64],
-) -> tuple[list[Pose], PlanMetrics, NDArray[np.bool_]] | None:
-    """Swapping several yaws at once can cost coverage; then keep the selected yaws."""
-    grid = free.grid
-    selected_yaws = [float(viewpoints[k].yaw_rad) for k in order]
-    poses = [
-        _waypoint_pose(grid, Cell(int(viewpoints[k].cell[0]), int(viewpoints[k].cell[1])), y)
-        for k, y in zip(order, selected_yaws, strict=True)
-    ]
-    if coverage >= options.coverage_target - 1e-12:
-        return None
-    metrics, seen = compute_metrics(
-        free, poses, legs, options.sensor, options.robot, driven_path_m=path_m
-    )
-    if metrics.coverage <= coverage:
-        return None
-    return poses, metrics, seen
 
 
 def _with_compute_time(metrics: PlanMetrics, seconds: float) -> PlanMetrics:

@@ -45,14 +45,13 @@ from fare_patrol.planner.candidates import (
     compute_footprints,
     frontier_candidates,
     heading_angles,
-    lane_stops,
-    lanes_pay_off,
     lattice_candidates,
     lattice_spacing_cells,
     scoring_grid,
 )
 from fare_patrol.planner.errors import PlanningCancelled
 from fare_patrol.planner.grid import Cell, Pose
+from fare_patrol.planner.lanes import lane_stops, lanes_pay_off
 from fare_patrol.planner.types import FreeSpace, PlanOptions, Selection, Viewpoint
 from fare_patrol.planner.visibility import seen_by_poses, visible_disk
 
