@@ -39,6 +39,7 @@ __all__ = [
     "MAX_LATTICE_POSITIONS",
     "SCORING_RANGE_CELLS",
     "Footprints",
+    "RestrictedFootprints",
     "ScoringGrid",
     "compute_footprints",
     "frontier_candidates",
@@ -182,11 +183,17 @@ def _pool_sum(mask: NDArray[np.bool_], factor: int, pad: int) -> NDArray[np.int3
     return np.pad(pooled, pad).ravel()
 
 
-def scoring_grid(free: FreeSpace, sensor: SensorModel) -> ScoringGrid:
-    """Pool the map so the range spans about ``SCORING_RANGE_CELLS`` pooled cells (factor >= 1)."""
+def scoring_grid(
+    free: FreeSpace, sensor: SensorModel, range_cells: float | None = None
+) -> ScoringGrid:
+    """Pool the map so the range spans about ``range_cells`` pooled cells (factor >= 1).
+
+    ``range_cells`` defaults to ``SCORING_RANGE_CELLS``.
+    """
     grid = free.grid
     range_fine = sensor.range_m / grid.resolution_m
-    factor = max(1, math.floor(range_fine / SCORING_RANGE_CELLS))
+    target = SCORING_RANGE_CELLS if range_cells is None else range_cells
+    factor = max(1, math.floor(range_fine / target))
     range_cells = range_fine / factor
     pad = math.floor(range_cells) + 2
     rows, cols = grid.shape
@@ -354,6 +361,48 @@ class Footprints:
             vals, self.piece_start[positions] + seg_offset[:-1, None], seg_offset[1:]
         )
 
+    def restricted(
+        self, positions: NDArray[np.int64], weight: NDArray[np.int32]
+    ) -> RestrictedFootprints:
+        """The footprints of ``positions`` cut down to the pooled cells ``weight`` leaves > 0.
+
+        For a search whose weights only ever fall from ``weight`` on (poses get added), the
+        gains of those positions are the same on the much shorter index. ``positions`` must
+        be sorted (runs of consecutive positions are gathered as one slice).
+        """
+        positions = np.asarray(positions, dtype=np.int64)
+        if positions.size == 0:
+            empty = np.zeros(0, dtype=np.int64)
+            return RestrictedFootprints(
+                positions, empty, np.zeros((0, self.piece_start.shape[1]), np.int64), empty, self
+            )
+        breaks = np.flatnonzero(np.diff(positions) != 1) + 1
+        run_first = positions[np.concatenate(([0], breaks))]
+        run_last = positions[np.concatenate((breaks - 1, [positions.size - 1]))]
+        index = np.concatenate(
+            [
+                self.index[self.offset[a] : self.offset[b + 1]]
+                for a, b in zip(run_first.tolist(), run_last.tolist(), strict=True)
+            ]
+        )
+        keep = np.take(weight, index) > 0
+        lengths = self.offset[positions + 1] - self.offset[positions]
+        seg_offset = np.concatenate(([0], np.cumsum(lengths))).astype(np.int64)
+        starts = self.piece_start[positions] + seg_offset[:-1, None]  # into ``index``
+        # kept entries per piece (a piece runs to the next one's start, the last to the end)
+        bounds = np.concatenate((starts, seg_offset[1:, None]), axis=1).ravel()
+        padded = np.concatenate((keep, [False])).astype(np.int32)
+        per_piece = np.add.reduceat(padded, np.minimum(bounds, keep.size))
+        per_piece = np.where(np.diff(bounds, append=bounds[-1]) > 0, per_piece, 0)
+        rank = np.concatenate(([0], np.cumsum(per_piece)))[:-1].reshape(starts.shape[0], -1)
+        return RestrictedFootprints(
+            positions=positions,
+            index=index[keep],
+            piece_start=rank[:, :-1].copy(),
+            ends=rank[:, -1].copy(),
+            parent=self,
+        )
+
     def sector(self, position: int, heading: int) -> NDArray[np.int64]:
         """Flat pooled indices seen by ``position`` at heading index ``heading``."""
         seg = self.index[self.offset[position] : self.offset[position + 1]]
@@ -365,6 +414,26 @@ class Footprints:
             if inside > 0.5
         ]
         return np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class RestrictedFootprints:
+    """Some positions' footprints on fewer pooled cells (``Footprints.restricted``).
+
+    ``index`` holds the kept flat pooled cells of all ``positions`` one after the other;
+    ``piece_start[i, j]`` is where piece ``j`` of position ``i`` starts in it (absolute) and
+    ``ends[i]`` where position ``i`` ends.
+    """
+
+    positions: NDArray[np.int64]
+    index: NDArray[np.int64]
+    piece_start: NDArray[np.int64]
+    ends: NDArray[np.int64]
+    parent: Footprints
+
+    def gains(self, weight: NDArray[np.int32]) -> NDArray[np.int64]:
+        """``(len(positions), H)`` scored gains for ``weight`` (at most the creation weight)."""
+        return self.parent._piece_gains(np.take(weight, self.index), self.piece_start, self.ends)
 
 
 def compute_footprints(

@@ -37,7 +37,6 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
-from scipy.spatial import cKDTree
 
 from fare_patrol.planner.candidates import (
     Footprints,
@@ -78,6 +77,13 @@ _TURN_WEIGHT = 1.0
 _RESCORE_BATCH = 16
 _DISCONNECTED_FACTOR = 4.0
 _SEED_SEARCH_RANGES = 2.0  # seed stops' distances are searched this many ranges out
+#: The refinement (``planner.refine``): ruins tried, stops per ruin, the coarse scorer's range
+#: [pooled cells], and the largest loop it runs on (beyond, its fixed ruins change little
+#: and its set-up -- one tree per stop, a reorder -- costs seconds).
+REFINE_RUINS = 30
+REFINE_WINDOW = 5
+REFINE_SCORING_CELLS = 25.0
+REFINE_MAX_STOPS = 120
 
 ShouldStop = Callable[[], bool]
 Progress = Callable[[float], None]
@@ -347,7 +353,7 @@ def _lattice(context: _Context) -> tuple[list[_Pick], str, tuple[int, ...] | Non
     target = min(1.0, options.coverage_target + COVERAGE_MARGIN)
     target_cells = math.ceil(target * context.floor_total - 1e-9)
     negligible = _negligible_cells(context)
-    graph = _lattice_graph(context, footprints.cells, spacing)
+    graph = _lattice_graph(context, footprints.cells, spacing, octile=not seed)
     picks, reason, loop = _travel_greedy(context, footprints, graph, target_cells, negligible, seed)
     if seed:
         reason = f"{reason}; lane sweep of {len(seed)} forward-looking stops, then the greedy fill"
@@ -356,10 +362,105 @@ def _lattice(context: _Context) -> tuple[list[_Pick], str, tuple[int, ...] | Non
     # the loop order survives pruning: the remaining picks keep their places on it
     index = {id(pick): k for k, pick in enumerate(kept)}
     order = tuple(index[id(picks[slot])] for slot in loop if id(picks[slot]) in index)
+    if not seed and len(order) == len(kept) and 3 <= len(kept) <= REFINE_MAX_STOPS:
+        kept = _refine(context, footprints, graph, [kept[k] for k in order], target_cells)
+        order = tuple(range(len(kept)))
+        reason = f"{reason}; refined on the loop time"
     return kept, reason, (order if len(order) == len(kept) and kept else None)
 
 
-def _lattice_graph(context: _Context, cells: NDArray[np.int32], spacing: int) -> csr_matrix:
+def _refine(
+    context: _Context,
+    footprints: Footprints,
+    graph: csr_matrix,
+    loop: list[_Pick],
+    target_cells: int,
+) -> list[_Pick]:
+    """``refine.refine_cover`` over the greedy's loop; the picks in the refined loop order.
+
+    The search scores candidates on a coarser pooled grid (``REFINE_SCORING_CELLS``): it
+    rescores a neighbourhood at every insertion, and the exact rule decides anyway.
+    """
+    from fare_patrol.planner.refine import CoverProblem, refine_cover
+
+    robot = context.options.robot
+    cells_of = [(int(r), int(c)) for r, c in footprints.cells.tolist()]
+    position_of = {cell: k for k, cell in enumerate(cells_of)}
+    coarse = scoring_grid(context.free, context.options.sensor, REFINE_SCORING_CELLS)
+    coarse_footprints = compute_footprints(
+        coarse, footprints.cells, context.headings, context.fov_rad, should_stop=context.should_stop
+    )
+    if coarse_footprints is None:  # stopped: keep the greedy's loop
+        return loop
+    problem = CoverProblem(
+        footprints=coarse_footprints,
+        scoring=coarse,
+        view=lambda position: context.view(cells_of[position]),
+        fov_rad=context.fov_rad,
+        headings_rad=context.headings,
+        floor_flat=context.floor_flat,
+        grid_cols=context.free.grid.cols,
+        need_cells=target_cells,
+        negligible_cells=_negligible_cells(context),
+        graph=graph,
+        resolution_m=context.free.grid.resolution_m,
+        v_lin_mps=robot.v_lin_mps,
+        v_ang_radps=robot.v_ang_radps,
+        stop_overhead_s=_STOP_OVERHEAD_RAD / robot.v_ang_radps,
+        range_cells=context.range_cells,
+    )
+    stops = [(position_of[pick.cell], pick.heading) for pick in loop]
+    refined = refine_cover(problem, stops, window=REFINE_WINDOW, max_ruins=REFINE_RUINS)
+    seen = np.zeros(context.floor_flat.size, dtype=bool)
+    picks = []
+    for position, heading in refined:
+        cell = cells_of[position]
+        cells = context.footprint(cell, heading)
+        picks.append(
+            _Pick(cell=cell, heading=heading, gain=int(np.count_nonzero(~seen[cells])), cells=cells)
+        )
+        seen[cells] = True
+    return picks
+
+
+def _pairs_within(cells: NDArray[np.int32], radius: float) -> NDArray[np.int64]:
+    """All pairs ``i < j`` of cells at most ``radius`` apart, ``(M, 2)``, sorted.
+
+    Cells are bucketed on a grid of ``radius``; a pair lies in one bucket or in two
+    neighbouring ones, so each bucket is matched with itself and four of its neighbours.
+    """
+    n = cells.shape[0]
+    points = cells.astype(np.int64)
+    size = max(1, math.ceil(radius))
+    bucket = points // size
+    bucket -= bucket.min(axis=0)
+    width = int(bucket[:, 1].max()) + 3
+    key = (bucket[:, 0] + 1) * width + bucket[:, 1] + 1
+    order = np.argsort(key, kind="stable")
+    sorted_key = key[order]
+    limit = radius * radius
+    found: list[NDArray[np.int64]] = []
+    for offset in (0, 1, width - 1, width, width + 1):
+        lo = np.searchsorted(sorted_key, key + offset, side="left")
+        hi = np.searchsorted(sorted_key, key + offset, side="right")
+        counts = hi - lo
+        first = np.repeat(np.arange(n, dtype=np.int64), counts)
+        start = np.repeat(lo - np.concatenate(([0], np.cumsum(counts)[:-1])), counts)
+        second = order[np.arange(first.size, dtype=np.int64) + start]
+        if offset == 0:
+            keep = first < second
+            first, second = first[keep], second[keep]
+        d = points[first] - points[second]
+        near = (d * d).sum(axis=1) <= limit
+        found.append(np.stack((first[near], second[near]), axis=1))
+    pairs = np.concatenate(found)
+    pairs = np.sort(pairs, axis=1)
+    return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
+
+
+def _lattice_graph(
+    context: _Context, cells: NDArray[np.int32], spacing: int, *, octile: bool = False
+) -> csr_matrix:
     """Lattice positions joined where the straight segment between them stays reachable.
 
     Pairs closer than ``2.5 spacing`` are candidates (neighbouring blocks and knight moves);
@@ -369,13 +470,17 @@ def _lattice_graph(context: _Context, cells: NDArray[np.int32], spacing: int) ->
     res = context.free.grid.resolution_m
     if n < 2:
         return csr_matrix((n, n))
-    pairs = cKDTree(cells).query_pairs(2.5 * spacing, output_type="ndarray")
+    pairs = _pairs_within(cells, 2.5 * spacing)
     if pairs.size == 0:
         return csr_matrix((n, n))
     a = cells[pairs[:, 0]].astype(np.float64)
     b = cells[pairs[:, 1]].astype(np.float64)
     length = np.hypot(*(b - a).T)
     steps = np.maximum(1, np.ceil(length / 0.5)).astype(np.int64)
+    if octile:
+        # the evaluator measures 8-connected paths: a straight segment is that long
+        delta = np.abs(b - a)
+        length = delta.max(axis=1) + (math.sqrt(2.0) - 1.0) * delta.min(axis=1)
     owner = np.repeat(np.arange(pairs.shape[0]), steps + 1)
     first = np.concatenate(([0], np.cumsum(steps + 1)))[:-1]
     t = (np.arange(owner.size) - first[owner]) / steps[owner]

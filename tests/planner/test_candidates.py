@@ -147,6 +147,29 @@ def test_gains_follow_the_weights_left() -> None:
             assert table[p, h] == int(np.sum(weight[fp.sector(p, h)]))
 
 
+def test_restricted_footprints_score_like_the_full_ones_while_weights_fall() -> None:
+    occ = _box(40, 40)
+    occ[10:30, 20] = OCCUPIED
+    free = _free(occ)
+    sensor = SensorModel.from_degrees(90.0, 1.5)
+    scoring = scoring_grid(free, sensor)
+    headings = heading_angles(15.0)
+    fp = compute_footprints(scoring, lattice_candidates(free, 3), headings, sensor.fov_rad)
+    assert fp is not None
+    rng = np.random.default_rng(3)
+    weight = np.where(rng.random(scoring.weight.size) < 0.2, scoring.weight, 0).astype(np.int32)
+    positions = np.array(sorted({1, 2, 3, 7, 8, fp.count - 1}), dtype=np.int64)
+    restricted = fp.restricted(positions, weight)
+    assert restricted.index.size < fp.index[fp.offset[1] : fp.offset[4]].size * 2
+    np.testing.assert_array_equal(restricted.gains(weight), fp.gains_of(weight, positions))
+    lower = np.where(rng.random(weight.size) < 0.5, weight, 0).astype(np.int32)
+    np.testing.assert_array_equal(restricted.gains(lower), fp.gains_of(lower, positions))
+    assert fp.restricted(np.zeros(0, dtype=np.int64), weight).gains(weight).shape == (
+        0,
+        headings.size,
+    )
+
+
 def test_cancelled_scoring_returns_none() -> None:
     free = _free(_box(30, 30))
     sensor = SensorModel.from_degrees(90.0, 1.0)

@@ -134,5 +134,6 @@ def test_plan_patrol_hands_the_selection_loop_to_the_ordering(
 
     monkeypatch.setattr(ordering, "order_tour", spy)
     plan = plan_patrol(two_rooms(), OPTIONS)
-    assert len(seen) == 1 and seen[0] is not None
-    assert sorted(seen[0]) == list(range(len(plan.waypoints)))  # type: ignore[call-overload]
+    # the last call is the ordering stage's (the selection's refinement orders on its own)
+    assert seen and seen[-1] is not None
+    assert sorted(seen[-1]) == list(range(len(plan.waypoints)))  # type: ignore[call-overload]

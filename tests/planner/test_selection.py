@@ -289,3 +289,15 @@ def test_house(strategy: str) -> None:
     else:
         assert sel.coverage >= 0.9
     assert len(sel.viewpoints) <= 40
+
+
+def test_lattice_pairs_are_all_pairs_within_the_radius() -> None:
+    from fare_patrol.planner.selection import _pairs_within
+
+    rng = np.random.default_rng(5)
+    for radius in (2.5, 7.5, 25.0):
+        cells = rng.integers(0, 60, size=(300, 2)).astype(np.int32)
+        found = {tuple(pair) for pair in _pairs_within(cells, radius).tolist()}
+        d2 = ((cells[:, None, :].astype(np.int64) - cells[None, :, :]) ** 2).sum(axis=2)
+        i, j = np.nonzero(np.triu(d2 <= radius * radius, 1))
+        assert found == set(zip(i.tolist(), j.tolist(), strict=True))
