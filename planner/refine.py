@@ -23,8 +23,9 @@ the result again on the exact geodesics; this stage chooses the stops and their 
 
 Deterministic: the stretches are tried in loop order (after a kept change the same place is
 tried again), until a whole lap of the loop improves nothing or ``max_ruins`` stretches were
-tried. Coverage is kept with the exact rule throughout: the result sees at least
-``CoverProblem.need_cells`` whenever the given loop did, and its estimate is never longer.
+tried; a last pass drops every stop the others make redundant. Coverage is kept with the
+exact rule throughout: the result sees at least ``CoverProblem.need_cells`` whenever the
+given loop did, and every stop sees floor no other stop sees.
 """
 
 from __future__ import annotations
@@ -134,6 +135,9 @@ def refine_cover(
         search.undo(mark)
         unimproved += 1
         slot += 1
+    # a ruin prunes near itself only: drop what the final loop makes redundant anywhere,
+    # even a stop the estimate prices at nothing (it sees nothing the others do not)
+    _prune(search, list(range(len(search.stops))), free_stops=True)
     return list(zip(search.stops, search.heads, strict=True))
 
 
@@ -477,8 +481,11 @@ def _best_insertion(
     return None if best is None else best[1:]
 
 
-def _prune(search: _Search, slots: list[int]) -> None:
-    """Drop stops among ``slots`` the others make redundant, largest time saving first."""
+def _prune(search: _Search, slots: list[int], *, free_stops: bool = False) -> None:
+    """Drop stops among ``slots`` the others make redundant, largest time saving first.
+
+    Only stops whose removal saves time, or with ``free_stops`` any redundant one.
+    """
     p = search.p
     while len(search.stops) > 2:
         k = len(search.stops)
@@ -493,7 +500,7 @@ def _prune(search: _Search, slots: list[int]) -> None:
             saving = _removal_saving_s(search, slot)
             if best is None or saving > best[0]:
                 best = (saving, slot)
-        if best is None or best[0] <= 0.0:
+        if best is None or (best[0] <= 0.0 and not free_stops):
             return
         slot = best[1]
         search.remove(search.cells(search.stops[slot], search.heads[slot]))

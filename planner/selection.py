@@ -837,10 +837,21 @@ def _heading_options(context: _Context, picks: list[_Pick]) -> list[tuple[int, .
 
 
 def _frontier(context: _Context) -> tuple[list[_Pick], str]:
+    """The paper's loop (Steps 1-3) from the start pose; stops by ``options.frontier_stop``.
+
+    ``"coverage"``: until the exact seen floor reaches ``coverage_target`` (like
+    ``lattice``, without its margin), or no candidate adds a worthwhile gain (the lattice's
+    negligible gain). ``"paper"``: until ``A_total > A_min`` or ``dA/A < eps``.
+    """
     free = context.free
     options = context.options
-    a_min = options.frontier_area_min_fraction * context.floor_total
-    eps = options.frontier_gain_eps
+    paper = options.frontier_stop == "paper"
+    if paper:
+        a_min = options.frontier_area_min_fraction * context.floor_total
+    else:
+        a_min = math.ceil(options.coverage_target * context.floor_total - 1e-9) - 0.5
+    eps = options.frontier_gain_eps if paper else 0.0
+    negligible = 1 if paper else _negligible_cells(context)
     spacing = lattice_spacing_cells(free, options.sensor)
     start = (int(free.start.row), int(free.start.col))
     if options.start is not None:
@@ -860,50 +871,74 @@ def _frontier(context: _Context) -> tuple[list[_Pick], str]:
     for _ in range(int(np.count_nonzero(free.reachable))):
         context.report(min(0.95, context.seen_count / max(1.0, a_min)))
         if context.seen_count > a_min:
-            return picks, (
-                f"A_total > A_min: seen {context.seen_count / context.floor_total:.2%} "
-                f"> {options.frontier_area_min_fraction:.1%} of the floor"
-            )
+            return picks, _frontier_reached(context, paper)
         if context.stopped():
             return picks, "stopped by the caller before a stopping rule held"
-        seen_mask = context.seen.reshape(free.grid.shape)
-        cells = [
-            (int(r), int(c))
-            for r, c in frontier_candidates(free, seen_mask, spacing)
-            if (int(r), int(c)) not in used
-        ]
-        fresh = [cell for cell in cells if cell not in cache]
-        if fresh:
-            built = compute_footprints(
-                context.scoring,
-                np.asarray(fresh, dtype=np.int32).reshape(-1, 2),
-                context.headings,
-                context.fov_rad,
-                should_stop=context.should_stop,
-            )
-            if built is None:
-                return picks, "stopped by the caller before a stopping rule held"
-            for i, cell in enumerate(fresh):
-                cache[cell] = (built, i)
-        best_gain, best_cell, best_heading = 0, None, 0
-        for cell in cells:
-            store, index = cache[cell]
-            gains = store.gains(context.weight, index)
-            heading = int(np.argmax(gains))
-            if gains[heading] > best_gain:
-                best_gain, best_cell, best_heading = int(gains[heading]), cell, heading
-        if best_cell is None:
+        best = _best_frontier_pose(context, spacing, used, cache)
+        if best is None:
             return picks, "no candidate left: no frontier cell adds unseen floor"
+        best_cell, best_heading = best
         gain = context.new_cells(best_cell, best_heading)
         total = context.seen_count + gain
-        if gain / max(1, total) < eps:
+        if paper and gain / max(1, total) < eps:
             return picks, (
                 f"dA/A < eps: the best candidate adds {gain / max(1, total):.4f} "
                 f"< {eps} of the seen area"
             )
+        if gain < negligible:
+            return picks, _exhausted(context, math.ceil(a_min))
         picks.append(context.commit(best_cell, best_heading))
         used.add(best_cell)
     return picks, "no candidate left: every reachable cell was used"
+
+
+def _frontier_reached(context: _Context, paper: bool) -> str:
+    options = context.options
+    share = context.seen_count / context.floor_total
+    if paper:
+        return (
+            f"A_total > A_min: seen {share:.2%} > {options.frontier_area_min_fraction:.1%} "
+            "of the floor"
+        )
+    return f"coverage target {options.coverage_target:.1%} reached (seen {share:.2%})"
+
+
+def _best_frontier_pose(
+    context: _Context,
+    spacing: int,
+    used: set[tuple[int, int]],
+    cache: dict[tuple[int, int], tuple[Footprints, int]],
+) -> tuple[tuple[int, int], int] | None:
+    """The frontier candidate and heading of largest scored gain (``None``: no gain left).
+
+    Candidates new since the last round are scored once; ``cache`` keeps their footprints.
+    """
+    free = context.free
+    seen_mask = context.seen.reshape(free.grid.shape)
+    cells = [
+        (int(r), int(c))
+        for r, c in frontier_candidates(free, seen_mask, spacing)
+        if (int(r), int(c)) not in used
+    ]
+    fresh = [cell for cell in cells if cell not in cache]
+    if fresh:
+        built = compute_footprints(
+            context.scoring,
+            np.asarray(fresh, dtype=np.int32).reshape(-1, 2),
+            context.headings,
+            context.fov_rad,
+        )
+        assert built is not None  # no should_stop passed: never cut
+        for i, cell in enumerate(fresh):
+            cache[cell] = (built, i)
+    best_gain, best_cell, best_heading = 0, None, 0
+    for cell in cells:
+        store, index = cache[cell]
+        gains = store.gains(context.weight, index)
+        heading = int(np.argmax(gains))
+        if gains[heading] > best_gain:
+            best_gain, best_cell, best_heading = int(gains[heading]), cell, heading
+    return None if best_cell is None else (best_cell, best_heading)
 
 
 def _nearest_heading(headings: NDArray[np.float64], yaw_grid_rad: float) -> int:

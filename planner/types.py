@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 from fare_patrol.planner.grid import Cell, OccupancyGrid, Pose
 
 Strategy = Literal["lattice", "frontier"]
+FrontierStop = Literal["coverage", "paper"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -47,7 +48,10 @@ class PlanOptions:
     ``coverage_target`` is a fraction in (0, 1]. ``heading_step_deg`` is the resolution of the
     heading search for candidate poses. ``time_budget_s`` bounds the ordering search (the
     plan is still returned, with the best order found so far). ``start`` of ``None`` means
-    "the free cell of largest clearance in the largest free component".
+    "the free cell of largest clearance in the largest free component". ``frontier_stop``
+    chooses when the ``frontier`` strategy stops: ``"coverage"`` (default) once the exact
+    coverage reaches ``coverage_target`` (or no pose adds a worthwhile gain), ``"paper"`` by
+    the paper's rules on ``frontier_area_min_fraction`` and ``frontier_gain_eps``.
     """
 
     sensor: SensorModel = SensorModel()
@@ -64,6 +68,9 @@ class PlanOptions:
     # GRASP
     grasp_alpha: float = 0.3
     grasp_iterations: int = 32
+    # frontier: "coverage" stops at coverage_target (like lattice); "paper" at the paper's
+    # rules (A_total > frontier_area_min_fraction or dA/A < frontier_gain_eps)
+    frontier_stop: FrontierStop = "coverage"
 
 
 @dataclass(frozen=True, slots=True, eq=False)

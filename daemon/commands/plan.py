@@ -35,6 +35,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--coverage-target", type=float, default=0.95, help="fraction of the floor to see"
     )
     parser.add_argument("--strategy", choices=("lattice", "frontier"), default="lattice")
+    parser.add_argument(
+        "--frontier-stop",
+        choices=("coverage", "paper"),
+        default="coverage",
+        help="when frontier stops: at --coverage-target, or by the paper's A_min / dA/A rules",
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed of the GRASP ordering")
     parser.add_argument(
         "--start",
@@ -207,6 +213,7 @@ def run(args: argparse.Namespace) -> int:
             sensor=SensorModel.from_degrees(args.fov_deg, args.range_m),
             robot=RobotModel(radius_m=args.robot_radius_m),
             strategy=args.strategy,
+            frontier_stop=args.frontier_stop,
             coverage_target=args.coverage_target,
             seed=args.seed,
             start=None if args.start is None else Pose(*args.start),

@@ -221,7 +221,9 @@ def test_yaw_is_in_the_map_frame() -> None:
 
 def test_frontier_starts_at_the_start_and_stops_above_a_min() -> None:
     free = two_rooms()
-    options = _options(90.0, 2.0, strategy="frontier", frontier_area_min_fraction=0.5)
+    options = _options(
+        90.0, 2.0, strategy="frontier", frontier_area_min_fraction=0.5, frontier_stop="paper"
+    )
     sel = select_viewpoints(free, options)
     assert sel.strategy == "frontier"
     assert sel.viewpoints[0].cell == free.start
@@ -241,10 +243,32 @@ def test_frontier_start_yaw_is_the_given_one() -> None:
 
 def test_frontier_stops_on_small_relative_gain() -> None:
     free = two_rooms()
-    options = _options(90.0, 2.0, strategy="frontier", frontier_gain_eps=0.9)
+    options = _options(
+        90.0, 2.0, strategy="frontier", frontier_gain_eps=0.9, frontier_stop="paper"
+    )
     sel = select_viewpoints(free, options)
     assert len(sel.viewpoints) == 1
     assert sel.stop_reason.startswith("dA/A < eps")
+    # the default rule ignores eps and goes on to the coverage target
+    sel = select_viewpoints(free, _options(90.0, 2.0, strategy="frontier", frontier_gain_eps=0.9))
+    assert len(sel.viewpoints) > 1
+    assert sel.coverage >= 0.95
+    assert sel.stop_reason.startswith("coverage target 95.0% reached")
+
+
+@pytest.mark.parametrize("target", [0.5, 0.8, 0.97])
+def test_frontier_stops_at_the_coverage_target(target: float) -> None:
+    free = two_rooms()
+    options = _options(90.0, 2.0, strategy="frontier", coverage_target=target)
+    sel = select_viewpoints(free, options)
+    assert sel.coverage >= target
+    # one stop fewer would not have been enough: it stops at the target, not beyond
+    fewer = select_viewpoints(
+        free,
+        _options(90.0, 2.0, strategy="frontier", coverage_target=sel.coverage - 1e-9),
+    )
+    assert len(fewer.viewpoints) == len(sel.viewpoints)
+    _check(free, sel, options)
 
 
 def test_frontier_stops_when_no_candidate_is_left() -> None:
@@ -256,6 +280,7 @@ def test_frontier_stops_when_no_candidate_is_left() -> None:
         strategy="frontier",
         frontier_area_min_fraction=1.0,
         frontier_gain_eps=0.0,
+        frontier_stop="paper",
     )
     sel = select_viewpoints(free, options)
     assert len(sel.viewpoints) == 1
@@ -284,10 +309,7 @@ def test_house(strategy: str) -> None:
     options = _options(90.0, 5.0, strategy=strategy)
     sel = select_viewpoints(free, options)
     _check(free, sel, options)
-    if strategy == "lattice":
-        assert sel.coverage >= 0.95
-    else:
-        assert sel.coverage >= 0.9
+    assert sel.coverage >= 0.95  # frontier too: it honours the coverage target
     assert len(sel.viewpoints) <= 40
 
 

@@ -44,6 +44,24 @@ def test_given_start_is_kept(
     assert json.loads(out.read_text())["start"] == {"x": 0.5, "y": 3.5, "yaw": 0.0}
 
 
+@pytest.mark.parametrize("rule", ["coverage", "paper"])
+def test_frontier_stop_rule_is_chosen_and_recorded(
+    map_yaml: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], rule: str
+) -> None:
+    out = tmp_path / "plan.json"
+    args = ["plan", str(map_yaml), "--range-m", "2", "--strategy", "frontier"]
+    args += ["--coverage-target", "0.97", "--frontier-stop", rule, "--out", str(out), "--quiet"]
+    assert main(args) == 0, capsys.readouterr().err
+    data = json.loads(out.read_text())
+    assert data["options"]["frontier_stop"] == rule
+    selection_note = next(n for n in data["notes"] if n.startswith("selection: frontier"))
+    if rule == "coverage":
+        assert data["metrics"]["coverage"] >= 0.97
+        assert "coverage target 97.0% reached" in selection_note
+    else:
+        assert "coverage target" not in selection_note
+
+
 @pytest.mark.parametrize(
     ("extra", "message"),
     [
