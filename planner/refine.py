@@ -252,6 +252,7 @@ class _Search:
         self.weight = problem.scoring.weight.copy()
         self.seen = 0
         self._cells: dict[tuple[int, int], NDArray[np.int64]] = {}
+        self._pooled_of: dict[int, tuple[NDArray[np.int64], NDArray[np.int64]]] = {}
         self._journal: list[tuple[NDArray[np.int64], int]] = []
         for s, h in zip(self.stops, self.heads, strict=True):
             self.add(self.cells(s, h))
@@ -268,23 +269,39 @@ class _Search:
             self._cells[key] = found
         return found
 
-    def _pooled(self, flat: NDArray[np.int64]) -> NDArray[np.int64]:
-        cols = self.p.grid_cols
-        rc = np.stack((flat // cols, flat % cols), axis=1).astype(np.int32)
-        return self.p.scoring.flat_index(rc)
+    def unseen_in(self, position: int, heading: int) -> int:
+        """How many floor cells the pose would add (exact rule), without building its cells."""
+        view = self.p.view(position)
+        spans = view.ranges(float(self.p.headings_rad[heading]), self.p.fov_rad)
+        count = self.count
+        total = sum(int(np.count_nonzero(count[view.flat[a:b]] == 0)) for a, b in spans)
+        if self.p.fov_rad >= _TWO_PI:
+            total = int(np.count_nonzero(count[view.cells(0.0, _TWO_PI)] == 0))
+        return total
+
+    def _pooled(self, cells: NDArray[np.int64]) -> NDArray[np.int64]:
+        """The pooled cell of each fine cell of ``cells`` (an array the pose cache holds)."""
+        key = id(cells)
+        found = self._pooled_of.get(key)
+        if found is None or found[0] is not cells:
+            cols = self.p.grid_cols
+            rc = np.stack((cells // cols, cells % cols), axis=1).astype(np.int32)
+            found = (cells, self.p.scoring.flat_index(rc))
+            self._pooled_of[key] = found
+        return found[1]
 
     def add(self, cells: NDArray[np.int64]) -> None:
         self.count[cells] += 1
-        new = cells[self.count[cells] == 1]
-        self.seen += int(new.size)
-        np.subtract.at(self.weight, self._pooled(new), 1)
+        new = self.count[cells] == 1
+        self.seen += int(np.count_nonzero(new))
+        np.subtract.at(self.weight, self._pooled(cells)[new], 1)
         self._journal.append((cells, 1))
 
     def remove(self, cells: NDArray[np.int64]) -> None:
         self.count[cells] -= 1
-        gone = cells[self.count[cells] == 0]
-        self.seen -= int(gone.size)
-        np.add.at(self.weight, self._pooled(gone), 1)
+        gone = self.count[cells] == 0
+        self.seen -= int(np.count_nonzero(gone))
+        np.add.at(self.weight, self._pooled(cells)[gone], 1)
         self._journal.append((cells, -1))
 
     def mark(self) -> tuple[list[int], list[int], int]:
@@ -471,8 +488,7 @@ def _best_insertion(
         row, heading = divmod(int(flat), headings.size)
         if ratio[flat] <= 0.0 or (best is not None and best[0] >= _LAZY_FACTOR * ratio[flat]):
             break
-        exact = search.cells(int(candidates[row]), heading)
-        gain = int(np.count_nonzero(search.count[exact] == 0))
+        gain = search.unseen_in(int(candidates[row]), heading)
         if gain < p.negligible_cells:
             continue
         score = gain / float(added.ravel()[flat])

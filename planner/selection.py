@@ -32,6 +32,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
@@ -52,7 +53,7 @@ from fare_patrol.planner.errors import PlanningCancelled
 from fare_patrol.planner.grid import Cell, Pose
 from fare_patrol.planner.lanes import lane_stops, lanes_pay_off
 from fare_patrol.planner.types import FreeSpace, PlanOptions, Selection, Viewpoint
-from fare_patrol.planner.visibility import seen_by_poses, visible_disk
+from fare_patrol.planner.visibility import _effective_range, seen_by_poses, visible_disk
 
 __all__ = [
     "COVERAGE_MARGIN",
@@ -113,6 +114,50 @@ def select_viewpoints(
 
 
 # --- shared state -----------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class _DiskOffsets:
+    """Cell offsets around a cell centre within a range, sorted by bearing.
+
+    ``d_row``, ``d_col`` and ``bearing`` (grid frame, ``atan2(-d_row, d_col)``) in the order
+    ``_ExactView`` keeps (bearing, ties row-major); the centre itself (no bearing) is left
+    out. ``window`` is ``(row0 - row, col0 - col, rows, cols)`` of ``visible_disk``'s window
+    around a cell when the map does not clip it, and ``local_flat`` the offsets' flat
+    indices into that window.
+    """
+
+    d_row: NDArray[np.int64]
+    d_col: NDArray[np.int64]
+    bearing: NDArray[np.float64]
+    window: tuple[int, int, int, int]
+    local_flat: NDArray[np.int64]
+
+
+@lru_cache(maxsize=8)
+def _disk_offsets(range_cells: float) -> _DiskOffsets:
+    reach = math.floor(range_cells) + 1
+    d_row, d_col = np.mgrid[-reach : reach + 1, -reach : reach + 1]
+    d_row, d_col = d_row.ravel().astype(np.int64), d_col.ravel().astype(np.int64)
+    near = d_row * d_row + d_col * d_col <= (range_cells + 1.0) ** 2
+    keep = near & ((d_row != 0) | (d_col != 0))
+    d_row, d_col = d_row[keep], d_col[keep]
+    bearing = np.arctan2(-d_row.astype(np.float64), d_col.astype(np.float64))
+    order = np.argsort(bearing, kind="stable")
+    d_row, d_col, bearing = d_row[order], d_col[order], bearing[order]
+    # visible_disk's window around a cell centre (row + 0.5, col + 0.5), unclipped
+    effective = _effective_range(range_cells)
+    first = math.floor(0.5 - effective)
+    side = math.floor(0.5 + effective) + 1 - first
+    local_flat = (d_row - first) * side + (d_col - first)
+    inside = (d_row >= first) & (d_row < first + side) & (d_col >= first) & (d_col < first + side)
+    d_row, d_col, bearing, local_flat = (
+        d_row[inside],
+        d_col[inside],
+        bearing[inside],
+        local_flat[inside],
+    )
+    return _DiskOffsets(d_row, d_col, bearing, (first, first, side, side), local_flat)
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -230,20 +275,31 @@ class _Context:
         row, col = cell
         window = visible_disk(self.occupied, (row + 0.5, col + 0.5), self.range_cells)
         rows, cols = window.shape
-        floor = np.asarray(self.free.floor)[
-            window.row0 : window.row0 + rows, window.col0 : window.col0 + cols
-        ]
-        local_r, local_c = np.nonzero(window.mask & floor)
-        abs_r = local_r + window.row0
-        abs_c = local_c + window.col0
-        dy = -(abs_r.astype(np.float64) - row)
-        dx = abs_c.astype(np.float64) - col
-        flat = abs_r.astype(np.int64) * self.free.grid.cols + abs_c
-        at_centre = (dy == 0.0) & (dx == 0.0)
-        bearing = np.arctan2(dy[~at_centre], dx[~at_centre])
-        order = np.argsort(bearing, kind="stable")
+        width = self.free.grid.cols
+        # the disk's offsets come sorted by bearing (ties row-major): no sort per view
+        offsets = _disk_offsets(self.range_cells)
+        mask = window.mask.ravel()
+        if (window.row0 - row, window.col0 - col, rows, cols) == offsets.window:
+            keep = mask[offsets.local_flat]  # the window is not clipped by the map's edges
+        else:
+            local_r = offsets.d_row + (row - window.row0)
+            local_c = offsets.d_col + (col - window.col0)
+            inside = (local_r >= 0) & (local_r < rows) & (local_c >= 0) & (local_c < cols)
+            keep = np.zeros(offsets.d_row.size, dtype=bool)
+            keep[inside] = mask[local_r[inside] * cols + local_c[inside]]
+        flat = offsets.d_row * width + offsets.d_col + (row * width + col)
+        keep[keep] &= self.floor_flat[flat[keep]]
+        centre = np.asarray([row * width + col], dtype=np.int64)
+        at_centre = bool(
+            0 <= row - window.row0 < rows
+            and 0 <= col - window.col0 < cols
+            and mask[(row - window.row0) * cols + (col - window.col0)]
+            and self.floor_flat[centre[0]]
+        )
         view = _ExactView(
-            flat=flat[~at_centre][order], bearing=bearing[order], centre=flat[at_centre]
+            flat=flat[keep],
+            bearing=offsets.bearing[keep],
+            centre=centre if at_centre else centre[:0],
         )
         self.views[cell] = view
         return view
