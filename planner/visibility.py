@@ -172,15 +172,24 @@ def _quadrant_targets(
 
 
 def _quadrant_occluders(
-    occ: BoolArray, py: float, px: float, range_cells: float, targets: _QuadrantTargets
+    occ: BoolArray,
+    edge: BoolArray,
+    py: float,
+    px: float,
+    range_cells: float,
+    targets: _QuadrantTargets,
 ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int32]]:
-    """Index ranges ``[lo, hi)`` of ``targets`` each occluder covers, and the occluder keys."""
+    """Index ranges ``[lo, hi)`` of ``targets`` each occluder covers, and the occluder keys.
+
+    Occluding cells come from ``edge`` (the occupied cells that can be a segment's first
+    blocker, see ``_first_blockers``), squeezed corners from ``occ``.
+    """
     rows, cols = occ.shape
     u_sorted = targets.u_sorted
     # occluding cells: interior meets the open quadrant (i + 1 > py, j + 1 > px)
     occ_row0 = max(0, math.floor(py))
     occ_col0 = max(0, math.floor(px))
-    oi, oj = np.nonzero(occ[occ_row0:, occ_col0:])
+    oi, oj = np.nonzero(edge[occ_row0:, occ_col0:])
     oi = oi + occ_row0
     oj = oj + occ_col0
     keep = (oi + oj) < targets.max_key
@@ -215,6 +224,25 @@ def _quadrant_occluders(
     key = np.concatenate(key_parts)
     nonempty = lo < hi
     return lo[nonempty], hi[nonempty], key[nonempty]
+
+
+def _first_blockers(occ: BoolArray, py: float, px: float) -> BoolArray:
+    """The occupied cells of a window that can block a segment from ``(py, px)`` first.
+
+    An occupied cell whose four edge neighbours are all occupied (inside the window) is
+    never the first one a segment from a point outside the occupied region crosses: to
+    reach its interior the segment crosses the interior of a neighbour first (through an
+    edge), or a corner squeezed between two occupied neighbours (through its corner), both
+    with a smaller key, and a segment inside the window never leaves it. Such cells are
+    left out, except around the point itself (a point on an occupied cell's boundary).
+    """
+    inner = np.zeros_like(occ)
+    inner[1:-1, 1:-1] = (
+        occ[1:-1, 1:-1] & occ[:-2, 1:-1] & occ[2:, 1:-1] & occ[1:-1, :-2] & occ[1:-1, 2:]
+    )
+    row, col = math.floor(py), math.floor(px)
+    inner[max(0, row - 1) : row + 2, max(0, col - 1) : col + 2] = False
+    return occ & ~inner
 
 
 def _axis_rays(occ: BoolArray, py: float, px: float, range_cells: float, out: BoolArray) -> None:
@@ -292,10 +320,13 @@ def visible_disk(
     flat_parts: list[NDArray[np.intp]] = []
     target_keys: list[NDArray[np.int32]] = []
     offset = 0
+    blockers = _first_blockers(occ, ly, lx)
     for flip_rows in (False, True):
         for flip_cols in (False, True):
             view = occ[::-1] if flip_rows else occ
             view = view[:, ::-1] if flip_cols else view
+            edge = blockers[::-1] if flip_rows else blockers
+            edge = edge[:, ::-1] if flip_cols else edge
             if sector is not None and not _sector_touches(sector, flip_rows, flip_cols):
                 continue
             qy = rows - ly if flip_rows else ly
@@ -303,7 +334,7 @@ def visible_disk(
             targets = _quadrant_targets(qy, qx, rows, cols, range_cells, flip_rows, flip_cols)
             if not targets.flat.size:
                 continue
-            lo, hi, key = _quadrant_occluders(view, qy, qx, range_cells, targets)
+            lo, hi, key = _quadrant_occluders(view, edge, qy, qx, range_cells, targets)
             lo_parts.append(lo + offset)
             hi_parts.append(hi + offset)
             key_parts.append(key)

@@ -118,7 +118,8 @@ def test_window_is_clipped_at_the_map_border() -> None:
 def _scenes(draw: st.DrawFn) -> tuple[np.ndarray, tuple[float, float], float, float, float]:
     rows = draw(st.integers(2, 14))
     cols = draw(st.integers(2, 14))
-    density = draw(st.sampled_from([0.0, 0.15, 0.3, 0.5]))
+    # dense scenes have occupied cells inside occupied regions (never a first blocker)
+    density = draw(st.sampled_from([0.0, 0.15, 0.3, 0.5, 0.7, 0.85]))
     seed = draw(st.integers(0, 2**32 - 1))
     occ = np.random.default_rng(seed).random((rows, cols)) < density
     kind = draw(st.sampled_from(["centre", "quarter", "corner", "float"]))
