@@ -87,29 +87,40 @@ WindowMask = Window  # alias: a Window whose mask is the result of a visibility 
 def _stabbing_min(
     count: int, lo: NDArray[np.int64], hi: NDArray[np.int64], key: NDArray[np.int32]
 ) -> NDArray[np.int32]:
-    """For each index ``t < count``: the least ``key`` of the ranges ``[lo, hi)`` holding ``t``."""
+    """For each index ``t < count``: the least ``key`` of the ranges ``[lo, hi)`` holding ``t``.
+
+    A segment tree over ``count`` leaves: each range is split into its canonical nodes
+    (bottom-up, every level at once), every node keeps the least key put on it (one
+    ``minimum.at``), and the minima are pushed down to the leaves level by level.
+    """
     size = 1 << max(0, (count - 1).bit_length())
     tree = np.full(2 * size, _NO_OCCLUDER, dtype=np.int32)
     left = lo + size
     right = hi + size
     keys = key
+    nodes: list[NDArray[np.int64]] = []
+    node_keys: list[NDArray[np.int32]] = []
     while left.size:
         active = left < right
         left, right, keys = left[active], right[active], keys[active]
         if not left.size:
             break
         odd = (left & 1) == 1
-        np.minimum.at(tree, left[odd], keys[odd])
+        nodes.append(left[odd])
+        node_keys.append(keys[odd])
         left = left + odd
         odd = (right & 1) == 1
         right = right - odd
-        np.minimum.at(tree, right[odd], keys[odd])
+        nodes.append(right[odd])
+        node_keys.append(keys[odd])
         left >>= 1
         right >>= 1
+    if nodes:
+        np.minimum.at(tree, np.concatenate(nodes), np.concatenate(node_keys))
     start = 1
     while start < size:  # push every node's minimum down to its children
-        children = tree[2 * start : 4 * start]
-        np.minimum(children, np.repeat(tree[start : 2 * start], 2), out=children)
+        children = tree[2 * start : 4 * start].reshape(-1, 2)
+        np.minimum(children, tree[start : 2 * start, None], out=children)
         start *= 2
     return tree[size : size + count]
 
