@@ -48,6 +48,7 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from dataclasses import field as dataclass_field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -761,6 +762,116 @@ def default_kicks(n: int) -> int:
     return 0 if n <= _GRASP_MAX_N else 20 * n
 
 
+@dataclass(slots=True, eq=False)
+class _Run:
+    """One ``order_tour`` search: the loop under local search, the best loop so far.
+
+    ``reason`` is why the search ended (``None`` while it goes on); ``done`` counts the
+    constructions taken to a local optimum.
+    """
+
+    search: _Search
+    rng: np.random.Generator
+    first: int
+    deadline: float
+    should_stop: Callable[[], bool] | None
+    best: NDArray[np.intp] = dataclass_field(default_factory=lambda: np.zeros(0, np.intp))
+    best_t: float = math.inf
+    done: int = 0
+    reason: str | None = None
+
+    def stopped(self) -> str | None:
+        if time.perf_counter() > self.deadline:
+            return "time_budget"
+        if self.should_stop is not None and self.should_stop():
+            return "should_stop"
+        return None
+
+    def optimise(self, tour: NDArray[np.intp], deadline: float) -> bool:
+        """Take ``tour`` to a local optimum (within ``deadline``); keep it if best; cut?"""
+        self.search.set_tour(tour)
+        cut = _local_search(self.search, None, deadline, self.should_stop)
+        self.done += 1
+        if self.search.cost < self.best_t - _EPS:
+            self.best, self.best_t = self.search.tour.copy(), self.search.cost
+        return cut
+
+    def greedy(self, alpha: float) -> NDArray[np.intp]:
+        search = self.search
+        return _grasp_construct(search.leg, search.turns, self.first, self.rng, alpha)
+
+
+def _first_optima(run: _Run, start_tour: NDArray[np.intp] | None) -> None:
+    """The local optima of the greedy loop and of ``start_tour`` (the selection's loop).
+
+    Above ``_GRASP_MAX_N`` waypoints with a loop of its own (a lane sweep, a
+    cheapest-insertion loop), that loop's local optimum comes first and is always reached;
+    the greedy loop's gets what is left of the budget (it rarely wins on such instances and
+    its local search costs as much as the budget). Otherwise the greedy loop's local optimum
+    is always reached (a greedy loop alone can be far from it, and the local search is
+    fast: < 1 s for N = 850), then ``start_tour``'s. Only ``should_stop`` cuts them.
+    """
+    if start_tour is not None and run.search.n > _GRASP_MAX_N:
+        cut = run.optimise(start_tour, math.inf)
+        run.reason = "should_stop" if cut else run.stopped()
+        if run.reason is None and run.optimise(run.greedy(0.0), run.deadline):
+            run.reason = run.stopped() or "time_budget"
+        return
+    cut = run.optimise(run.greedy(0.0), math.inf)
+    if start_tour is not None:
+        if cut:  # counted, never searched: the caller asked to stop
+            run.search.set_tour(start_tour)
+            run.done += 1
+            if run.search.cost < run.best_t - _EPS:
+                run.best, run.best_t = run.search.tour.copy(), run.search.cost
+        else:
+            cut = run.optimise(start_tour, math.inf)
+    run.reason = "should_stop" if cut else None
+
+
+def _grasp_restarts(run: _Run, restarts: int, alpha: float) -> None:
+    """GRASP: randomised greedy constructions, each to a local optimum, until stale."""
+    stale = 0
+    for _ in range(max(0, restarts)):
+        run.reason = run.reason or run.stopped()
+        if run.reason or stale >= _GRASP_STALE:
+            break
+        stale += 1
+        best_t = run.best_t
+        cut = run.optimise(run.greedy(alpha), run.deadline)
+        if run.best_t < best_t:
+            stale = 0
+        if cut:
+            run.reason = run.stopped() or "time_budget"
+
+
+def _kick_rounds(run: _Run, kicks: int, stall_rule: bool) -> None:
+    """Iterated local search from the best loop: double-bridge kicks near a random place.
+
+    A kick is kept when the loop got shorter; with ``stall_rule`` the kicks end after
+    ``_KICK_STALE`` in a row that did not shorten it by ``_KICK_PROGRESS``.
+    """
+    search = run.search
+    search.set_tour(run.best)
+    stale = 0
+    for _ in range(kicks):
+        run.reason = run.reason or run.stopped()
+        if run.reason or (stall_rule and stale >= _KICK_STALE):
+            break
+        stale += 1
+        kicked, around = _double_bridge(search.tour, run.rng, _KICK_WINDOW)
+        search.set_tour(kicked)
+        cut = _local_search(search, around, run.deadline, run.should_stop, verify=False)
+        if search.cost < run.best_t - _EPS:
+            if search.cost < run.best_t * (1.0 - _KICK_PROGRESS):
+                stale = 0
+            run.best, run.best_t = search.tour.copy(), search.cost
+        else:
+            search.set_tour(run.best)
+        if cut:
+            run.reason = run.stopped() or "time_budget"
+
+
 def order_tour(
     cost: TourCost,
     *,
@@ -801,94 +912,20 @@ def order_tour(
         start_tour = np.asarray(list(initial), dtype=np.intp).reshape(-1)
         if start_tour.shape[0] != n or not np.array_equal(np.sort(start_tour), np.arange(n)):
             raise ValueError(f"initial order must be a permutation of the {n} waypoints")
-    started = time.perf_counter()
-    deadline = started + max(0.0, time_budget_s)
+    deadline = time.perf_counter() + max(0.0, time_budget_s)
     turns = _Turns(cost)
     leg_s = cost.leg_s
-    stop_reason = "iterations"
-    done = 0
     search = _Search(leg_s, turns, neighbour_lists(edge_cost_s(cost, turns), _NEIGHBOURS))
-
-    def stopped() -> str | None:
-        if time.perf_counter() > deadline:
-            return "time_budget"
-        if should_stop is not None and should_stop():
-            return "should_stop"
-        return None
-
+    run = _Run(search, rng, first, deadline, should_stop)
     if n <= 7:
-        best = _brute_force(leg_s, turns, first)
-        done, stop_reason = 1, "exact"
-    elif start_tour is not None and n > _GRASP_MAX_N:
-        # a large instance with a loop of its own (a lane sweep, a cheapest-insertion loop):
-        # that loop's local optimum is the first one, always reached; the greedy loop is
-        # taken to its local optimum within the budget (it rarely wins on such instances and
-        # its local search costs as much as the budget)
-        search.set_tour(start_tour)
-        cut = _local_search(search, None, math.inf, should_stop)
-        best, best_t = search.tour.copy(), search.cost
-        done = 1
-        reason = "should_stop" if cut else stopped()
-        if reason is None:
-            search.set_tour(_grasp_construct(leg_s, turns, first, rng, 0.0))
-            cut = _local_search(search, None, deadline, should_stop)
-            done += 1
-            if search.cost < best_t - _EPS:
-                best, best_t = search.tour.copy(), search.cost
-            if cut:
-                reason = stopped() or "time_budget"
+        run.best, run.done, run.reason = _brute_force(leg_s, turns, first), 1, "exact"
     else:
-        # the first local optimum is always reached (only should_stop cuts it): a greedy
-        # loop alone can be far from it, and the local search is fast (< 1 s for N = 850)
-        search.set_tour(_grasp_construct(leg_s, turns, first, rng, 0.0))
-        cut = _local_search(search, None, math.inf, should_stop)
-        best, best_t = search.tour.copy(), search.cost
-        done = 1
-        if start_tour is not None:
-            search.set_tour(start_tour)
-            if not cut:
-                cut = _local_search(search, None, math.inf, should_stop)
-            done += 1
-            if search.cost < best_t - _EPS:
-                best, best_t = search.tour.copy(), search.cost
-        reason = "should_stop" if cut else None
-    if n > 7:
-        grasp_runs = iterations - 1 if n <= _GRASP_MAX_N else 0
-        stale = 0
-        for _ in range(max(0, grasp_runs)):
-            reason = reason or stopped()
-            if reason or stale >= _GRASP_STALE:
-                break
-            stale += 1
-            search.set_tour(_grasp_construct(leg_s, turns, first, rng, alpha))
-            cut = _local_search(search, None, deadline, should_stop)
-            done += 1
-            if search.cost < best_t - _EPS:
-                best, best_t = search.tour.copy(), search.cost
-                stale = 0
-            if cut:
-                reason = stopped() or "time_budget"
-        n_kicks = default_kicks(n) if kicks is None else kicks
-        search.set_tour(best)
-        stale = 0
-        for _ in range(n_kicks):
-            reason = reason or stopped()
-            if reason or (kicks is None and stale >= _KICK_STALE):
-                break
-            stale += 1
-            kicked, around = _double_bridge(search.tour, rng, _KICK_WINDOW)
-            search.set_tour(kicked)
-            cut = _local_search(search, around, deadline, should_stop, verify=False)
-            if search.cost < best_t - _EPS:
-                if search.cost < best_t * (1.0 - _KICK_PROGRESS):
-                    stale = 0
-                best, best_t = search.tour.copy(), search.cost
-            else:
-                search.set_tour(best)
-            if cut:
-                reason = stopped() or "time_budget"
-        if reason:
-            stop_reason = reason
+        _first_optima(run, start_tour)
+        _grasp_restarts(run, iterations - 1 if n <= _GRASP_MAX_N else 0, alpha)
+        _kick_rounds(run, default_kicks(n) if kicks is None else kicks, kicks is None)
+    best = run.best
+    stop_reason = run.reason or "iterations"
+    done = run.done
     # rotate so that `first` leads (the loop is cyclic; direction is kept)
     shift = int(np.nonzero(best == first)[0][0])
     best = np.roll(best, -shift)

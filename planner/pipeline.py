@@ -20,6 +20,7 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -33,7 +34,7 @@ from fare_patrol.planner.headings import (
     waypoint_pose,
 )
 from fare_patrol.planner.metrics import compute_metrics
-from fare_patrol.planner.paths import Leg, geodesic_matrix, loop_legs
+from fare_patrol.planner.paths import GeodesicMatrix, Leg, geodesic_matrix, loop_legs
 from fare_patrol.planner.types import (
     FreeSpace,
     PatrolPlan,
@@ -42,6 +43,9 @@ from fare_patrol.planner.types import (
     Viewpoint,
     Waypoint,
 )
+
+if TYPE_CHECKING:
+    from fare_patrol.planner.ordering import Tour
 
 __all__ = ["Progress", "plan_from_viewpoints", "plan_patrol"]
 
@@ -126,49 +130,15 @@ def plan_from_viewpoints(
     is handed to the ordering as one more construction; ``ValueError`` if it is not a
     permutation.
     """
-    from fare_patrol.planner.ordering import order_tour, tour_cost
-
     started = time.perf_counter() if started_s is None else started_s
     report = progress if progress is not None else (lambda stage, fraction: None)
     grid = free.grid
     start = _start_pose(free, options)
-    if not viewpoints:
-        raise NoReachableFreeSpace(f"{grid.source}: no viewpoint was selected")
-    for vp in viewpoints:
-        if not (grid.in_bounds(vp.cell) and free.reachable[vp.cell]):
-            raise NoReachableFreeSpace(
-                f"{grid.source}: viewpoint {tuple(vp.cell)} is not in the reachable free space"
-            )
+    _check_viewpoints(free, viewpoints)
     cells = [Cell(int(vp.cell[0]), int(vp.cell[1])) for vp in viewpoints]
     options_rad = [heading_options(vp) for vp in viewpoints]
-    n = len(cells)
     report("ordering", 0.0)
-    # the start cell rides along as an extra source: its row gives "nearest to the start"
-    geo = geodesic_matrix(
-        free.reachable,
-        [*cells, free.start],
-        resolution_m=grid.resolution_m,
-        origin_yaw_rad=grid.origin.yaw_rad,
-    )
-    first = int(np.argmin(geo.dist_m[n, :n]))
-    cost = tour_cost(
-        geo.dist_m[:n, :n],
-        geo.arrive_rad[:n, :n],
-        geo.depart_rad[:n, :n],
-        options_rad,
-        v_lin_mps=options.robot.v_lin_mps,
-        v_ang_radps=options.robot.v_ang_radps,
-    )
-    tour = order_tour(
-        cost,
-        rng=np.random.default_rng(options.seed),
-        should_stop=should_stop,
-        time_budget_s=options.time_budget_s,
-        alpha=options.grasp_alpha,
-        iterations=options.grasp_iterations,
-        first=first,
-        initial=initial_order,
-    )
+    tour, geo = _order(free, cells, options_rad, options, should_stop, initial_order)
     report("ordering", 1.0)
     report("paths", 0.0)
     ordered_cells = [cells[k] for k in tour.order]
@@ -206,17 +176,6 @@ def plan_from_viewpoints(
         poses, metrics, seen = fallback
     metrics = _with_compute_time(metrics, time.perf_counter() - started)
     report("metrics", 1.0)
-    all_notes = (
-        *notes,
-        f"ordering: {tour.iterations} constructions, {tour.stop_reason}; "
-        f"{tour.time_s:.1f} s on the geodesic estimate"
-        + (
-            f", no order below {tour.lower_bound_s:.1f} s (assignment bound)"
-            if math.isfinite(tour.lower_bound_s)
-            else ""
-        ),
-        f"geodesics at {geo.factor} x {grid.resolution_m:g} m",
-    )
     seen.flags.writeable = False
     path_m.flags.writeable = False
     return PatrolPlan(
@@ -228,7 +187,75 @@ def plan_from_viewpoints(
         waypoint_path_index=path_index,
         seen=seen,
         metrics=metrics,
-        notes=all_notes,
+        notes=(*notes, *_ordering_notes(tour, geo.factor, grid.resolution_m)),
+    )
+
+
+def _check_viewpoints(free: FreeSpace, viewpoints: Sequence[Viewpoint]) -> None:
+    grid = free.grid
+    if not viewpoints:
+        raise NoReachableFreeSpace(f"{grid.source}: no viewpoint was selected")
+    for vp in viewpoints:
+        if not (grid.in_bounds(vp.cell) and free.reachable[vp.cell]):
+            raise NoReachableFreeSpace(
+                f"{grid.source}: viewpoint {tuple(vp.cell)} is not in the reachable free space"
+            )
+
+
+def _order(
+    free: FreeSpace,
+    cells: Sequence[Cell],
+    options_rad: Sequence[Sequence[float]],
+    options: PlanOptions,
+    should_stop: Callable[[], bool] | None,
+    initial_order: Sequence[int] | None,
+) -> tuple[Tour, GeodesicMatrix]:
+    """The geodesics between the waypoints and the ordering's loop over them.
+
+    The loop starts at the waypoint geodesically nearest the start cell.
+    """
+    from fare_patrol.planner.ordering import order_tour, tour_cost
+
+    grid = free.grid
+    n = len(cells)
+    # the start cell rides along as an extra source: its row gives "nearest to the start"
+    geo = geodesic_matrix(
+        free.reachable,
+        [*cells, free.start],
+        resolution_m=grid.resolution_m,
+        origin_yaw_rad=grid.origin.yaw_rad,
+    )
+    cost = tour_cost(
+        geo.dist_m[:n, :n],
+        geo.arrive_rad[:n, :n],
+        geo.depart_rad[:n, :n],
+        options_rad,
+        v_lin_mps=options.robot.v_lin_mps,
+        v_ang_radps=options.robot.v_ang_radps,
+    )
+    tour = order_tour(
+        cost,
+        rng=np.random.default_rng(options.seed),
+        should_stop=should_stop,
+        time_budget_s=options.time_budget_s,
+        alpha=options.grasp_alpha,
+        iterations=options.grasp_iterations,
+        first=int(np.argmin(geo.dist_m[n, :n])),
+        initial=initial_order,
+    )
+    return tour, geo
+
+
+def _ordering_notes(tour: Tour, factor: int, resolution_m: float) -> tuple[str, ...]:
+    bound = (
+        f", no order below {tour.lower_bound_s:.1f} s (assignment bound)"
+        if math.isfinite(tour.lower_bound_s)
+        else ""
+    )
+    return (
+        f"ordering: {tour.iterations} constructions, {tour.stop_reason}; "
+        f"{tour.time_s:.1f} s on the geodesic estimate{bound}",
+        f"geodesics at {factor} x {resolution_m:g} m",
     )
 
 

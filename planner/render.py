@@ -486,6 +486,12 @@ def _draw_map(
     start: PoseLike | None,
     chevrons: bool,
 ) -> NDArray[np.uint8]:
+    """The map panel: cells, heat or seen area, wedges, loop, trajectory, waypoints, start.
+
+    Long because it draws the overlays in their z-order on one canvas and each one is a
+    few lines of OpenCV calls on the same view transform; split, every piece would take
+    the canvas, the view and the scale as arguments and nothing would read easier.
+    """
     rows = slice(view.row0, view.row0 + view.rows)
     cols = slice(view.col0, view.col0 + view.cols)
     occupancy = grid.occupancy[rows, cols]
@@ -763,6 +769,10 @@ def render_plan(
     ``waypoint_colors_bgr`` mean). ``crop=False`` draws the whole grid. ``frame=False``
     returns the bare map panel (no title, legend or colour bar).
     Raises ``ValueError`` for overlays of the wrong shape and bad options.
+
+    Long because it checks every optional overlay against the grid before drawing
+    anything, then lays out title, panel, legend and colour bar, each depending on the
+    options before it (the drawing itself is ``_draw_map``).
     """
     if wedges not in _WEDGE_MODES:
         raise ValueError(f"wedges must be one of {', '.join(_WEDGE_MODES)}, got {wedges!r}")

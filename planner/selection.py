@@ -550,6 +550,52 @@ def _lattice_graph(
     return csr_matrix((weight, (pairs[keep, 0], pairs[keep, 1])), shape=(n, n))
 
 
+@dataclass(slots=True, eq=False)
+class _Ratios:
+    """The greedy's table: scored gain, added time [s], ratio and per-position bound.
+
+    ``dead`` marks poses never to offer again; ``bound[p]`` is the best ratio of position
+    ``p`` plus a tie-break toward open positions (far below any real ratio difference).
+    Rows are kept up to date one by one: only positions whose insertion changed, or that
+    were re-scored, are recomputed.
+    """
+
+    table: NDArray[np.float64]
+    dead: NDArray[np.bool_]
+    added_s: NDArray[np.float64]
+    tie_break: NDArray[np.float64]
+    ratio: NDArray[np.float64]
+    bound: NDArray[np.float64]
+
+    def refresh(self, rows: NDArray[np.int64] | slice) -> None:
+        self.ratio[rows] = np.where(self.dead[rows], -1.0, self.table[rows] / self.added_s[rows])
+        self.bound[rows] = self.ratio[rows].max(axis=1) + self.tie_break[rows]
+
+    def lazy_best(self, footprints: Footprints, weight: NDArray[np.int32], negligible: int) -> int:
+        """The position of best ratio, re-scoring stale bounds on top (-1: none is left).
+
+        Scored gains only shrink as the floor gets seen, so a stale gain over the current
+        added time bounds a pose's ratio from above: positions are re-scored
+        (``_RESCORE_BATCH`` at a time) while a stale one is on top.
+        """
+        n = self.table.shape[0]
+        batch = min(n, _RESCORE_BATCH)
+        fresh = np.zeros(n, dtype=bool)
+        for _ in range(n + 1):
+            top = int(np.argmax(self.bound))
+            if self.bound[top] < 0.0:
+                return -1
+            if fresh[top]:
+                return top
+            stale = np.argpartition(np.where(fresh, 1.0, -self.bound), batch - 1)[:batch]
+            stale = np.sort(stale[(self.bound[stale] >= 0.0) & ~fresh[stale]])
+            self.table[stale] = footprints.gains_of(weight, stale.astype(np.int64))
+            self.dead[stale] |= self.table[stale] < negligible
+            self.refresh(stale)
+            fresh[stale] = True
+        return -1
+
+
 def _travel_greedy(
     context: _Context,
     footprints: Footprints,
@@ -563,10 +609,8 @@ def _travel_greedy(
     The time a pose adds is its cheapest insertion into the loop through the poses chosen
     so far (geodesic length on the lattice graph over ``v_lin``), plus the turns it costs
     there (from the direction of arrival to the heading and on to the direction of
-    departure, over ``v_ang``), plus a small allowance per stop. Scored gains only shrink
-    as the floor gets seen, so a stale gain over the current added time bounds a pose's
-    ratio from above: each step re-scores only the positions whose bound is on top until a
-    freshly scored one is the best (lazy evaluation, exact for the scored gains).
+    departure, over ``v_ang``), plus a small allowance per stop. The pose of best ratio
+    comes from ``_Ratios.lazy_best`` (lazy evaluation, exact for the scored gains).
 
     Also returns the insertion loop (indices into the picks, in loop order): pick ``k`` is
     slot ``k`` of the loop, the seed in its order and every later pick at its cheapest edge.
@@ -580,50 +624,27 @@ def _travel_greedy(
     loop = _Loop(n)
     picks: list[_Pick] = []
     if seed:
-        # the lane stops go in first, as a loop in their order; the greedy fills the gaps
-        kept: list[int] = []
-        for position, heading in seed:
-            cell = (int(footprints.cells[position, 0]), int(footprints.cells[position, 1]))
-            if context.new_cells(cell, heading) < negligible:
-                continue
-            picks.append(context.commit(cell, heading))
-            kept.append(position)
-            dead[position] = True
-        if kept:
-            # distances from every stop, as far as a fill next to it can matter; the loop's
-            # own edges (stop to the next stop) are always exact
-            sources = np.asarray(kept)
-            limit_m = _SEED_SEARCH_RANGES * context.options.sensor.range_m
-            rows = np.atleast_2d(dijkstra(graph, directed=False, indices=sources, limit=limit_m))
-            beyond = np.flatnonzero(
-                ~np.isfinite(rows[np.arange(sources.size), np.roll(sources, -1)])
-            )
-            if beyond.size:
-                rows[beyond] = np.atleast_2d(
-                    dijkstra(graph, directed=False, indices=sources[beyond])
-                )
-            for k, position in enumerate(kept):
-                fallback = _DISCONNECTED_FACTOR * np.hypot(*(cells - cells[position]).T) * res
-                rows[k] = np.where(np.isfinite(rows[k]), rows[k], fallback)
-            loop.seed(kept, rows)
+        _seed_loop(context, footprints, graph, seed, negligible, dead, loop, picks)
     table = footprints.all_gains(context.weight).astype(np.float64)
     dead |= table < negligible
-    batch = min(n, _RESCORE_BATCH)
-    # equal ratios go to the more open position (far below any real ratio difference)
+    # equal ratios go to the more open position
     clearance = np.asarray(context.free.clearance_m)[footprints.cells[:, 0], footprints.cells[:, 1]]
     tie_break = 1e-9 * clearance.astype(np.float64) / max(1e-9, float(clearance.max(initial=0.0)))
-    # added time, ratio and its per-position bound are kept up to date row by row: only
-    # positions whose insertion changed, or that were re-scored, are recomputed
-    added_s = np.full(table.shape, overhead_s)
-    if loop.nodes:
-        everyone = np.arange(n, dtype=np.int64)
-        added_s = (
-            loop.cost_m[:, None] / robot.v_lin_mps
-            + _TURN_WEIGHT * _turns_rad(loop, cells, context.headings, everyone) / robot.v_ang_radps
+
+    def added_time_s(rows: NDArray[np.int64]) -> NDArray[np.float64]:
+        turns = _turns_rad(loop, cells, context.headings, rows)
+        result: NDArray[np.float64] = (
+            loop.cost_m[rows, None] / robot.v_lin_mps
+            + _TURN_WEIGHT * turns / robot.v_ang_radps
             + overhead_s
         )
-    ratio = np.where(dead, -1.0, table / added_s)
-    bound = ratio.max(axis=1) + tie_break
+        return result
+
+    added_s = np.full(table.shape, overhead_s)
+    if loop.nodes:
+        added_s = added_time_s(np.arange(n, dtype=np.int64))
+    state = _Ratios(table, dead, added_s, tie_break, np.zeros_like(table), np.zeros(n))
+    state.refresh(slice(None))
     for _ in range(2 * n * context.headings.size + 1):
         if context.seen_count >= target_cells:
             return picks, _reached(context, target_cells), loop.order()
@@ -631,48 +652,68 @@ def _travel_greedy(
             if not picks:
                 raise PlanningCancelled("waypoint selection cancelled before any viewpoint")
             return picks, "stopped by the caller before the target", loop.order()
-        fresh = np.zeros(n, dtype=bool)
-        choice = -1
-        for _ in range(n + 1):
-            top = int(np.argmax(bound))
-            if bound[top] < 0.0:
-                break
-            if fresh[top]:
-                choice = top
-                break
-            stale = np.argpartition(np.where(fresh, 1.0, -bound), batch - 1)[:batch]
-            stale = np.sort(stale[(bound[stale] >= 0.0) & ~fresh[stale]])
-            table[stale] = footprints.gains_of(context.weight, stale.astype(np.int64))
-            dead[stale] |= table[stale] < negligible
-            ratio[stale] = np.where(dead[stale], -1.0, table[stale] / added_s[stale])
-            bound[stale] = ratio[stale].max(axis=1) + tie_break[stale]
-            fresh[stale] = True
+        choice = state.lazy_best(footprints, context.weight, negligible)
         if choice < 0:
             return picks, _exhausted(context, target_cells), loop.order()
-        heading = int(np.argmax(ratio[choice]))
+        heading = int(np.argmax(state.ratio[choice]))
         cell = (int(footprints.cells[choice, 0]), int(footprints.cells[choice, 1]))
         if context.new_cells(cell, heading) < negligible:
             # the scorer saw floor the exact rule does not: never offer this pose again
-            dead[choice, heading] = True
-            ratio[choice, heading] = -1.0
-            bound[choice] = ratio[choice].max() + tie_break[choice]
+            state.dead[choice, heading] = True
+            state.ratio[choice, heading] = -1.0
+            state.bound[choice] = state.ratio[choice].max() + tie_break[choice]
             continue
         picks.append(context.commit(cell, heading))
-        dead[choice] = True  # one viewpoint per position
+        state.dead[choice] = True  # one viewpoint per position
         row = dijkstra(graph, directed=False, indices=choice)
         # positions the lattice graph does not connect: a generous straight-line guess
         fallback = _DISCONNECTED_FACTOR * np.hypot(*(cells - cells[choice]).T) * res
         changed = loop.insert(choice, np.where(np.isfinite(row), row, fallback))
-        added_s[changed] = (
-            loop.cost_m[changed, None] / robot.v_lin_mps
-            + _TURN_WEIGHT * _turns_rad(loop, cells, context.headings, changed) / robot.v_ang_radps
-            + overhead_s
-        )
-        ratio[changed] = np.where(dead[changed], -1.0, table[changed] / added_s[changed])
-        bound[changed] = ratio[changed].max(axis=1) + tie_break[changed]
-        bound[choice] = -1.0
+        state.added_s[changed] = added_time_s(changed)
+        state.refresh(changed)
+        state.bound[choice] = -1.0
         context.report(0.5 + 0.4 * min(1.0, context.seen_count / max(1, target_cells)))
     return picks, _exhausted(context, target_cells), loop.order()
+
+
+def _seed_loop(
+    context: _Context,
+    footprints: Footprints,
+    graph: csr_matrix,
+    seed: list[tuple[int, int]],
+    negligible: int,
+    dead: NDArray[np.bool_],
+    loop: _Loop,
+    picks: list[_Pick],
+) -> None:
+    """Commit the lane stops (``seed``: position, heading) and seed ``loop`` with them.
+
+    A stop that adds less than ``negligible`` is skipped. The distances from every stop
+    are searched as far as a fill next to it can matter (``_SEED_SEARCH_RANGES``); the
+    loop's own edges (stop to the next stop) are always exact.
+    """
+    res = context.free.grid.resolution_m
+    cells = footprints.cells.astype(np.float64)
+    kept: list[int] = []
+    for position, heading in seed:
+        cell = (int(footprints.cells[position, 0]), int(footprints.cells[position, 1]))
+        if context.new_cells(cell, heading) < negligible:
+            continue
+        picks.append(context.commit(cell, heading))
+        kept.append(position)
+        dead[position] = True
+    if not kept:
+        return
+    sources = np.asarray(kept)
+    limit_m = _SEED_SEARCH_RANGES * context.options.sensor.range_m
+    rows = np.atleast_2d(dijkstra(graph, directed=False, indices=sources, limit=limit_m))
+    beyond = np.flatnonzero(~np.isfinite(rows[np.arange(sources.size), np.roll(sources, -1)]))
+    if beyond.size:
+        rows[beyond] = np.atleast_2d(dijkstra(graph, directed=False, indices=sources[beyond]))
+    for k, position in enumerate(kept):
+        fallback = _DISCONNECTED_FACTOR * np.hypot(*(cells - cells[position]).T) * res
+        rows[k] = np.where(np.isfinite(rows[k]), rows[k], fallback)
+    loop.seed(kept, rows)
 
 
 def _turns_rad(
