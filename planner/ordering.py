@@ -888,9 +888,9 @@ def order_tour(
 
     ``order[0] == first`` (the loop is rotated so). Up to 7 waypoints are solved exactly by
     enumeration. Otherwise the greedy loop is taken to its local optimum (always, unless
-    ``should_stop`` says so); up to ``_GRASP_MAX_N`` waypoints ``iterations - 1`` more
-    GRASP constructions each get a local search (ending after ``_GRASP_STALE`` in a row
-    that found nothing better); then ``kicks`` (default
+    ``should_stop`` says so); up to ``_GRASP_MAX_N`` waypoints and without ``initial``,
+    ``iterations - 1`` more GRASP constructions each get a local search (ending after
+    ``_GRASP_STALE`` in a row that found nothing better); then ``kicks`` (default
     :func:`default_kicks`) iterated-local-search kicks refine the best loop.
     ``initial`` (a permutation of the waypoints, e.g. a selection's lane sweep) is one more
     construction: it is also taken to its local optimum (never cut by the budget) and the
@@ -921,7 +921,11 @@ def order_tour(
         run.best, run.done, run.reason = _brute_force(leg_s, turns, first), 1, "exact"
     else:
         _first_optima(run, start_tour)
-        _grasp_restarts(run, iterations - 1 if n <= _GRASP_MAX_N else 0, alpha)
+        # GRASP restarts only without a loop of the caller's: after the two local optima
+        # (the greedy's and the selection's) they never found a better loop on the
+        # benchmark cases, and they cost more than both
+        restarts = iterations - 1 if n <= _GRASP_MAX_N and start_tour is None else 0
+        _grasp_restarts(run, restarts, alpha)
         _kick_rounds(run, default_kicks(n) if kicks is None else kicks, kicks is None)
     best = run.best
     stop_reason = run.reason or "iterations"

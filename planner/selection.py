@@ -78,10 +78,10 @@ _TURN_WEIGHT = 1.0
 _RESCORE_BATCH = 16
 _DISCONNECTED_FACTOR = 4.0
 _SEED_SEARCH_RANGES = 2.0  # seed stops' distances are searched this many ranges out
-#: The refinement (``planner.refine``): ruins tried, stops per ruin, the coarse scorer's range
-#: [pooled cells], and the largest loop it runs on (beyond, its fixed ruins change little
-#: and its set-up -- one tree per stop, a reorder -- costs seconds).
-REFINE_RUINS = 30
+#: The refinement (``planner.refine``; ``options.refine_ruins`` ruins): stops per ruin, the
+#: coarse scorer's range [pooled cells], and the largest loop it runs on (beyond, its ruins
+#: reach a small part of the loop and its set-up -- one tree per stop, a reorder -- costs
+#: seconds).
 REFINE_WINDOW = 5
 REFINE_SCORING_CELLS = 25.0
 REFINE_MAX_STOPS = 120
@@ -418,7 +418,8 @@ def _lattice(context: _Context) -> tuple[list[_Pick], str, tuple[int, ...] | Non
     # the loop order survives pruning: the remaining picks keep their places on it
     index = {id(pick): k for k, pick in enumerate(kept)}
     order = tuple(index[id(picks[slot])] for slot in loop if id(picks[slot]) in index)
-    if not seed and len(order) == len(kept) and 3 <= len(kept) <= REFINE_MAX_STOPS:
+    refine = options.refine_ruins > 0 and not seed and 3 <= len(kept) <= REFINE_MAX_STOPS
+    if refine and len(order) == len(kept):
         kept = _refine(context, footprints, graph, [kept[k] for k in order], target_cells)
         order = tuple(range(len(kept)))
         reason = f"{reason}; refined on the loop time"
@@ -466,7 +467,8 @@ def _refine(
         range_cells=context.range_cells,
     )
     stops = [(position_of[pick.cell], pick.heading) for pick in loop]
-    refined = refine_cover(problem, stops, window=REFINE_WINDOW, max_ruins=REFINE_RUINS)
+    ruins = context.options.refine_ruins
+    refined = refine_cover(problem, stops, window=REFINE_WINDOW, max_ruins=ruins)
     seen = np.zeros(context.floor_flat.size, dtype=bool)
     picks = []
     for position, heading in refined:

@@ -52,6 +52,8 @@ class PlanOptions:
     chooses when the ``frontier`` strategy stops: ``"coverage"`` (default) once the exact
     coverage reaches ``coverage_target`` (or no pose adds a worthwhile gain), ``"paper"`` by
     the paper's rules on ``frontier_area_min_fraction`` and ``frontier_gain_eps``.
+    ``refine_ruins`` is how many ruins the lattice selection's refinement tries (0: none;
+    ``docs/selection.md``, *Refinement*).
     """
 
     sensor: SensorModel = SensorModel()
@@ -71,6 +73,8 @@ class PlanOptions:
     # frontier: "coverage" stops at coverage_target (like lattice); "paper" at the paper's
     # rules (A_total > frontier_area_min_fraction or dA/A < frontier_gain_eps)
     frontier_stop: FrontierStop = "coverage"
+    # lattice: ruin-and-recreate refinement of the selection on the loop time (0: off)
+    refine_ruins: int = 30
 
 
 @dataclass(frozen=True, slots=True, eq=False)

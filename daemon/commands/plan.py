@@ -59,6 +59,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="time for the ordering's restarts and kicks after its first local optima [s]; "
         "they also stop by themselves when they stall",
     )
+    parser.add_argument(
+        "--refine-ruins",
+        type=int,
+        default=30,
+        help="ruin-and-recreate steps refining the lattice selection on the loop time "
+        "(0: off; fewer: faster, a longer loop)",
+    )
     parser.add_argument("--out", required=True, type=Path, help="plan.json to write")
     parser.add_argument("--png", type=Path, help="also draw the plan into this PNG")
     parser.add_argument(
@@ -81,6 +88,7 @@ def _check_args(args: argparse.Namespace) -> str | None:
         ),
         (args.heading_step_deg > 0.0, "--heading-step-deg must be positive"),
         (args.time_budget_s >= 0.0, "--time-budget-s must be >= 0"),
+        (args.refine_ruins >= 0, f"--refine-ruins must be >= 0, got {args.refine_ruins}"),
     ]
     if args.start is not None and not all(math.isfinite(v) for v in args.start):
         return "--start values must be finite numbers"
@@ -219,6 +227,7 @@ def run(args: argparse.Namespace) -> int:
             start=None if args.start is None else Pose(*args.start),
             heading_step_deg=args.heading_step_deg,
             time_budget_s=args.time_budget_s,
+            refine_ruins=args.refine_ruins,
         )
         plan = plan_patrol(grid, options, progress=bar)
         bar.close()

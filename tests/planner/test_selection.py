@@ -243,9 +243,7 @@ def test_frontier_start_yaw_is_the_given_one() -> None:
 
 def test_frontier_stops_on_small_relative_gain() -> None:
     free = two_rooms()
-    options = _options(
-        90.0, 2.0, strategy="frontier", frontier_gain_eps=0.9, frontier_stop="paper"
-    )
+    options = _options(90.0, 2.0, strategy="frontier", frontier_gain_eps=0.9, frontier_stop="paper")
     sel = select_viewpoints(free, options)
     assert len(sel.viewpoints) == 1
     assert sel.stop_reason.startswith("dA/A < eps")

@@ -67,6 +67,7 @@ def test_frontier_stop_rule_is_chosen_and_recorded(
     [
         (["--fov-deg", "0"], "--fov-deg"),
         (["--coverage-target", "1.5"], "--coverage-target"),
+        (["--refine-ruins", "-1"], "--refine-ruins"),
         (["--start", "-0.98", "2.02", "0"], "start"),
     ],
 )
