@@ -6,7 +6,9 @@ time of several runs (``--runs``, fewer for slow cases), the peak RSS of the chi
 own ``/usr/bin/time``-free wrapper: ``ru_maxrss`` of a fresh child via ``os.wait4``). The
 figures are re-judged by ``benchmarks/judge.py`` (independent implementation of the rules).
 
-Usage: ``python benchmarks/bench_planner.py [--runs 3] [--only house_90,...] [--skip-large]``
+Usage: ``python benchmarks/bench_planner.py [--runs 3] [--only house_90,...] [--skip-large]
+[--baseline OTHER/.venv/bin/fare-patrol --baseline-label "the code before"]``; with a
+baseline every run alternates between the two commands (before/after under the same load).
 """
 
 from __future__ import annotations
@@ -114,17 +116,9 @@ def run_once(cmd: list[str]) -> tuple[float, float, int, str]:
     return wall, usage.ru_maxrss / 1024.0, os.waitstatus_to_exitcode(status), stderr
 
 
-def bench_case(case: Case, runs: int, workdir: Path, seed: int) -> dict[str, Any]:
-    from benchmarks.judge import judge
-
-    map_path = (
-        site_map(workdir) if case.map_name == "site100" else MAPS / case.map_name / "map.yaml"
-    )
-    if not map_path.exists():
-        return {"case": case.name, "skipped": f"{map_path} not present"}
-    out = workdir / f"{case.name}.json"
+def _plan_command(binary: Path, case: Case, map_path: Path, out: Path, seed: int) -> list[str]:
     cmd = [
-        str(ROOT / ".venv" / "bin" / "fare-patrol"),
+        str(binary),
         "plan",
         str(map_path),
         "--fov-deg",
@@ -141,7 +135,32 @@ def bench_case(case: Case, runs: int, workdir: Path, seed: int) -> dict[str, Any
     ]
     if case.coverage_target is not None:
         cmd += ["--coverage-target", str(case.coverage_target)]
-    walls, mems = [], []
+    return cmd
+
+
+def bench_case(
+    case: Case, runs: int, workdir: Path, seed: int, baseline: Path | None = None
+) -> dict[str, Any]:
+    """One case: the command ``runs`` times (1 for slow cases), judged.
+
+    With ``baseline`` (another checkout's ``fare-patrol``) each run of this checkout is
+    followed by one of the baseline, so both see the same machine load; the row then
+    carries the baseline's figures under ``"before"``.
+    """
+    from benchmarks.judge import judge
+
+    map_path = (
+        site_map(workdir) if case.map_name == "site100" else MAPS / case.map_name / "map.yaml"
+    )
+    if not map_path.exists():
+        return {"case": case.name, "skipped": f"{map_path} not present"}
+    out = workdir / f"{case.name}.json"
+    cmd = _plan_command(ROOT / ".venv" / "bin" / "fare-patrol", case, map_path, out, seed)
+    before_out = workdir / f"{case.name}.before.json"
+    before_cmd = (
+        None if baseline is None else _plan_command(baseline, case, map_path, before_out, seed)
+    )
+    walls, mems, before_walls, before_mems = [], [], [], []
     n_runs = 1 if case.slow else runs
     for _ in range(n_runs):
         wall, mem, code, stderr = run_once(cmd)
@@ -149,6 +168,15 @@ def bench_case(case: Case, runs: int, workdir: Path, seed: int) -> dict[str, Any
             return {"case": case.name, "failed": stderr.strip().splitlines()[-1:]}
         walls.append(wall)
         mems.append(mem)
+        if before_cmd is not None:
+            wall, mem, code, stderr = run_once(before_cmd)
+            if code != 0:
+                return {
+                    "case": case.name,
+                    "failed": ["baseline: ", *stderr.strip().splitlines()[-1:]],
+                }
+            before_walls.append(wall)
+            before_mems.append(mem)
     plan = json.loads(out.read_text())
     metrics = plan["metrics"]
     bound = None
@@ -157,6 +185,17 @@ def bench_case(case: Case, runs: int, workdir: Path, seed: int) -> dict[str, Any
         if found:
             bound = float(found.group(1))
     judged = judge(out, map_path) if not case.slow else None
+    before = None
+    if before_cmd is not None:
+        old = json.loads(before_out.read_text())["metrics"]
+        before = {
+            "wall_s": statistics.median(before_walls),
+            "walls_s": before_walls,
+            "peak_mb": max(before_mems),
+            "waypoints": old["waypoint_count"],
+            "revisit_s": old["revisit_time_s"],
+            "judge": judge(before_out, map_path) if not case.slow else None,
+        }
     return {
         "case": case.name,
         "map": case.map_name,
@@ -166,6 +205,7 @@ def bench_case(case: Case, runs: int, workdir: Path, seed: int) -> dict[str, Any
         "seed": seed,
         "runs": n_runs,
         "wall_s": statistics.median(walls),
+        "walls_s": walls,
         "peak_mb": max(mems),
         "waypoints": metrics["waypoint_count"],
         "coverage": metrics["coverage"],
@@ -176,6 +216,7 @@ def bench_case(case: Case, runs: int, workdir: Path, seed: int) -> dict[str, Any
         "order_bound_s": bound,
         "notes": plan.get("notes", []),
         "judge": judged,
+        "before": before,
         "targets": case,
     }
 
@@ -242,7 +283,9 @@ after walls below come from interleaved runs under the same load):
 """
 
 
-def write_markdown(rows: list[dict[str, Any]], runs: int, load: tuple[str, str]) -> str:
+def write_markdown(
+    rows: list[dict[str, Any]], runs: int, load: tuple[str, str], baseline_label: str = ""
+) -> str:
     lines = [
         "## Planner (`fare-patrol plan`)",
         "",
@@ -287,6 +330,26 @@ def write_markdown(rows: list[dict[str, Any]], runs: int, load: tuple[str, str])
             f"| {j_cov} | {j_rev} | {bound} | {row['max_place_revisit_s']:.1f} "
             f"| {row['wall_s']:.2f} | {row['peak_mb']:.0f} | {verdict(row)} |"
         )
+    compared = [row for row in rows if row.get("before")]
+    if compared:
+        lines += [
+            "",
+            "Before / after, interleaved in this run (each run of this checkout followed by "
+            f"one of `{baseline_label}`, so both saw the same load; medians):",
+            "",
+            "| case | waypoints before / after | revisit s (judge) before / after "
+            "| wall s before / after | peak MB before / after |",
+            "|---|---|---|---|---|",
+        ]
+        for row in compared:
+            old = row["before"]
+            j_old = old["judge"]["revisit_time_s"] if old["judge"] else old["revisit_s"]
+            j_new = row["judge"]["revisit_time_s"] if row["judge"] else row["revisit_s"]
+            lines.append(
+                f"| {row['case']} | {old['waypoints']} / {row['waypoints']} "
+                f"| {j_old:.1f} / {j_new:.1f} | {old['wall_s']:.2f} / {row['wall_s']:.2f} "
+                f"| {old['peak_mb']:.0f} / {row['peak_mb']:.0f} |"
+            )
     lines += [
         "",
         "Reference (published implementation, run here on house 90 deg / 5 m): 508 s wall, "
@@ -309,6 +372,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--only", default="", help="comma-separated case names")
     parser.add_argument("--skip-large", action="store_true")
     parser.add_argument("--no-write", action="store_true")
+    parser.add_argument(
+        "--baseline",
+        type=Path,
+        help="another checkout's fare-patrol to run interleaved with this one (before/after)",
+    )
+    parser.add_argument("--baseline-label", default="", help="what the baseline is")
     args = parser.parse_args(argv)
     only = {s for s in args.only.split(",") if s}
     rows = []
@@ -319,11 +388,12 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             if args.skip_large and case.slow:
                 continue
-            row = bench_case(case, args.runs, Path(tmp), args.seed)
+            row = bench_case(case, args.runs, Path(tmp), args.seed, args.baseline)
             rows.append(row)
             printable = {k: v for k, v in row.items() if k != "targets"}
             print(json.dumps(printable, default=str), flush=True)
-    text = write_markdown(rows, args.runs, (load_before, load_average()))
+    label = args.baseline_label or (str(args.baseline) if args.baseline else "")
+    text = write_markdown(rows, args.runs, (load_before, load_average()), label)
     print(text)
     if not args.no_write:
         write_section("planner", [text], echo=False)
