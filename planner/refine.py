@@ -103,7 +103,7 @@ def refine_cover(
     stops: Sequence[tuple[int, int]],
     *,
     window: int = 5,
-    max_ruins: int = 30,
+    max_ruins: int = 20,
 ) -> list[tuple[int, int]]:
     """The loop ``stops`` (``(position, heading index)`` in loop order) after the search.
 

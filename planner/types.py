@@ -74,7 +74,7 @@ class PlanOptions:
     # rules (A_total > frontier_area_min_fraction or dA/A < frontier_gain_eps)
     frontier_stop: FrontierStop = "coverage"
     # lattice: ruin-and-recreate refinement of the selection on the loop time (0: off)
-    refine_ruins: int = 30
+    refine_ruins: int = 20
 
 
 @dataclass(frozen=True, slots=True, eq=False)

@@ -62,7 +62,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--refine-ruins",
         type=int,
-        default=30,
+        default=20,
         help="ruin-and-recreate steps refining the lattice selection on the loop time "
         "(0: off; fewer: faster, a longer loop)",
     )
