@@ -408,11 +408,12 @@ def _recreate(search: _Search, removed: list[int], at: int, max_adds: int) -> bo
     # weights only fall while poses are added: score on the cells unseen now
     scores = p.footprints.restricted(candidates, search.weight)
     taken = np.zeros(candidates.size, dtype=bool)
+    rows = _CandidateRows(search.trees, candidates)
     for _ in range(max_adds):
         if search.seen >= p.need_cells:
             return True
         edges = search.slots_near(at, _EDGE_REACH)
-        choice = _best_insertion(search, scores, taken, edges)
+        choice = _best_insertion(search, scores, taken, edges, rows)
         if choice is None:
             return False
         row, heading, edge = choice
@@ -427,11 +428,30 @@ def _recreate(search: _Search, removed: list[int], at: int, max_adds: int) -> bo
     return search.seen >= p.need_cells
 
 
+class _CandidateRows:
+    """Per stop, its paths' (length, arrival, departure heading) to a recreate's candidates."""
+
+    def __init__(self, trees: _Trees, candidates: NDArray[np.int64]) -> None:
+        self._trees = trees
+        self._candidates = candidates
+        self._rows: dict[int, NDArray[np.float64]] = {}
+
+    def __getitem__(self, stop: int) -> NDArray[np.float64]:
+        found = self._rows.get(stop)
+        if found is None:
+            row = self._trees[stop]
+            c = self._candidates
+            found = np.stack((row.dist_m[c], row.arrive_rad[c], row.depart_rad[c]))
+            self._rows[stop] = found
+        return found
+
+
 def _best_insertion(
     search: _Search,
     scores: RestrictedFootprints,
     taken: NDArray[np.bool_],
     edges: list[int],
+    rows: _CandidateRows,
 ) -> tuple[int, int, int] | None:
     """The pose of most new floor per second of added loop time: ``(row, heading, edge)``.
 
@@ -449,23 +469,24 @@ def _best_insertion(
     candidates = scores.positions
     gains = scores.gains(search.weight).astype(np.float64)
     gains[taken] = -1.0
-    starts = [trees[search.stops[e]] for e in edges]
-    ends = [trees[search.stops[(e + 1) % k]] for e in edges]
+    start_stops = [search.stops[e] for e in edges]
     end_stops = [search.stops[(e + 1) % k] for e in edges]
-    d_from = np.stack([a.dist_m[candidates] for a in starts])
-    d_to = np.stack([b.dist_m[candidates] for b in ends])
-    span = np.array([a.dist_m[b] for a, b in zip(starts, end_stops, strict=True)])
-    inserted = d_from + d_to - span[:, None]
+    # per stop: (length, arrival heading, departure heading) of its paths to the candidates
+    into = np.stack([rows[q] for q in start_stops])
+    back = np.stack([rows[q] for q in end_stops])
+    span = np.array([trees[a].dist_m[b] for a, b in zip(start_stops, end_stops, strict=True)])
+    inserted = into[:, 0] + back[:, 0] - span[:, None]
     best_edge = np.argmin(inserted, axis=0)
-    pick = (best_edge, np.arange(candidates.size))
-    arrive = np.stack([a.arrive_rad[candidates] for a in starts])[pick]
-    depart = np.stack([b.arrive_rad[candidates] for b in ends])[pick] + math.pi
+    columns = np.arange(candidates.size)
+    arrive = into[best_edge, 1, columns]
+    depart = back[best_edge, 1, columns] + math.pi
+    new_a = into[best_edge, 2, columns]
+    new_b = back[best_edge, 2, columns] + math.pi
     yaw_a = headings[[search.heads[e] for e in edges]][best_edge]
     yaw_b = headings[[search.heads[(e + 1) % k] for e in edges]][best_edge]
-    old_a = np.array([a.depart_rad[b] for a, b in zip(starts, end_stops, strict=True)])
-    old_b = np.array([a.arrive_rad[b] for a, b in zip(starts, end_stops, strict=True)])
-    new_a = np.stack([a.depart_rad[candidates] for a in starts])[pick]
-    new_b = np.stack([b.depart_rad[candidates] for b in ends])[pick] + math.pi
+    pairs = list(zip(start_stops, end_stops, strict=True))
+    old_a = np.array([trees[a].depart_rad[b] for a, b in pairs])
+    old_b = np.array([trees[a].arrive_rad[b] for a, b in pairs])
     ends_turn = (
         _turn(yaw_a, new_a)
         - _turn(yaw_a, old_a[best_edge])
@@ -474,7 +495,7 @@ def _best_insertion(
     )
     turns = _turn(arrive[:, None], headings[None, :]) + _turn(headings[None, :], depart[:, None])
     added = np.maximum(
-        inserted[pick][:, None] / p.v_lin_mps
+        inserted[best_edge, columns][:, None] / p.v_lin_mps
         + (turns + ends_turn[:, None]) / p.v_ang_radps
         + p.stop_overhead_s,
         1e-6,
