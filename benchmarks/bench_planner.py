@@ -48,7 +48,7 @@ class Case:
 
 
 CASES = [
-    Case("house_90", "house", 90, 5, wall_target_s=2, coverage_target=0.95, revisit_target_s=270),
+    Case("house_90", "house", 90, 5, wall_target_s=0.5, coverage_target=0.95, revisit_target_s=200),
     Case("house_120", "house", 120, 5, wall_target_s=2, coverage_target=0.96, revisit_target_s=280),
     Case(
         "warehouse_90",
@@ -57,7 +57,7 @@ CASES = [
         5,
         wall_target_s=3,
         coverage_target=0.95,
-        revisit_target_s=330,
+        revisit_target_s=270,
     ),
     Case("warehouse_120", "warehouse", 120, 5),
     Case(
@@ -88,8 +88,8 @@ CASES = [
         memory_target_mb=4096,
         slow=True,
     ),
-    Case("house_90_frontier", "house", 90, 5, strategy="frontier"),
-    Case("warehouse_90_frontier", "warehouse", 90, 5, strategy="frontier"),
+    Case("house_90_frontier", "house", 90, 5, strategy="frontier", coverage_target=0.95),
+    Case("warehouse_90_frontier", "warehouse", 90, 5, strategy="frontier", coverage_target=0.95),
 ]
 
 
@@ -104,8 +104,19 @@ def site_map(workdir: Path) -> Path:
     return target
 
 
-def run_once(cmd: list[str]) -> tuple[float, float, int, str]:
-    """Wall time [s], peak RSS [MB], exit code and stderr of one child process."""
+@dataclass(frozen=True)
+class Run:
+    """One child process: wall time [s], CPU time (user + system) [s], peak RSS [MB]."""
+
+    wall_s: float
+    cpu_s: float
+    peak_mb: float
+    code: int
+    stderr: str
+
+
+def run_once(cmd: list[str]) -> Run:
+    """Run ``cmd`` as a child process and measure it (CPU time is steadier under load)."""
     started = time.perf_counter()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT)
     _, status, usage = os.wait4(proc.pid, 0)
@@ -113,7 +124,8 @@ def run_once(cmd: list[str]) -> tuple[float, float, int, str]:
     stderr = proc.stderr.read().decode() if proc.stderr else ""
     if proc.stdout:
         proc.stdout.read()
-    return wall, usage.ru_maxrss / 1024.0, os.waitstatus_to_exitcode(status), stderr
+    cpu = usage.ru_utime + usage.ru_stime
+    return Run(wall, cpu, usage.ru_maxrss / 1024.0, os.waitstatus_to_exitcode(status), stderr)
 
 
 def _plan_command(binary: Path, case: Case, map_path: Path, out: Path, seed: int) -> list[str]:
@@ -160,23 +172,20 @@ def bench_case(
     before_cmd = (
         None if baseline is None else _plan_command(baseline, case, map_path, before_out, seed)
     )
-    walls, mems, before_walls, before_mems = [], [], [], []
+    after: list[Run] = []
+    before_runs: list[Run] = []
     n_runs = 1 if case.slow else runs
     for _ in range(n_runs):
-        wall, mem, code, stderr = run_once(cmd)
-        if code != 0:
-            return {"case": case.name, "failed": stderr.strip().splitlines()[-1:]}
-        walls.append(wall)
-        mems.append(mem)
+        run = run_once(cmd)
+        if run.code != 0:
+            return {"case": case.name, "failed": run.stderr.strip().splitlines()[-1:]}
+        after.append(run)
         if before_cmd is not None:
-            wall, mem, code, stderr = run_once(before_cmd)
-            if code != 0:
-                return {
-                    "case": case.name,
-                    "failed": ["baseline: ", *stderr.strip().splitlines()[-1:]],
-                }
-            before_walls.append(wall)
-            before_mems.append(mem)
+            run = run_once(before_cmd)
+            if run.code != 0:
+                failed = run.stderr.strip().splitlines()[-1:]
+                return {"case": case.name, "failed": ["baseline: ", *failed]}
+            before_runs.append(run)
     plan = json.loads(out.read_text())
     metrics = plan["metrics"]
     bound = None
@@ -189,9 +198,10 @@ def bench_case(
     if before_cmd is not None:
         old = json.loads(before_out.read_text())["metrics"]
         before = {
-            "wall_s": statistics.median(before_walls),
-            "walls_s": before_walls,
-            "peak_mb": max(before_mems),
+            "wall_s": statistics.median(r.wall_s for r in before_runs),
+            "walls_s": [r.wall_s for r in before_runs],
+            "cpu_s": statistics.median(r.cpu_s for r in before_runs),
+            "peak_mb": max(r.peak_mb for r in before_runs),
             "waypoints": old["waypoint_count"],
             "revisit_s": old["revisit_time_s"],
             "judge": judge(before_out, map_path) if not case.slow else None,
@@ -204,9 +214,10 @@ def bench_case(
         "strategy": case.strategy,
         "seed": seed,
         "runs": n_runs,
-        "wall_s": statistics.median(walls),
-        "walls_s": walls,
-        "peak_mb": max(mems),
+        "wall_s": statistics.median(r.wall_s for r in after),
+        "walls_s": [r.wall_s for r in after],
+        "cpu_s": statistics.median(r.cpu_s for r in after),
+        "peak_mb": max(r.peak_mb for r in after),
         "waypoints": metrics["waypoint_count"],
         "coverage": metrics["coverage"],
         "length_m": metrics["length_m"],
@@ -298,17 +309,19 @@ def write_markdown(
         "an independent re-implementation of the evaluation rules (own visibility, own "
         "Dijkstra). `order bound`: no visiting order of the selected waypoints can beat it "
         "(assignment relaxation of the ordering cost, on the same coarse geodesics as the "
-        "ordering; `order s` is the ordering's own estimate of its loop there).",
+        "ordering; `order s` is the ordering's own estimate of its loop there). `CPU s`: user + "
+        "system time of the command (steadier than the wall time when other jobs share the "
+        "cores).",
         "",
         "| case | strategy | waypoints | coverage % | length m | rotation rad | revisit s "
         "| judge cov % | judge revisit s | order s / bound s | max place revisit s | wall s "
-        "| peak MB | verdict |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| CPU s | peak MB | verdict |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in rows:
         if "skipped" in row or "failed" in row:
             lines.append(
-                f"| {row['case']} |" + " |" * 12 + f" {row.get('skipped') or row.get('failed')} |"
+                f"| {row['case']} |" + " |" * 13 + f" {row.get('skipped') or row.get('failed')} |"
             )
             continue
         j = row.get("judge")
@@ -328,7 +341,7 @@ def write_markdown(
             f"| {100 * row['coverage']:.2f} "
             f"| {row['length_m']:.1f} | {row['rotation_rad']:.1f} | {row['revisit_s']:.1f} "
             f"| {j_cov} | {j_rev} | {bound} | {row['max_place_revisit_s']:.1f} "
-            f"| {row['wall_s']:.2f} | {row['peak_mb']:.0f} | {verdict(row)} |"
+            f"| {row['wall_s']:.2f} | {row['cpu_s']:.2f} | {row['peak_mb']:.0f} | {verdict(row)} |"
         )
     compared = [row for row in rows if row.get("before")]
     if compared:
@@ -338,8 +351,8 @@ def write_markdown(
             f"one of `{baseline_label}`, so both saw the same load; medians):",
             "",
             "| case | waypoints before / after | revisit s (judge) before / after "
-            "| wall s before / after | peak MB before / after |",
-            "|---|---|---|---|---|",
+            "| wall s before / after | CPU s before / after | peak MB before / after |",
+            "|---|---|---|---|---|---|",
         ]
         for row in compared:
             old = row["before"]
@@ -348,6 +361,7 @@ def write_markdown(
             lines.append(
                 f"| {row['case']} | {old['waypoints']} / {row['waypoints']} "
                 f"| {j_old:.1f} / {j_new:.1f} | {old['wall_s']:.2f} / {row['wall_s']:.2f} "
+                f"| {old['cpu_s']:.2f} / {row['cpu_s']:.2f} "
                 f"| {old['peak_mb']:.0f} / {row['peak_mb']:.0f} |"
             )
     lines += [
