@@ -257,40 +257,54 @@ def verdict(row: dict[str, Any]) -> str:
 
 #: Hand-written reading of the last run (kept in the script so the file is reproducible).
 ANALYSIS = """
-Where the targets stand (run of 2026-12-12, load average 0.7-1.0 on the 2 cores, i.e.
-lighter than the previous run's 3.3-3.7: compare wall times within one run; the before /
-after walls below come from interleaved runs under the same load):
+Where the targets stand (run of 2026-12-17; the 5 m cases, house 1.3 m and frontier in one
+run at load 0.6-2.0, warehouse_large and the 100 m site in an earlier one at 1.4-3.9;
+before / after interleaved in each, table above):
 
-- house 90 / 120, warehouse 90: coverage and revisit met with margin, unchanged to the
-  digit by this round (judged 220.9 / 222.0 / 316.7 s against 270 / 280 / 330 s; the lane
-  sweep never runs for a 5 m range and the ordering change applies above 60 waypoints).
-  Wall 1.30 / 1.15 / 1.44 s against 2 / 2 / 3 s; interleaved with the code before this
-  round, medians of 3: house 90 1.28 -> 1.25 s, house 120 1.26 -> 1.21 s, warehouse 90
-  1.60 -> 1.52 s.
-- house 58.4 deg / 1.3 m: all targets met. Judged 829.5 s (target 850 s; was 961.2 s,
-  -13.7 %; the paper's 1188 s is beaten by 30 %), coverage 92.5 % (judge 92.53 %, was
-  92.37 %), wall 4.06 s (interleaved medians: 4.09 s before, 3.96 s now), 475 waypoints
-  (was 316), loop 172.3 m and 132.7 rad (was 207.6 m and 140.0 rad). What changed, all in
-  the selection's lane sweep (docs/selection.md, *Lane sweep*): (1) the lanes' order and
-  direction come from a lane tour -- a symmetric TSP over the lane ends in which each lane
-  can be driven either way (geodesic transits plus the evaluator's turns) -- instead of a
-  fixed east/west alternation chained greedily, so a room no longer ends on its far side
-  with a drive back across the house; (2) the stops along a lane are dense (0.2 ranges,
-  0.26 m: a stop on a straight lane costs nothing) and the lanes wider apart (1.8
-  half-widths, 1.14 m instead of 1.01 m), which a periodic tiling still sees to 98-100 %;
-  (3) the fill lattice is no finer than the stop step, and the seed loop's distances are
-  searched two ranges out, and above 60 waypoints the ordering's greedy construction runs
-  within the 1 s budget after the selection's loop (which wins here: 820 s against 872 s
-  on the geodesic estimate) -- together they pay for the 50 % more waypoints. Order bound
-  731 s against the loop's 823 s (geodesic estimate). Sensitivity: the result moves by tens
-  of seconds with the band grid's placement against the walls (826-935 s over shifts of 0-16
-  cells), so the margin to 850 s is real but not wide.
-- warehouse_large: 2.6 s, 297 MB (targets 20 s, 2 GB). 100 m site: 21.9 s, 1.3 GB (targets
-  60 s, 4 GB), 831 waypoints, revisit 9345.3 s -- unchanged to the digit by the ordering
-  change (the selection's cheapest-insertion loop was already the better start).
-- frontier (the paper's Steps 1-3, beside lattice): house 90 deg 20 waypoints, 94.8 %,
-  319.6 s (lattice: 27, 95.1 %, 220.9 s); warehouse 90 deg 24 waypoints, 95.0 %, 349.5 s
-  (lattice: 30, 95.4 %, 316.7 s). Frontier stops on dA/A < eps just under 95 %.
+- house 90 deg / 5 m: judged revisit 220.9 -> 197.0 s (target <= 200 s: met, 3 s to spare),
+  95.41 % (target 95 %), 26 stops (27). Fewer stops was not the lever: a min-count cover
+  by swaps reached 17 stops but a 253 s loop; what pays is where the stops stand. The
+  greedy's loop is now refined by ruin and recreate on the estimated loop time
+  (docs/selection.md, *Refinement*: 20 times, 5 consecutive stops are taken out and the
+  coverage refilled by cost-benefit insertion with the turns at both ends of the insertion
+  edge priced; redundant stops dropped, stops turned to their least-turning heading that
+  keeps the target; kept when the estimate is shorter). The loop becomes a ring through the
+  corridor with short excursions: 40.9 m and 31.1 rad (was 44.8 m, 35.8 rad). The greedy
+  alone (--refine-ruins 0) gives 219.4 s; 30 / 60 ruins give 187-197 / 190-191 s over the
+  targets 95.0-95.2 %, 20 ruins 191-197 s.
+- warehouse 90 deg / 5 m: 316.7 -> 242.7 s (target <= 270 s: met), 95.48 %, 32 stops (30);
+  over the targets 95.0-95.2 % 238-262 s.
+- whole `fare-patrol plan` on house 90: 1.41 -> 1.66 s wall, CPU 1.67 -> 1.92 s (target
+  0.5 s: missed by 1.16 s). Where the time goes now (in-process, load ~2): Python and
+  imports 0.35-0.4 s (numpy 0.07-0.1, scipy.sparse 0.11-0.2 -- about 0.1 s of it is
+  scipy's array-API shim, which touches numpy.f2py, numpy.testing and numpy.ma --,
+  scipy.sparse.csgraph 0.09 -- scipy.linalg, pulled in by csgraph's laplacian --, cv2 +
+  yaml 0.03, our modules 0.08-0.1); map and free space 0.02 s; selection 0.3 s (fine
+  footprints 0.07-0.1, greedy 0.15, exact views); the refinement 0.6 s (per ruin ~25 ms:
+  a third the exact views of new candidate positions, the rest rescoring, insertion costs
+  and bookkeeping); ordering 0.07 s (geodesics included); legs, yaws and metrics 0.09 s.
+  Cut this round: the GRASP restarts after a selection loop (0.25 s; they never found a
+  better loop on these cases), scipy.spatial (0.06 s of import: the lattice pairs are
+  bucketed in numpy), visible_disk 40 % faster (occupied cells inside occupied regions are
+  never a first blocker) -- so without the refinement the command takes about 1.07 s at
+  219.4 s judged. The refinement buys 24 s of revisit for about 0.6 s. What 0.5 s would
+  take: own graph searches instead of scipy.sparse.csgraph for the lattice graph, the
+  geodesics and the legs (-0.2 s of imports), and a refinement about three times cheaper
+  (exact views for a sector only, insertion costs updated instead of recomputed); not
+  done this round.
+- house 120 deg: 222.0 -> 211.3 s; warehouse 120 deg: 266.3 -> 230.0 s; both faster
+  loops, 0.2-0.5 s more wall (the refinement).
+- house 58.4 deg / 1.3 m: 829.5 s, unchanged to the digit (lanes: no refinement, and the
+  lattice graph keeps straight-line weights there), wall 4.51 -> 4.23 s (target 5 s).
+- warehouse_large (2 cm): 299.1 -> 247.9 s (planner's figure), 2.6 -> 4.4 s wall
+  (target 20 s), peak 297 -> 452 MB (target 2 GB; the exact views the refinement keeps
+  for its candidates are 25 times larger at 2 cm). 100 m site: 9345.3 -> 9343.2 s (the
+  8-connected lattice graph; no refinement above 120 stops), 22.5 -> 20.0 s wall (target
+  60 s), peak 1.34 -> 1.18 GB (target 4 GB).
+- frontier (the paper's Steps 1-3) now honours --coverage-target (PlanOptions.frontier_stop
+  = "coverage", the default): house 95.14 % (was 94.77 %, stopped on dA/A < eps), 21 stops,
+  333.4 s; warehouse 95.42 %, 25 stops, 369.3 s. The paper's rule stays available
+  (--frontier-stop paper: the previous 94.8 % / 319.6 s on the house).
 """
 
 
@@ -392,7 +406,16 @@ def main(argv: list[str] | None = None) -> int:
         help="another checkout's fare-patrol to run interleaved with this one (before/after)",
     )
     parser.add_argument("--baseline-label", default="", help="what the baseline is")
+    parser.add_argument(
+        "--rows",
+        type=Path,
+        help="do not run: re-write the section from the JSON rows a previous run printed "
+        "(to update the hand-written reading without re-measuring)",
+    )
+    parser.add_argument("--load", default="", help="with --rows: 'before; after' load averages")
     args = parser.parse_args(argv)
+    if args.rows is not None:
+        return _rewrite(args)
     only = {s for s in args.only.split(",") if s}
     rows = []
     load_before = load_average()
@@ -408,6 +431,25 @@ def main(argv: list[str] | None = None) -> int:
             print(json.dumps(printable, default=str), flush=True)
     label = args.baseline_label or (str(args.baseline) if args.baseline else "")
     text = write_markdown(rows, args.runs, (load_before, load_average()), label)
+    print(text)
+    if not args.no_write:
+        write_section("planner", [text], echo=False)
+    return 0
+
+
+def _rewrite(args: argparse.Namespace) -> int:
+    """The section from a previous run's printed rows (``--rows``), with today's ANALYSIS."""
+    by_name = {case.name: case for case in CASES}
+    rows = []
+    for line in args.rows.read_text().splitlines():
+        if line.startswith("{"):
+            row = json.loads(line)
+            row["targets"] = by_name[row["case"]]
+            rows.append(row)
+    before, _, after = args.load.partition(";")
+    label = args.baseline_label or (str(args.baseline) if args.baseline else "")
+    runs = max((int(row.get("runs", 1)) for row in rows), default=1)
+    text = write_markdown(rows, runs, (before.strip(), after.strip()), label)
     print(text)
     if not args.no_write:
         write_section("planner", [text], echo=False)

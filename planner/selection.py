@@ -53,7 +53,7 @@ from fare_patrol.planner.errors import PlanningCancelled
 from fare_patrol.planner.grid import Cell, Pose
 from fare_patrol.planner.lanes import lane_stops, lanes_pay_off
 from fare_patrol.planner.types import FreeSpace, PlanOptions, Selection, Viewpoint
-from fare_patrol.planner.visibility import _effective_range, seen_by_poses, visible_disk
+from fare_patrol.planner.visibility import centred_window, seen_by_poses, visible_disk
 
 __all__ = [
     "COVERAGE_MARGIN",
@@ -146,9 +146,7 @@ def _disk_offsets(range_cells: float) -> _DiskOffsets:
     order = np.argsort(bearing, kind="stable")
     d_row, d_col, bearing = d_row[order], d_col[order], bearing[order]
     # visible_disk's window around a cell centre (row + 0.5, col + 0.5), unclipped
-    effective = _effective_range(range_cells)
-    first = math.floor(0.5 - effective)
-    side = math.floor(0.5 + effective) + 1 - first
+    first, side = centred_window(range_cells)
     local_flat = (d_row - first) * side + (d_col - first)
     inside = (d_row >= first) & (d_row < first + side) & (d_col >= first) & (d_col < first + side)
     d_row, d_col, bearing, local_flat = (
@@ -164,9 +162,10 @@ def _disk_offsets(range_cells: float) -> _DiskOffsets:
 class _ExactView:
     """The floor cells one position sees in 360 deg (exact rule, conservative sensor).
 
-    ``flat`` (fine flat indices) is sorted by ``bearing`` (grid frame, in (-pi, pi]) so a
-    sector is one or two index ranges. The position's own cell has no bearing and is kept
-    apart in ``centre`` (it counts only for a FoV of 360 deg, as in ``sector_mask``).
+    ``flat`` (fine flat indices) is sorted by ``bearing`` (grid frame, in [-pi, pi]; due
+    west is -pi, from ``atan2(-0.0, dx)``) so a sector is one or two index ranges. The
+    position's own cell has no bearing and is kept apart in ``centre`` (it counts only for
+    a FoV of 360 deg, as in ``sector_mask``).
     """
 
     flat: NDArray[np.int64]

@@ -50,6 +50,7 @@ from fare_patrol.planner.types import SensorModel
 __all__ = [
     "Window",
     "WindowMask",
+    "centred_window",
     "full_mask",
     "sector_mask",
     "seen_by_poses",
@@ -398,6 +399,17 @@ def sector_mask(
     selected: BoolArray = offset <= fov_rad / 2.0
     selected &= (dy[:, None] != 0.0) | (dx[None, :] != 0.0)
     return selected
+
+
+def centred_window(range_cells: float) -> tuple[int, int]:
+    """``(first, side)`` of ``visible_disk``'s window around a cell centre, unclipped.
+
+    For the centre of cell ``(row, col)`` the window starts at ``(row + first, col + first)``
+    and is ``side`` cells square.
+    """
+    effective = _effective_range(range_cells)
+    first = math.floor(0.5 - effective)
+    return first, math.floor(0.5 + effective) + 1 - first
 
 
 def _effective_range(range_cells: float) -> float:

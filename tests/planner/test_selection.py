@@ -321,3 +321,27 @@ def test_lattice_pairs_are_all_pairs_within_the_radius() -> None:
         d2 = ((cells[:, None, :].astype(np.int64) - cells[None, :, :]) ** 2).sum(axis=2)
         i, j = np.nonzero(np.triu(d2 <= radius * radius, 1))
         assert found == set(zip(i.tolist(), j.tolist(), strict=True))
+
+
+def test_exact_views_are_the_visible_floor_sorted_by_bearing() -> None:
+    from fare_patrol.planner import selection
+    from fare_patrol.planner.visibility import visible_disk
+
+    free = u_corridor()
+    context = selection._Context.create(free, _options(90.0, 3.0), None, None)
+    cols = free.grid.cols
+    rows_, cols_ = np.nonzero(free.reachable)
+    for row, col in [(int(r), int(c)) for r, c in zip(rows_[::37], cols_[::37], strict=True)]:
+        view = context.view((row, col))
+        window = visible_disk(free.grid.occupied, (row + 0.5, col + 0.5), context.range_cells)
+        r0, c0 = window.row0, window.col0
+        local_r, local_c = np.nonzero(
+            window.mask & free.floor[r0 : r0 + window.shape[0], c0 : c0 + window.shape[1]]
+        )
+        cells = {(int(r) + r0, int(c) + c0) for r, c in zip(local_r, local_c, strict=True)}
+        got = {(int(f) // cols, int(f) % cols) for f in np.concatenate((view.flat, view.centre))}
+        assert got == cells  # the window near the map's edges is clipped: the slow path
+        assert np.all(np.diff(view.bearing) >= 0.0)
+        d_row = (view.flat // cols - row).astype(np.float64)
+        expected = np.arctan2(-d_row, (view.flat % cols - col).astype(np.float64))
+        np.testing.assert_array_equal(view.bearing, expected)

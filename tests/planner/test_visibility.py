@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -185,3 +186,14 @@ def test_world_round_off_is_snapped_to_the_cell_centre() -> None:
     window = visible_disk(occ, (0.5, 0.5), 20.0)
     exact = Window(0, 0, window.mask & sector_mask(window, (0.5, 0.5), -math.pi / 4, 1.0))
     np.testing.assert_array_equal(seen, full_mask(exact, occ.shape))
+
+
+@pytest.mark.parametrize("range_cells", [1.0, 2.5, 7.0, 99.98, 100.0])
+def test_centred_window_is_visible_disks_window(range_cells: float) -> None:
+    from fare_patrol.planner.visibility import centred_window
+
+    occ = np.zeros((420, 420), dtype=bool)
+    first, side = centred_window(range_cells)
+    window = visible_disk(occ, (210.5, 205.5), range_cells)
+    assert (window.row0 - 210, window.col0 - 205) == (first, first)
+    assert window.shape == (side, side)
