@@ -791,15 +791,15 @@ OBSERVATIONS = """Observations (what the rows mean beyond pass/fail):
 - Anti-aliasing lets sight through walls: the rules say only *occupied* cells block sight,
   and a wall pixel greyed by blur or resampling lands between the thresholds (unknown). On
   `house/blur1px` only 79 of the original's 3442 occupied cells stay occupied, so the plan
-  needs 16 waypoints instead of 27 and the judge agrees (95.48 %): correct by the rules,
+  needs 15 waypoints instead of 26 and the judge agrees (95.40 %): correct by the rules,
   optimistic for a real camera, so the planner now says so (a `warning: ` plan note and a
   stderr line: docs/maps.md, *Walls greyed into unknown*). Resampled maps (x0.73 / x1.37)
   keep their walls and plan like the originals.
-- SLAM-like noise costs waypoints, not coverage: speckle (+10 to +22 waypoints), the combo
-  of speckle, ragged borders, gaps and rotation (+11 to +22) all still reach 95 % with every
+- SLAM-like noise costs waypoints, not coverage: speckle (+12 to +16 waypoints), the combo
+  of speckle, ragged borders, gaps and rotation (+13 to +22) all still reach 95 % with every
   waypoint, leg and path sample on the judge's reachable cells.
 - A room behind a 0.25 m doorway (`office_narrow_door`) is reached by looking through it:
-  54 waypoints instead of 40, revisit +16 %. Behind a 0.1 m slit (`office_slit_room`) 95 %
+  51 waypoints instead of 40, revisit +19 %. Behind a 0.1 m slit (`office_slit_room`) 95 %
   is unattainable; the planner stops at 88.6 % with the note "coverage target 95.0 %
   unreachable: no candidate adds more than 35 floor cells any more". The estimated
   attainable maximum (360 deg from every 3rd reachable cell) is ~92.3 %, but only from poses
