@@ -104,12 +104,14 @@ def refine_cover(
     *,
     window: int = 5,
     max_ruins: int = 20,
+    should_stop: Callable[[], bool] | None = None,
 ) -> list[tuple[int, int]]:
     """The loop ``stops`` (``(position, heading index)`` in loop order) after the search.
 
     Returns the loop unchanged when it has fewer than three stops or does not see
     ``problem.need_cells``. ``window`` stops are ruined at a time (fewer on short loops); at
-    most ``max_ruins`` ruins are tried.
+    most ``max_ruins`` ruins are tried. ``should_stop`` is polled before every ruin; when it
+    says so, the best loop so far is returned.
     """
     if len(stops) < 3 or window < 1 or max_ruins < 1:
         return list(stops)
@@ -122,7 +124,7 @@ def refine_cover(
     unimproved = 0
     for _ in range(max_ruins):
         k = len(search.stops)
-        if unimproved >= k or k < 3:
+        if unimproved >= k or k < 3 or (should_stop is not None and should_stop()):
             break
         slot %= k
         mark = search.mark()

@@ -467,7 +467,9 @@ def _refine(
     )
     stops = [(position_of[pick.cell], pick.heading) for pick in loop]
     ruins = context.options.refine_ruins
-    refined = refine_cover(problem, stops, window=REFINE_WINDOW, max_ruins=ruins)
+    refined = refine_cover(
+        problem, stops, window=REFINE_WINDOW, max_ruins=ruins, should_stop=context.should_stop
+    )
     seen = np.zeros(context.floor_flat.size, dtype=bool)
     picks = []
     for position, heading in refined:

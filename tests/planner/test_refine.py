@@ -143,3 +143,17 @@ def test_undo_restores_the_coverage_exactly() -> None:
     assert np.array_equal(search.count, count)
     assert np.array_equal(search.weight, weight)
     assert search.seen == seen
+
+
+def test_should_stop_ends_the_search_with_a_valid_loop() -> None:
+    problem, _ = _problem(_rooms())
+    start = _greedy_cover(problem)
+    polls: list[int] = []
+
+    def stop() -> bool:
+        polls.append(1)
+        return len(polls) > 1
+
+    refined = refine_cover(problem, start, max_ruins=40, should_stop=stop)
+    assert len(polls) == 2  # one ruin, then stopped
+    assert _seen(problem, refined) >= problem.need_cells
