@@ -12,8 +12,9 @@ not listed for a state changes nothing but the bookkeeping of the last pose and 
     patrolling ──reached──▶ patrolling (next waypoint; loop counted at the loop's first waypoint)
     patrolling ──failed / canceled / timeout──▶ patrolling (same waypoint again, ``retries``
                  times; then skipped with a ``goal_skipped`` alert and the next waypoint)
-    patrolling ──bridge lost (liveliness gone, or no pose for lost_after_s)──▶ paused(bridge)
-    patrolling ──Pause──▶ paused(operator)
+    patrolling ──bridge lost (no pose for lost_after_s, or the liveliness token gone and no
+                 pose for presence_grace_wall_s)──▶ paused(bridge)
+    patrolling ──Pause──▶ paused(operator, or navigation: the bridge says it is not ready)
     paused ──bridge back / Resume──▶ patrolling, at the waypoint nearest the robot
     any ──Stop──▶ stopped (terminal; the outstanding goal is cancelled)
 
@@ -46,6 +47,7 @@ from dataclasses import dataclass, field, replace
 from enum import StrEnum
 from typing import Any
 
+from fare_patrol.daemon.protocol import AlertKind
 from fare_patrol.planner.types import PatrolPlan
 
 
@@ -59,6 +61,9 @@ class PatrolState(StrEnum):
 
 BRIDGE = "bridge"
 OPERATOR = "operator"
+NAVIGATION = "navigation"
+"""The pause reason of a navigation that refuses goals (Nav2 lifecycle inactive): the bridge
+says so with a ``bridge_not_ready`` alert and the service pauses until it clears."""
 
 
 # --- plan and policy ----------------------------------------------------------------------
@@ -146,6 +151,9 @@ class Policy:
     ack_timeout_wall_s: float = 0.1
     max_resends: int = 3
     arrival_from_pose: bool = True
+    presence_grace_wall_s: float = 0.25
+    """A gone liveliness token pauses only once no pose came for this long (wall): a starved
+    process can miss its lease while its poses still flow."""
 
     @classmethod
     def from_config(cls, config: Any) -> Policy:
@@ -163,6 +171,7 @@ class Policy:
             ack_timeout_wall_s=config.failure.ack_timeout_wall_s,
             max_resends=config.failure.max_resends,
             arrival_from_pose=config.patrol.arrival_from_pose,
+            presence_grace_wall_s=config.bridge.presence_grace_wall_s,
         )
 
     def goal_timeout_s(self, planned_leg_s: float) -> float:
@@ -256,6 +265,7 @@ class Tick:
 class BridgeLiveliness:
     now_s: float
     alive: bool
+    wall_s: float | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -309,7 +319,7 @@ class CancelGoal:
 
 @dataclass(frozen=True, slots=True)
 class RaiseAlert:
-    kind: str
+    kind: AlertKind
     alert_id: str
     message: str
     waypoint_index: int | None = None
@@ -317,7 +327,7 @@ class RaiseAlert:
 
 @dataclass(frozen=True, slots=True)
 class ClearAlert:
-    kind: str
+    kind: AlertKind
     alert_id: str
     message: str
     waypoint_index: int | None = None
@@ -673,7 +683,8 @@ def _hold_plan(p: Patrol, e: NewPlan) -> Outcome:
 
 
 def _pause_operator(p: Patrol, e: Pause) -> Outcome:
-    return _pause(p, e.source, f"requested by {e.source}")
+    why = "navigation not ready" if e.source == NAVIGATION else f"requested by {e.source}"
+    return _pause(p, e.source, why)
 
 
 def _stop(p: Patrol, e: Stop) -> Outcome:
@@ -717,6 +728,8 @@ def _patrolling_pose(p: Patrol, e: Pose) -> Outcome:
 def _patrolling_tick(p: Patrol, e: Tick) -> Outcome:
     if p.last_pose is not None and _silent(p, e.now_s, e.wall_s):
         return _pause(p, BRIDGE, f"no pose for {e.now_s - p.last_pose_s:.1f} s")
+    if _presence_gone(p, e.wall_s):
+        return _pause(p, BRIDGE, "bridge liveliness token gone")
     if e.now_s >= p.goal_deadline_s and p.goal_id:
         cancel = CancelGoal(p.goal_id, "timeout")
         p, commands = _goal_failed(p, e.now_s, "goal_timeout", "timeout")
@@ -727,10 +740,16 @@ def _patrolling_tick(p: Patrol, e: Tick) -> Outcome:
     return p, ()
 
 
+def _presence_gone(p: Patrol, wall_s: float) -> bool:
+    """The liveliness token is gone and no pose came within the grace (wall time)."""
+    return p.bridge_alive is False and wall_s - p.last_pose_wall_s > p.policy.presence_grace_wall_s
+
+
 def _liveliness(p: Patrol, e: BridgeLiveliness) -> Outcome:
     if not e.alive:
-        if p.state == PatrolState.WAITING_FOR_BRIDGE:
-            return p, ()
+        wall_s = e.wall_s if e.wall_s is not None else p.last_wall_s
+        if p.state == PatrolState.WAITING_FOR_BRIDGE or not _presence_gone(p, wall_s):
+            return p, ()  # poses still flow: the next tick decides
         return _pause(p, BRIDGE, "bridge liveliness token gone")
     fresh = p.last_pose is not None and e.now_s - p.last_pose_s <= p.policy.lost_after_s
     if BRIDGE in p.pause_reasons and fresh:
@@ -816,7 +835,8 @@ def _bookkeeping(p: Patrol, event: Event) -> Patrol:
     if isinstance(event, GoalUpdate) and event.wall_s is not None:
         return replace(p, last_wall_s=max(p.last_wall_s, event.wall_s))
     if isinstance(event, BridgeLiveliness):
-        return replace(p, bridge_alive=event.alive)
+        wall_s = max(p.last_wall_s, event.wall_s) if event.wall_s is not None else p.last_wall_s
+        return replace(p, bridge_alive=event.alive, last_wall_s=wall_s)
     return p
 
 

@@ -1,11 +1,19 @@
 """``fare-patrol demo``: the daemon and the simulator over real Zenoh on this machine.
 
-It runs ``daemon.commands.rig.DemoRig``: the command patrols ``--loops`` loops at
+It runs ``daemon.commands.rig.DemoRig`` with ``--bridge fare`` (the simulator speaks the
+fare protocol, the default) or ``--bridge nav2-ros2dds | nav2-rmw-zenoh`` (the daemon speaks
+NavigateToPose to the fake Nav2, as a robot behind zenoh-bridge-ros2dds or on rmw_zenoh
+would put it on the wire, at ROS sim time, with the ROS map as map source): the command
+patrols ``--loops`` loops at
 ``--time-scale`` x real time on the bundled map (or ``--map``), prints a status line
 (rewritten in place on a TTY, one line per loop otherwise), then a summary (loops, measured
 vs planned loop time, revisit figures, alerts), and leaves ``DIR/*.mcap`` and
 ``DIR/trajectory.png`` (the driven trajectory over the plan). Exit 0 after the loops, 1 when
 they did not complete within the wall-time limit, 2 on bad input.
+
+SIGTERM and SIGINT stop it cleanly at any point (exit 0, the summary of what ran, a finished
+MCAP file): the handlers only set a flag (the service's stop flag, which the start-up plan
+in the replanner polls) and the wait loop polls it too.
 """
 
 from __future__ import annotations
@@ -14,20 +22,21 @@ import argparse
 import contextlib
 import logging
 import shutil
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
+from types import FrameType
 from typing import Any
 
-from fare_patrol.daemon.commands.rig import DemoRig
+from fare_patrol.daemon import resources
+from fare_patrol.daemon.commands.rig import BRIDGES, DemoRig, nav2_overrides
 from fare_patrol.daemon.config import ConfigError, DaemonConfig, load_config
-from fare_patrol.daemon.service.service import ServiceError
+from fare_patrol.daemon.service.startup import ServiceError
 from fare_patrol.planner.errors import PlanningError
 from fare_patrol.planner.map_io import load_map
 
-ROOT = Path(__file__).resolve().parents[2]
-DEFAULT_CONFIG = ROOT / "configs" / "default.yaml"
-DEFAULT_MAP = ROOT / "configs" / "maps" / "recycling_yard.yaml"
 DEMO_TIME_SCALE = 40.0
 """``make demo``'s speed-up: two loops of the bundled map (~1250 s of sim time each) take
 about 65 s of wall time, plus ~10 s of planning."""
@@ -65,6 +74,17 @@ def summary_lines(rig: DemoRig) -> list[str]:
         f"goals: {service.patrol.goals_sent} sent, {service.patrol.goals_reached} reached, "
         f"{len(skipped)} skipped"
     )
+    bridge = service.bridge
+    stats = getattr(bridge, "stats", None)
+    if bridge is not None and bridge.kind == "nav2" and callable(stats):
+        figures = stats()
+        nav2 = service.config.bridge.nav2
+        lines.append(
+            f"nav2 ({nav2.flavour}, {nav2.distro}): {figures['sent']:.0f} goals sent, "
+            f"{figures['accepted']:.0f} accepted, {figures['results']:.0f} results, "
+            f"{figures['decoded']['feedback']} feedback messages decoded, max SendGoal "
+            f"round trip {1e3 * figures['send_latency_max_s']:.1f} ms"
+        )
     return lines
 
 
@@ -74,7 +94,8 @@ def write_trajectory_png(rig: DemoRig, path: Path) -> Path:
     --report``, so the planned and the driven loop look the same."""
     import numpy as np
 
-    from fare_patrol.planner.render import render_patrol_plan, write_png
+    from fare_patrol.planner.figures import write_png
+    from fare_patrol.planner.render import render_patrol_plan
 
     active = rig.service.active
     assert active is not None
@@ -103,29 +124,50 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--max-wall-s", type=float, default=600.0, help="give up after this many wall seconds"
     )
     parser.add_argument("--quiet", action="store_true", help="no status lines, only the summary")
+    parser.add_argument(
+        "--bridge",
+        choices=BRIDGES,
+        default="fare",
+        help="the robot: the fare-protocol simulator (default) or the fake Nav2 of a deployment",
+    )
 
 
 def _config(args: argparse.Namespace, out: Path) -> DaemonConfig:
-    base: dict[str, Any] = {}
-    if args.config is not None:
-        loaded = load_config(args.config)
-        base = loaded.model_dump(
-            exclude={"source", "state_dir", "logging", "zenoh", "map"}, mode="json"
-        )
-    elif DEFAULT_CONFIG.is_file():
-        loaded = load_config(DEFAULT_CONFIG)
-        base = loaded.model_dump(
-            exclude={"source", "state_dir", "logging", "zenoh", "map"}, mode="json"
-        )
-    map_path = Path(args.map) if args.map is not None else DEFAULT_MAP
+    loaded = load_config(args.config if args.config is not None else resources.default_config())
+    base: dict[str, Any] = loaded.model_dump(
+        exclude={"source", "state_dir", "logging", "zenoh", "map"}, mode="json"
+    )
+    map_path = Path(args.map) if args.map is not None else resources.bundled_map()
     if not map_path.is_file():
         raise ConfigError(str(map_path), "map", "not found")
     base.pop("robot_id", None)
     base.update({"logging": {"mcap_dir": str(out)}})
+    if args.bridge != "fare":
+        settings = {key: value for key, value in base.get("bridge", {}).items() if key != "nav2"}
+        nav2 = nav2_overrides(args.bridge)["bridge"]
+        base["bridge"] = {**settings, **nav2, "use_bridge_clock": True}
     return DemoRig.config_for(out, map_path.resolve(), {"robot_id": "demo", **base})
 
 
 def run(args: argparse.Namespace) -> int:
+    """The demo (see the module docstring); SIGTERM/SIGINT handlers only set a flag."""
+    stop = threading.Event()
+    rigs: list[DemoRig] = []
+
+    def on_signal(signum: int, _frame: FrameType | None) -> None:
+        stop.set()
+        for rig in rigs:
+            rig.service.request_stop()  # a flag: the start-up plan polls it
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        return _demo(args, stop, rigs)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _demo(args: argparse.Namespace, stop: threading.Event, rigs: list[DemoRig]) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     logging.getLogger("apscheduler").setLevel(logging.WARNING)
     if args.loops < 1 or not args.time_scale > 0:
@@ -143,30 +185,47 @@ def run(args: argparse.Namespace) -> int:
         return 2
     tty = sys.stdout.isatty() and not args.quiet
     rig = DemoRig(config, time_scale=args.time_scale)
+    rigs.append(rig)
+    if stop.is_set():
+        rig.service.request_stop()
     started = time.monotonic()
     try:
         try:
             rig.start()
         except ServiceError as error:
-            print(f"fare-patrol demo: {error}", file=sys.stderr)
-            return 2
-        done = rig.wait(lambda: _progress(rig, args, tty, started), args.max_wall_s)
-    except KeyboardInterrupt:
-        done = False
+            if not stop.is_set():
+                print(f"fare-patrol demo: {error}", file=sys.stderr)
+                return 2
+        done = stop.is_set() or rig.wait(
+            lambda: stop.is_set() or _progress(rig, args, tty, started), args.max_wall_s
+        )
     finally:
         rig.close()
     if tty:
         print()
-    png = out / "trajectory.png"
-    with contextlib.suppress(OSError):
-        write_trajectory_png(rig, png)
-    for line in summary_lines(rig):
-        print(line)
+    _report(rig, out, args, started, stopped=stop.is_set())
+    return 0 if done else 1
+
+
+def _report(
+    rig: DemoRig, out: Path, args: argparse.Namespace, started: float, *, stopped: bool
+) -> None:
+    """The summary, the trajectory PNG and the files written (also after a signal)."""
+    if stopped:
+        print("fare-patrol demo: stopped by a signal")
+    png: Path | None = None
+    if rig.service.active is not None:
+        with contextlib.suppress(OSError):
+            png = write_trajectory_png(rig, out / "trajectory.png")
+        for line in summary_lines(rig):
+            print(line)
+    else:
+        print("no plan yet: stopped during start-up planning")
     files = getattr(rig.service.recorder, "files", [])
     print(f"wall time: {time.monotonic() - started:.1f} s at {args.time_scale:g}x")
     print(f"mcap: {', '.join(str(f) for f in files) or '(none)'}")
-    print(f"trajectory: {png}")
-    return 0 if done else 1
+    if png is not None:
+        print(f"trajectory: {png}")
 
 
 _last_printed = {"loops": -1, "wall": 0.0}

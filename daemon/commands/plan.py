@@ -27,7 +27,13 @@ EXIT_PLANNING_ERROR = 2
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of ``fare-patrol plan``."""
-    parser.add_argument("map", metavar="MAP.yaml", help="ROS map_server YAML file")
+    parser.add_argument(
+        "map",
+        metavar="MAP.yaml",
+        nargs="?",
+        default=None,
+        help="ROS map_server YAML file (default: the bundled example map)",
+    )
     parser.add_argument("--fov-deg", type=float, default=90.0, help="camera field of view [deg]")
     parser.add_argument("--range-m", type=float, default=5.0, help="camera range [m]")
     parser.add_argument("--robot-radius-m", type=float, default=0.15, help="robot radius [m]")
@@ -65,6 +71,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=20,
         help="ruin-and-recreate steps refining the lattice selection on the loop time "
         "(0: off; fewer: faster, a longer loop)",
+    )
+    parser.add_argument(
+        "--zones",
+        type=Path,
+        metavar="ZONES.yaml",
+        help="zones with revisit deadlines and keepout areas (docs/zones.md)",
     )
     parser.add_argument("--out", required=True, type=Path, help="plan.json to write")
     parser.add_argument("--png", type=Path, help="also draw the plan into this PNG")
@@ -150,6 +162,19 @@ def _metric_rows(plan: object) -> list[tuple[str, str]]:
         ("driven length", f"{m.driven_length_m:.2f} m (smoothed path)"),
         ("path turning", f"{m.path_turning_rad:.2f} rad (smoothed path)"),
         ("compute time", f"{m.compute_time_s:.2f} s"),
+        *(
+            (
+                f"zone {z.name}",
+                f"worst {z.worst_revisit_s:.1f} s, mean {z.mean_revisit_s:.1f} s, "
+                f"{100 * z.coverage:.1f} % seen"
+                + (
+                    ""
+                    if z.lateness is None
+                    else f", deadline {z.revisit_deadline_s:g} s (lateness {z.lateness:.2f})"
+                ),
+            )
+            for z in m.zones
+        ),
     ]
 
 
@@ -166,10 +191,11 @@ def write_plan_image(plan: object, path: Path) -> None:
     The single hook for pictures of a plan; a report renderer can replace it.
     """
     from fare_patrol.planner import render
+    from fare_patrol.planner.figures import write_png
     from fare_patrol.planner.types import PatrolPlan
 
     assert isinstance(plan, PatrolPlan)
-    render.write_png(render.render_patrol_plan(plan), path)
+    write_png(render.render_patrol_plan(plan), path)
 
 
 def write_plan_report(plan: object, directory: Path, map_path: Path | None = None) -> list[Path]:
@@ -216,6 +242,10 @@ def run(args: argparse.Namespace) -> int:
         from fare_patrol.planner.plan_io import write_plan
         from fare_patrol.planner.types import PlanOptions, RobotModel, SensorModel
 
+        if args.map is None:
+            from fare_patrol.daemon.resources import bundled_map
+
+            args.map = str(bundled_map())
         grid = load_map(args.map)
         options = PlanOptions(
             sensor=SensorModel.from_degrees(args.fov_deg, args.range_m),
@@ -229,7 +259,12 @@ def run(args: argparse.Namespace) -> int:
             time_budget_s=args.time_budget_s,
             refine_ruins=args.refine_ruins,
         )
-        plan = plan_patrol(grid, options, progress=bar)
+        zones = None
+        if args.zones is not None:
+            from fare_patrol.planner.zones_file import load_zones
+
+            zones = load_zones(args.zones, grid)
+        plan = plan_patrol(grid, options, progress=bar, zones=zones)
         bar.close()
         write_plan(plan, args.out, map_path=Path(args.map).resolve())
         if args.png is not None:

@@ -2,21 +2,27 @@
 
 Contract (docs/mcap.md lists every topic):
 
-* JSON messages with jsonschema schemas (``mcap`` only, no foxglove-sdk). Foxglove types
-  are named after the Foxglove type (``foxglove.Grid`` ...); our pydantic messages are
-  ``fare.<ClassName>`` with the model's schema inlined (see ``daemon/foxglove.py``).
-* ``log_time`` is wall time [ns] at recording (``wall_ns``); ``publish_time`` is the
-  message's ``stamp_s`` (bridge/sim time) in ns when known, else the log time. The
-  ``timestamp`` fields inside Foxglove messages carry the log time.
+* Our pydantic messages are JSON (``message_encoding = "json"``) under a jsonschema named
+  ``fare.<ClassName>``: the model's schema inlined and shaped for Foxglove-compatible
+  viewers (``daemon/recording/schemas.py``). The ``foxglove.*`` channels are protobuf with
+  the official Foxglove schemas (``daemon/recording/foxglove.py``).
+* ``log_time`` is the recorder's time line, ``log_ns()``: the daemon's bridge (sim) time
+  when it follows a simulator's clock, else wall time; it never decreases within a
+  recorder (a value behind the last one is raised to it), so a restarted bridge cannot
+  reorder the file. Foxglove plays a file by ``log_time``, so a 40x demo plays back at the
+  robot's speed. ``publish_time`` is the message's ``stamp_s`` (bridge/sim time) in ns when
+  known, else the log time; the report reads it as sim time. The ``timestamp`` fields
+  inside Foxglove messages carry the log time (transform lookups line up with playback).
 * Crash safety: the open chunk is closed and the stream flushed at least every
   ``flush_interval_s`` of wall time (on the next record, and by a background flusher
   thread when ``autoflush``), so a SIGKILL loses at most that much; that thread also
   fsyncs every ``fsync_interval_s`` (power cuts) and rotates quiet files on time.
-  ``close()`` finishes the file (summary + index) and fsyncs it. A file cut short is read
-  back with mcap's NonSeekingReader (``daemon/logread.py``).
+  ``close()`` finishes the file (summary + index) and fsyncs it. Chunk and data-section
+  CRCs are written. A file cut short is read back by ``daemon/recording/logread.py``.
 * Rotation: a new file when the current one reaches ``rotate_bytes`` or is ``rotate_s``
   old (wall time). Every file starts with metadata (robot id, software version, plan id,
-  map sha256) and repeats the latest map and plan messages, so each file stands alone.
+  map sha256, the wall time it was opened, the time base of ``log_time``) and repeats the
+  latest map, plan and viewer scenes (goal, alerts, camera FoV), so each file stands alone.
 * Write errors (``OSError``: disk full, I/O error, directory gone) never reach the
   caller: the recorder sets ``degraded``, calls ``on_degraded(message)`` once, abandons
   the broken file as it is (what was flushed stays readable) and every
@@ -24,41 +30,52 @@ Contract (docs/mcap.md lists every topic):
   ``on_recovered(path)`` is called. Messages recorded while degraded are dropped and
   counted in ``dropped``.
 
-Files are ``<directory>/<robot_id>-<UTC yyyymmddTHHMMSS>-<n>.mcap`` (``n`` counts the
-files of this recorder from 0, skipping names already taken, so names stay unique and
-sort in order).
+Files are ``<directory>/<robot_id>-<UTC yyyymmddTHHMMSS>-<n>.mcap`` (wall time; ``n``
+counts the files of this recorder from 0, skipping names already taken, so names stay
+unique and sort in order).
 """
 
 from __future__ import annotations
 
 import json
 import math
-import os
-import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import IO, Any, Protocol
 
 import numpy as np
-from mcap.well_known import MessageEncoding, SchemaEncoding
-from mcap.writer import CompressionType, Writer
+from mcap.well_known import SchemaEncoding
 from pydantic import BaseModel
 
-from fare_patrol.daemon.protocol import PlanMessage, RobotPose
+from fare_patrol.daemon import resources
+from fare_patrol.daemon.protocol import (
+    Alert,
+    Goal,
+    PatrolStatus,
+    PlanMessage,
+    RevisitReport,
+    RobotPose,
+)
 from fare_patrol.daemon.recording import foxglove
+from fare_patrol.daemon.recording.schemas import model_schema
 from fare_patrol.daemon.recording.topics import (
+    TOPIC_ALERTS,
+    TOPIC_GOAL,
+    TOPIC_IDLENESS,
     TOPIC_LOG,
     TOPIC_MAP,
     TOPIC_MAP_INFO,
     TOPIC_PLAN,
     TOPIC_PLAN_PATH,
     TOPIC_PLAN_WAYPOINTS,
+    TOPIC_REVISIT,
+    TOPIC_ROBOT_FOV,
     TOPIC_ROBOT_POSE,
+    TOPIC_STATUS,
     TOPIC_TF,
 )
+from fare_patrol.daemon.recording.writer import MAX_TIME_NS, McapWriter, Sticky
 from fare_patrol.planner.grid import OccupancyGrid
 
 PLAN_SCHEMA = "fare.Plan"
@@ -66,16 +83,11 @@ PLAN_SCHEMA = "fare.Plan"
 ``fare.PlanMessage``)."""
 LIBRARY = "fare-patrol"
 METADATA_NAME = "fare-patrol"
+HEAT_INTERVAL_S = 10.0
+"""Log-time seconds between two idleness heat maps (``record_revisit``)."""
 
-
-def software_version() -> str:
-    """The installed fare-patrol version (``0+unknown`` when not installed)."""
-    try:
-        from importlib.metadata import version
-
-        return version("fare-patrol")
-    except Exception:  # noqa: BLE001 - metadata lookup must never stop recording
-        return "0+unknown"
+CellSource = Callable[[], foxglove.CellIdleness]
+"""Called by ``record_revisit`` only when a heat map is due (copying the cells costs)."""
 
 
 def _dumps(obj: Any) -> bytes:
@@ -83,44 +95,21 @@ def _dumps(obj: Any) -> bytes:
 
 
 def _ns(stamp_s: float | None) -> int | None:
+    """Nanoseconds of a stamp; ``None`` (use the log time) when it has none or it is out of
+    the uint64 range, so no stamp can overflow a record half-way through writing it."""
     if stamp_s is None or not math.isfinite(stamp_s) or stamp_s < 0:
         return None
-    return round(stamp_s * 1e9)
+    ns = round(stamp_s * 1e9)
+    return ns if ns <= MAX_TIME_NS else None
 
 
-@dataclass(frozen=True, slots=True)
-class _Sticky:
-    """A message repeated at the start of every new file (map and plan)."""
+class Recorder(McapWriter):
+    """Thread-safe MCAP recorder (see the module docstring for the contract); the files are
+    ``McapWriter``'s (``writer.py``: flushing, rotation, degraded mode, the time line).
 
-    topic: str
-    schema_name: str
-    data: bytes
-    publish_time_ns: int | None
-
-
-class _File:
-    """One open MCAP file: its writer and the schema/channel ids registered in it."""
-
-    def __init__(self, path: Path, stream: IO[bytes], writer: Writer, opened_ns: int) -> None:
-        self.path = path
-        self.stream = stream
-        self.writer = writer
-        self.opened_ns = opened_ns
-        self.schema_ids: dict[str, int] = {}
-        self.channel_ids: dict[str, int] = {}
-        self.messages = 0
-        self.dirty = False
-
-
-class Recorder:
-    """Thread-safe MCAP writer (see the module docstring for the contract).
-
-    ``compression`` is ``"zstd"`` (default), ``"lz4"`` or ``"none"``; ``chunk_size`` bounds
-    the in-memory chunk between flushes. ``autoflush`` starts a daemon thread that flushes
-    every ``flush_interval_s`` of real time even when no message arrives, retries a new
-    file while degraded, and ``fsync``s the open file every ``fsync_interval_s`` (outside
-    the lock) so a power cut loses little more than that; finished files are fsynced.
-    The constructor never raises for I/O problems: it starts degraded instead.
+    ``heat_interval_s`` is the log time between two idleness heat maps (``record_revisit``);
+    the other options are ``McapWriter``'s. The constructor never raises for I/O problems:
+    it starts degraded instead.
     """
 
     def __init__(
@@ -134,6 +123,8 @@ class Recorder:
         on_degraded: Callable[[str], None] | None = None,
         on_recovered: Callable[[Path], None] | None = None,
         wall_ns: Callable[[], int] = time.time_ns,
+        log_ns: Callable[[], int] | None = None,
+        time_base: str = "wall",
         retry_interval_s: float = 30.0,
         compression: str = "zstd",
         chunk_size: int = 256 * 1024,
@@ -141,59 +132,40 @@ class Recorder:
         version: str | None = None,
         opener: Callable[[Path], IO[bytes]] | None = None,
         fsync_interval_s: float = 10.0,
+        heat_interval_s: float = HEAT_INTERVAL_S,
     ) -> None:
-        if rotate_bytes <= 0 or rotate_s <= 0 or flush_interval_s <= 0:
-            raise ValueError("rotate_bytes, rotate_s and flush_interval_s must be positive")
-        self.directory = Path(directory)
-        self.robot_id = robot_id
-        self.rotate_bytes = int(rotate_bytes)
-        self.rotate_s = float(rotate_s)
-        self.flush_interval_s = float(flush_interval_s)
-        self.retry_interval_s = float(retry_interval_s)
-        self.fsync_interval_s = float(fsync_interval_s)
-        self.fsync_errors = 0
-        self.on_degraded = on_degraded
-        self.on_recovered = on_recovered
-        self._wall_ns = wall_ns
-        self._compression = {
-            "zstd": CompressionType.ZSTD,
-            "lz4": CompressionType.LZ4,
-            "none": CompressionType.NONE,
-        }[compression]
-        self._chunk_size = int(chunk_size)
-        self._opener = opener or (lambda path: open(path, "xb"))  # noqa: SIM115 - owned by _File
-        self.version = version or software_version()
-        self._lock = threading.RLock()
-        self._file: _File | None = None
-        self._file_index = 0
-        self._last_flush_ns = 0
-        self._next_retry_ns = 0
-        self._closed = False
-        self._sticky: dict[str, _Sticky] = {}
-        self._schemas: dict[str, bytes] = {}
-        self._meta: dict[str, str] = {"plan_id": "", "map_sha256": ""}
-        self.degraded = False
-        self.last_error = ""
-        self.files: list[Path] = []
-        self.messages_written = 0
-        self.dropped = 0
-        self._pending: list[Callable[[], None]] = []
-        self._stop = threading.Event()
-        self._flusher: threading.Thread | None = None
-        with self._lock:
-            self._open_new_file()
-        self._drain()
-        if autoflush:
-            self._flusher = threading.Thread(
-                target=self._flush_loop, name="mcap-flusher", daemon=True
-            )
-            self._flusher.start()
+        self.heat_interval_s = float(heat_interval_s)
+        self._last_heat_ns: int | None = None
+        self._waypoints_xy: list[tuple[float, float]] = []
+        self._alerts: dict[str, Alert] = {}
+        super().__init__(
+            directory,
+            robot_id,
+            version=version or resources.version(),
+            library=LIBRARY,
+            metadata_name=METADATA_NAME,
+            rotate_bytes=rotate_bytes,
+            rotate_s=rotate_s,
+            flush_interval_s=flush_interval_s,
+            on_degraded=on_degraded,
+            on_recovered=on_recovered,
+            wall_ns=wall_ns,
+            log_ns=log_ns,
+            time_base=time_base,
+            retry_interval_s=retry_interval_s,
+            compression=compression,
+            chunk_size=chunk_size,
+            autoflush=autoflush,
+            opener=opener,
+            fsync_interval_s=fsync_interval_s,
+            metadata={"plan_id": "", "map_sha256": ""},
+        )
 
-    # --- public API ---------------------------------------------------------------------
-    @property
-    def current_file(self) -> Path | None:
-        with self._lock:
-            return self._file.path if self._file else None
+    def _known_schema(self, name: str) -> tuple[str, bytes]:
+        """The official schema of the Foxglove types we write (protobuf)."""
+        if name not in foxglove.MESSAGE_TYPES:
+            raise KeyError(f"no schema registered under {name!r}")
+        return SchemaEncoding.Protobuf, foxglove.schema_data(name)
 
     def record(
         self,
@@ -220,14 +192,9 @@ class Recorder:
         """Record a JSON object under a schema registered with ``register_schema``."""
         self._write(topic, schema_name, _dumps(obj), _ns(stamp_s))
 
-    def register_schema(self, name: str, schema: dict[str, Any]) -> None:
-        """Make a JSON schema available to ``record_json`` (idempotent)."""
-        with self._lock:
-            self._schemas.setdefault(name, _dumps(schema))
-
     def record_map(self, grid: OccupancyGrid, *, stamp_s: float) -> None:
         """The map as ``foxglove.Grid`` on ``/map`` plus ``fare.MapInfo`` on ``/map/info``."""
-        now = self._wall_ns()
+        now = self.log_ns()
         info = foxglove.MapInfo(
             stamp_s=max(0.0, stamp_s),
             source=str(grid.source),
@@ -241,49 +208,54 @@ class Recorder:
         )
         publish = _ns(stamp_s)
         info_name = self._model_schema_name(foxglove.MapInfo)
+        grid_data = foxglove.encode(foxglove.grid_message(grid, now))
         items = [
-            _Sticky(TOPIC_MAP, "foxglove.Grid", foxglove.grid_json(grid, now), publish),
-            _Sticky(TOPIC_MAP_INFO, info_name, info.model_dump_json().encode(), publish),
+            Sticky(TOPIC_MAP, "foxglove.Grid", grid_data, publish),
+            Sticky(TOPIC_MAP_INFO, info_name, info.model_dump_json().encode(), publish),
         ]
         with self._lock:
             self._meta["map_sha256"] = grid.sha256
-            for item in items:  # both repeated by a file opened while writing either
-                self._sticky[item.topic] = item
-            for item in items:
-                self._write_locked(
-                    item.topic, item.schema_name, item.data, item.publish_time_ns, now
-                )
+            self._write_sticky_locked(items, now)
         self._drain()
 
     def record_plan(self, message: PlanMessage) -> None:
         """The plan (``daemon.plans.plan_message``) as ``fare.Plan`` on ``/plan``, with
-        ``foxglove.PosesInFrame`` on ``/plan/path`` and a ``foxglove.SceneUpdate``
-        (waypoints, labels, FoV wedges, loop) on ``/plan/waypoints`` drawn from it."""
-        now = self._wall_ns()
+        ``foxglove.PosesInFrame`` on ``/plan/path``, a ``foxglove.SceneUpdate`` (waypoints,
+        labels, FoV wedges, loop) on ``/plan/waypoints`` and the camera FoV frame-locked to
+        the robot on ``/robot/fov``, all drawn from it."""
+        now = self.log_ns()
         waypoints = [(w.x_m, w.y_m, w.yaw_rad) for w in message.waypoints]
         path_m = np.asarray(message.path_m, dtype=np.float64).reshape(-1, 2)
         fov_rad, range_m = message.sensor_fov_rad, message.sensor_range_m
+        plan_scene = foxglove.plan_scene(waypoints, path_m, fov_rad, range_m, now)
+        publish = _ns(message.stamp_s)
+        plan_schema = self._model_schema_name(PlanMessage, PLAN_SCHEMA)
         items = [
-            (TOPIC_PLAN, self._model_schema_name(PlanMessage, PLAN_SCHEMA), message.to_bytes()),
-            (
+            Sticky(TOPIC_PLAN, plan_schema, message.to_bytes(), publish),
+            Sticky(
                 TOPIC_PLAN_PATH,
                 "foxglove.PosesInFrame",
-                _dumps(foxglove.path_message(path_m, now)),
+                foxglove.encode(foxglove.path_message(path_m, now)),
+                publish,
             ),
-            (
-                TOPIC_PLAN_WAYPOINTS,
+            Sticky(
+                TOPIC_PLAN_WAYPOINTS, "foxglove.SceneUpdate", foxglove.encode(plan_scene), publish
+            ),
+            Sticky(
+                TOPIC_ROBOT_FOV,
                 "foxglove.SceneUpdate",
-                _dumps(foxglove.plan_scene(waypoints, path_m, fov_rad, range_m, now)),
+                foxglove.encode(foxglove.fov_scene(fov_rad, range_m, now)),
+                publish,
             ),
         ]
-        stamp_s, plan_id = message.stamp_s, message.plan_id
-        publish = _ns(stamp_s)
         with self._lock:
-            self._meta["plan_id"] = plan_id
+            self._meta["plan_id"] = message.plan_id
             self._meta["map_sha256"] = message.map_sha256 or self._meta["map_sha256"]
-            for topic, schema_name, data in items:
-                self._sticky[topic] = _Sticky(topic, schema_name, data, publish)
-                self._write_locked(topic, schema_name, data, publish, now)
+            self._waypoints_xy = [(x, y) for x, y, _ in waypoints]
+            if TOPIC_ALERTS not in self._sticky:  # the topic exists before the first alert
+                empty = foxglove.encode(foxglove.alerts_scene([], now))
+                items.append(Sticky(TOPIC_ALERTS, "foxglove.SceneUpdate", empty, publish))
+            self._write_sticky_locked(items, now)
             if self._file is not None:
                 try:
                     self._file.writer.add_metadata("plan", self._metadata())
@@ -293,10 +265,10 @@ class Recorder:
 
     def record_pose(self, pose: RobotPose) -> None:
         """``foxglove.PoseInFrame`` on ``/robot/pose`` and ``map -> base_link`` on ``/tf``."""
-        now = self._wall_ns()
+        now = self.log_ns()
         publish = _ns(pose.stamp_s)
-        pose_data = _dumps(foxglove.pose_in_frame(pose.x_m, pose.y_m, pose.yaw_rad, now))
-        tf_data = _dumps(foxglove.frame_transform(pose.x_m, pose.y_m, pose.yaw_rad, now))
+        pose_data = foxglove.encode(foxglove.pose_in_frame(pose.x_m, pose.y_m, pose.yaw_rad, now))
+        tf_data = foxglove.encode(foxglove.frame_transform(pose.x_m, pose.y_m, pose.yaw_rad, now))
         with self._lock:
             self._write_locked(TOPIC_ROBOT_POSE, "foxglove.PoseInFrame", pose_data, publish, now)
             self._write_locked(TOPIC_TF, "foxglove.FrameTransform", tf_data, publish, now)
@@ -306,27 +278,59 @@ class Recorder:
         self, level: str, message: str, *, stamp_s: float, name: str = "fare-patrol"
     ) -> None:
         """A ``foxglove.Log`` on ``/log`` (level: debug, info, warning, error, fatal)."""
-        now = self._wall_ns()
-        data = _dumps(foxglove.log_message(level, message, name, now))
+        now = self.log_ns()
+        data = foxglove.encode(foxglove.log_message(level, message, name, now))
         self._write(TOPIC_LOG, "foxglove.Log", data, _ns(stamp_s), log_ns=now)
 
-    def flush(self) -> None:
-        """Close the open chunk and push everything to the OS (no fsync)."""
+    def record_goal(self, goal: Goal) -> None:
+        """The goal just sent, drawn on ``/patrol/goal`` (``foxglove.SceneUpdate``: arrow,
+        tolerance circle, label ``goal <seq>``); repeated in every new file."""
+        now = self.log_ns()
+        label = f"goal: waypoint {goal.seq}"
+        scene = foxglove.goal_scene(
+            goal.x_m, goal.y_m, goal.yaw_rad, goal.xy_tolerance_m, label, now
+        )
+        item = Sticky(TOPIC_GOAL, "foxglove.SceneUpdate", foxglove.encode(scene), _ns(goal.stamp_s))
         with self._lock:
-            self._flush_locked(self._wall_ns())
+            self._write_sticky_locked([item], now)
         self._drain()
 
-    def close(self) -> None:
-        """Finish the open file (summary and index) and stop the flusher; idempotent."""
-        self._stop.set()
-        if self._flusher is not None and self._flusher is not threading.current_thread():
-            self._flusher.join(timeout=5.0)
+    def record_alert(self, alert: Alert) -> None:
+        """Update the active alerts drawn on ``/patrol/alerts`` (``foxglove.SceneUpdate``):
+        an alert of a waypoint as a red ring and label at it, the others as labels over the
+        robot; a cleared alert disappears. Repeated in every new file."""
+        now = self.log_ns()
         with self._lock:
-            if self._closed:
-                return
-            self._closed = True
-            self._finish_file()
+            if alert.active:
+                self._alerts[alert.alert_id] = alert
+            else:
+                self._alerts.pop(alert.alert_id, None)
+            annotations = foxglove.alert_annotations(self._alerts.values(), self._waypoints_xy)
+            data = foxglove.encode(foxglove.alerts_scene(annotations, now))
+            item = Sticky(TOPIC_ALERTS, "foxglove.SceneUpdate", data, _ns(alert.stamp_s))
+            self._write_sticky_locked([item], now)
         self._drain()
+
+    def record_status(self, status: PatrolStatus) -> None:
+        """The daemon's status again on ``/patrol/status``: one topic for every robot, so a
+        layout picks the robot with a variable (``/patrol/status{robot_id==$robot}``)."""
+        self.record(TOPIC_STATUS, status, stamp_s=status.stamp_s)
+
+    def record_revisit(self, report: RevisitReport, cells: CellSource | None = None) -> None:
+        """The revisit report again on ``/patrol/revisit`` (as ``record_status``) and, when
+        ``heat_interval_s`` of log time passed since the last one, the idleness heat map
+        (``foxglove.idleness_grid`` of ``cells()``) on ``/revisit/idleness``."""
+        self.record(TOPIC_REVISIT, report, stamp_s=report.stamp_s)
+        if cells is None:
+            return
+        now = self.log_ns()
+        with self._lock:
+            last = self._last_heat_ns
+            if last is not None and now - last < self.heat_interval_s * 1e9:
+                return
+            self._last_heat_ns = now
+        data = foxglove.encode(foxglove.idleness_grid(cells(), now))
+        self._write(TOPIC_IDLENESS, "foxglove.Grid", data, _ns(report.stamp_s), log_ns=now)
 
     def __enter__(self) -> Recorder:
         return self
@@ -334,253 +338,13 @@ class Recorder:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    # --- internals ------------------------------------------------------------------------
     def _model_schema_name(self, model: type[BaseModel], name: str | None = None) -> str:
         name = name or f"fare.{model.__name__}"
         if name not in self._schemas:
-            data = _dumps({**foxglove.model_schema(model), "title": name})
+            data = _dumps(model_schema(model, name))
             with self._lock:
-                self._schemas.setdefault(name, data)
+                self._schemas.setdefault(name, (SchemaEncoding.JSONSchema, data))
         return name
-
-    def _schema_bytes(self, name: str) -> bytes:
-        data = self._schemas.get(name)
-        if data is None:
-            schema = foxglove.FOXGLOVE_SCHEMAS.get(name)
-            if schema is None:
-                raise KeyError(f"no schema registered under {name!r}")
-            data = _dumps(schema)
-            self._schemas[name] = data
-        return data
-
-    def _write(
-        self,
-        topic: str,
-        schema_name: str,
-        data: bytes,
-        publish_ns: int | None,
-        log_ns: int | None = None,
-    ) -> None:
-        with self._lock:
-            self._write_locked(topic, schema_name, data, publish_ns, log_ns)
-        self._drain()
-
-    def _write_locked(
-        self,
-        topic: str,
-        schema_name: str,
-        data: bytes,
-        publish_ns: int | None,
-        log_ns: int | None = None,
-    ) -> None:
-        now = self._wall_ns() if log_ns is None else log_ns
-        if self._closed:
-            self.dropped += 1
-            return
-        if self._file is None and (now < self._next_retry_ns or not self._open_new_file(now)):
-            self.dropped += 1
-            return
-        file = self._file
-        assert file is not None
-        try:
-            self._add(file, topic, schema_name, data, publish_ns, now)
-        except OSError as error:
-            self._degrade(error)
-            self.dropped += 1
-            return
-        self._maintain(now)
-
-    def _add(
-        self,
-        file: _File,
-        topic: str,
-        schema_name: str,
-        data: bytes,
-        publish_ns: int | None,
-        now: int,
-    ) -> None:
-        channel_id = file.channel_ids.get(topic)
-        if channel_id is None:
-            schema_id = file.schema_ids.get(schema_name)
-            if schema_id is None:
-                schema_id = file.writer.register_schema(
-                    name=schema_name,
-                    encoding=SchemaEncoding.JSONSchema,
-                    data=self._schema_bytes(schema_name),
-                )
-                file.schema_ids[schema_name] = schema_id
-            channel_id = file.writer.register_channel(
-                topic=topic,
-                message_encoding=MessageEncoding.JSON,
-                schema_id=schema_id,
-                metadata={"robot_id": self.robot_id},
-            )
-            file.channel_ids[topic] = channel_id
-        file.writer.add_message(
-            channel_id=channel_id,
-            log_time=now,
-            publish_time=now if publish_ns is None else publish_ns,
-            data=data,
-            sequence=file.messages,
-        )
-        file.messages += 1
-        file.dirty = True
-        self.messages_written += 1
-
-    def _maintain(self, now: int) -> None:
-        """Flush when due; rotate when the file is too big or too old (lock held)."""
-        file = self._file
-        if file is None:
-            return
-        if now - self._last_flush_ns >= self.flush_interval_s * 1e9:
-            self._flush_locked(now)
-        if self._file is not file:
-            return
-        try:
-            too_big = file.stream.tell() >= self.rotate_bytes
-        except OSError as error:
-            self._degrade(error)
-            return
-        if too_big or now - file.opened_ns >= self.rotate_s * 1e9:
-            self._finish_file()
-            self._open_new_file(now)
-
-    def _flush_locked(self, now: int) -> None:
-        file = self._file
-        self._last_flush_ns = now
-        if file is None or not file.dirty:
-            return
-        try:
-            file.writer.flush()  # type: ignore[no-untyped-call]
-            file.dirty = False
-        except OSError as error:
-            self._degrade(error)
-
-    def _metadata(self) -> dict[str, str]:
-        return {
-            "robot_id": self.robot_id,
-            "software_version": self.version,
-            "file_index": str(self._file_index - 1),
-            **self._meta,
-        }
-
-    def _open_new_file(self, now: int | None = None) -> bool:
-        """Open the next file; write metadata and the sticky map/plan (lock held)."""
-        now = self._wall_ns() if now is None else now
-        stamp = datetime.fromtimestamp(now / 1e9, tz=UTC).strftime("%Y%m%dT%H%M%S")
-        for _ in range(10_000):  # a restarted daemon may reuse the same second: skip taken names
-            path = self.directory / f"{self.robot_id}-{stamp}-{self._file_index}.mcap"
-            self._file_index += 1
-            if not path.exists():
-                break
-        stream: IO[bytes] | None = None
-        try:
-            self.directory.mkdir(parents=True, exist_ok=True)
-            stream = self._opener(path)
-            writer = Writer(stream, chunk_size=self._chunk_size, compression=self._compression)
-            file = _File(path, stream, writer, now)
-            self._file = file
-            self.files.append(path)
-            writer.start(profile="", library=f"{LIBRARY} {self.version}")
-            writer.add_metadata(METADATA_NAME, self._metadata())
-            for sticky in list(self._sticky.values()):
-                self._add(
-                    file, sticky.topic, sticky.schema_name, sticky.data, sticky.publish_time_ns, now
-                )
-            writer.flush()  # type: ignore[no-untyped-call]
-            file.dirty = False
-            self._last_flush_ns = now
-        except OSError as error:
-            self._degrade(error, stream)
-            return False
-        if self.degraded:
-            self.degraded = False
-            if self.on_recovered is not None:
-                hook = self.on_recovered
-                self._pending.append(lambda: hook(path))
-        return True
-
-    def _finish_file(self) -> None:
-        file = self._file
-        if file is None:
-            return
-        try:
-            file.writer.finish()  # type: ignore[no-untyped-call]
-            file.stream.flush()
-            fd = _fileno(file.stream)
-            if fd >= 0:
-                os.fsync(fd)  # a finished file survives a power cut
-            file.stream.close()
-            self._file = None
-        except OSError as error:
-            self._degrade(error)
-
-    def _degrade(self, error: OSError, stream: IO[bytes] | None = None) -> None:
-        """Abandon the current file after a write error; schedule a retry (lock held)."""
-        broken = self._file.stream if self._file is not None else stream
-        self._file = None
-        if broken is not None:
-            try:
-                broken.close()
-            except OSError:
-                pass  # the buffered tail cannot be written either; flushed data stays valid
-        self.last_error = f"MCAP recording to {self.directory} failed: {error}"
-        self._next_retry_ns = self._wall_ns() + int(self.retry_interval_s * 1e9)
-        if not self.degraded:
-            self.degraded = True
-            if self.on_degraded is not None:
-                hook, text = self.on_degraded, self.last_error
-                self._pending.append(lambda: hook(text))
-
-    def _drain(self) -> None:
-        """Run the hooks queued under the lock, after releasing it (never raises)."""
-        with self._lock:
-            if not self._pending:
-                return
-            pending, self._pending = self._pending, []
-        for callback in pending:
-            try:
-                callback()
-            except Exception:  # noqa: BLE001 - a hook must not break recording
-                pass
-
-    def _flush_loop(self) -> None:
-        # wake 4x per interval, flush data older than 3/4 interval: nothing waits longer
-        # than flush_interval_s unflushed, and chunks stay about one interval long
-        period_s = self.flush_interval_s / 4.0
-        last_sync = time.monotonic()
-        while not self._stop.wait(period_s):
-            fd = -1
-            with self._lock:
-                if self._closed:
-                    return
-                now = self._wall_ns()
-                if self._file is None:
-                    if self.degraded and now >= self._next_retry_ns:
-                        self._open_new_file(now)
-                elif now - self._file.opened_ns >= self.rotate_s * 1e9:
-                    self._finish_file()  # a quiet stream still rotates on time
-                    self._open_new_file(now)
-                elif now - self._last_flush_ns >= 0.75 * self.flush_interval_s * 1e9:
-                    self._flush_locked(now)
-                sync_due = time.monotonic() - last_sync >= self.fsync_interval_s
-                if self._file is not None and sync_due:
-                    fd = _fileno(self._file.stream)
-            if fd >= 0:
-                # outside the lock: a slow disk must not stall the callers
-                last_sync = time.monotonic()
-                try:
-                    os.fsync(fd)
-                except OSError:
-                    self.fsync_errors += 1  # rotated/closed meanwhile, or an I/O error
-            self._drain()
-
-
-def _fileno(stream: IO[bytes]) -> int:
-    try:
-        return int(stream.fileno())
-    except (AttributeError, OSError, ValueError):
-        return -1
 
 
 class RecordSink(Protocol):
@@ -624,6 +388,16 @@ class RecordSink(Protocol):
     def record_log(
         self, level: str, message: str, *, stamp_s: float, name: str = "fare-patrol"
     ) -> None: ...
+
+    def record_goal(self, goal: Goal) -> None: ...
+
+    def record_alert(self, alert: Alert) -> None: ...
+
+    def record_status(self, status: PatrolStatus) -> None: ...
+
+    def record_revisit(self, report: RevisitReport, cells: CellSource | None = None) -> None: ...
+
+    def log_ns(self) -> int: ...
 
     def flush(self) -> None: ...
 
@@ -675,6 +449,21 @@ class NullRecorder:
         self, level: str, message: str, *, stamp_s: float, name: str = "fare-patrol"
     ) -> None:
         pass
+
+    def record_goal(self, goal: Goal) -> None:
+        pass
+
+    def record_alert(self, alert: Alert) -> None:
+        pass
+
+    def record_status(self, status: PatrolStatus) -> None:
+        pass
+
+    def record_revisit(self, report: RevisitReport, cells: CellSource | None = None) -> None:
+        pass
+
+    def log_ns(self) -> int:
+        return time.time_ns()
 
     def flush(self) -> None:
         pass

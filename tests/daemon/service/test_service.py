@@ -12,81 +12,16 @@ import pytest
 
 from fare_patrol.daemon.bus.memory import InMemoryBus, InMemoryHub
 from fare_patrol.daemon.clock import ManualClock
-from fare_patrol.daemon.config import DaemonConfig, config_from_mapping
 from fare_patrol.daemon.protocol import (
     CommandReply,
-    Goal,
-    GoalStatus,
-    Keys,
     MapUpload,
     PatrolStatus,
     PlanMessage,
-    RobotPose,
 )
 from fare_patrol.daemon.service.service import PatrolService
 from fare_patrol.planner.map_io import encode_pgm, metadata_yaml, save_map
 from tests.helpers.maps import room_grid
-
-KEYS = Keys("u1")
-
-
-def make_config(tmp_path: Path, **overrides: Any) -> DaemonConfig:
-    map_path = (
-        save_map(room_grid(), tmp_path / "maps" / "room.yaml")
-        if not (tmp_path / "maps" / "room.yaml").exists()
-        else tmp_path / "maps" / "room.yaml"
-    )
-    data: dict[str, Any] = {
-        "robot_id": "u1",
-        "map": str(map_path),
-        "sensor": {"range_m": 2.5},
-        "planner": {"time_budget_s": 0.2, "heading_step_deg": 30.0},
-        "logging": {"enabled": False},
-        "state_dir": str(tmp_path / "state"),
-        "bridge": {"lost_after_s": 5.0, "lost_after_wall_s": 0.0, "use_bridge_clock": False},
-        **overrides,
-    }
-    return config_from_mapping(data, "<test>", tmp_path)
-
-
-class FakeBridge:
-    def __init__(self, hub: InMemoryHub) -> None:
-        self.bus = InMemoryBus(hub)
-        self.goals: list[Goal] = []
-        self.bus.subscribe(KEYS.goal, lambda _k, p: self.goals.append(Goal.model_validate_json(p)))
-        self.token = self.bus.declare_token(KEYS.alive_bridge)
-
-    def pose(self, x: float, y: float, stamp_s: float) -> None:
-        pose = RobotPose(stamp_s=stamp_s, x_m=x, y_m=y, yaw_rad=0.0)
-        self.bus.publish(KEYS.pose, pose.to_bytes())
-
-    def reach(self, stamp_s: float) -> None:
-        goal = self.goals[-1]
-        self.pose(goal.x_m, goal.y_m, stamp_s)
-        status = GoalStatus(goal_id=goal.goal_id, state="reached", stamp_s=stamp_s)
-        self.bus.publish(KEYS.status, status.to_bytes())
-
-
-def reach_goals(service: PatrolService, bridge: FakeBridge, clock: ManualClock, count: int) -> None:
-    """``count`` goals reached one after another, 5 s of clock apart, each handled at once."""
-    for _ in range(count):
-        clock.advance(5.0)
-        bridge.reach(clock.now_s())
-        service.pump()
-
-
-def patrolled(
-    tmp_path: Path, hub: InMemoryHub, clock: ManualClock, *, extra_goals: int
-) -> tuple[PatrolService, FakeBridge]:
-    """A started service on ``hub`` whose fake bridge reached a goal per waypoint (one loop)
-    and ``extra_goals`` more."""
-    service = PatrolService(make_config(tmp_path), bus=InMemoryBus(hub), clock=clock)
-    bridge = FakeBridge(hub)
-    service.start()
-    bridge.pose(0.5, 0.5, 0.0)
-    service.pump()
-    reach_goals(service, bridge, clock, len(service.active.plan.waypoints) + extra_goals)
-    return service, bridge
+from tests.helpers.service import KEYS, FakeBridge, make_config, patrolled, reach_goals
 
 
 @pytest.fixture
@@ -145,9 +80,9 @@ def test_bad_messages_are_counted_never_raised_and_alerted(rig: Any) -> None:
     service.pump()
     assert service.decoders["pose"].rejected_total == 6
     assert service.decoders["status"].rejected_total == 5
-    service._handle_job("status")
+    service._on_job("status")
     assert "bad_input" in service.active_alerts
-    service._handle_job("status")
+    service._on_job("status")
     assert "bad_input" not in service.active_alerts
     assert other.callback_errors == 0
 
@@ -249,7 +184,7 @@ class _Trap:
 def test_the_plan_cache_is_json_and_no_pickle_is_ever_loaded(tmp_path: Path) -> None:
     import pickle
 
-    from fare_patrol.daemon.service.service import LEGACY_PLAN_CACHE, PLAN_CACHE
+    from fare_patrol.daemon.service.state_store import LEGACY_PLAN_CACHE, PLAN_CACHE
 
     hub = InMemoryHub()
     clock = ManualClock()
@@ -287,33 +222,6 @@ def test_a_cache_of_another_map_content_is_not_used(tmp_path: Path) -> None:
         assert again.active.plan_id != plan_id and again.stats["plans"] == 1
     finally:
         again.stop()
-
-
-def test_the_nearest_waypoint_is_nearest_by_path_not_straight_line(rig: Any) -> None:
-    from dataclasses import replace
-
-    import numpy as np
-
-    from fare_patrol.daemon.service.service import GeodesicNearest
-    from fare_patrol.planner.grid import OccupancyGrid, Pose
-    from fare_patrol.planner.types import Waypoint
-
-    service = rig[0]
-    occupancy = np.zeros((40, 40), np.int8)
-    occupancy[0, :] = occupancy[-1, :] = occupancy[:, 0] = occupancy[:, -1] = 100
-    occupancy[20, 0:34] = 100  # a wall across the room, open at its right end
-    grid = OccupancyGrid(occupancy, 0.1)
-    plan = replace(
-        service.active.plan,
-        grid=grid,
-        start=Pose(0.5, 1.5, 0.0),
-        # waypoint 0 is 0.6 m away through the wall, waypoint 1 1.5 m away on this side
-        waypoints=(Waypoint(0.5, 2.4, 0.0), Waypoint(2.0, 1.5, 0.0)),
-    )
-    nearest = GeodesicNearest(plan)
-    assert nearest(0.5, 1.8) == 1
-    assert nearest(0.5, 2.6) == 0  # from the other side of the wall it is the other way round
-    assert nearest(-5.0, -5.0) is None  # off the map: the caller falls back to Euclidean
 
 
 def test_events_are_stamped_on_the_bridge_clock_and_idleness_starts_there(

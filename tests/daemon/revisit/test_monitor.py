@@ -11,6 +11,7 @@ import pytest
 from fare_patrol.daemon.clock import ManualClock
 from fare_patrol.daemon.protocol import RobotPose
 from fare_patrol.daemon.revisit import RevisitMonitor
+from fare_patrol.daemon.revisit import snapshot as revisit_snapshot
 from fare_patrol.planner.grid import Cell, OccupancyGrid, Pose
 from fare_patrol.planner.types import PatrolPlan, PlanMetrics, PlanOptions, SensorModel, Waypoint
 from fare_patrol.planner.visibility import sector_mask, seen_by_poses, visible_disk
@@ -103,6 +104,9 @@ def test_worst_keeps_the_maximum_ever() -> None:
     clock.advance(5.0)
     report = mon.report()
     assert report.current_idleness_s == 5.0 and report.worst_idleness_s == 30.0
+    assert mon.worst_idleness_s() == report.worst_idleness_s  # the status's cheap figure
+    clock.advance(40.0)
+    assert mon.worst_idleness_s() == mon.report().worst_idleness_s == 45.0
 
 
 def test_overdue_alert_raised_once_then_cleared_with_the_same_id() -> None:
@@ -160,6 +164,29 @@ def test_cells_figures_over_the_plan_cells() -> None:
     assert report.cell_worst_idleness_s == 5.0
     share = footprint0.sum() / plan_cells
     assert report.cell_mean_idleness_s == pytest.approx(share * 1.0 + (1 - share) * 5.0)
+
+
+def test_cell_idleness_is_a_copy_of_the_per_cell_times() -> None:
+    """The heat map's source: last-seen times, the plan's cells and the cells seen so far,
+    agreeing with the report's cell figures, and not the monitor's own arrays."""
+    clock = ManualClock()
+    mon = monitor(clock)
+    footprint0 = seen_by_poses(mon.grid, [Pose(*WP0)], SENSOR).reshape(-1)
+    clock.advance(4.0)
+    mon.on_pose(at(WP0))
+    clock.advance(1.0)
+    cells = mon.cell_idleness()
+    report = mon.report()
+    assert cells.now_s == 5.0 and cells.deadline_s == mon.deadline_s
+    assert (cells.in_plan == mon.plan.seen.reshape(-1)).all()
+    seen_share = (cells.ever_seen & cells.in_plan).sum() / cells.in_plan.sum()
+    assert seen_share == pytest.approx(report.cells_seen_fraction)
+    assert seen_share == pytest.approx(footprint0.sum() / cells.in_plan.sum())
+    idle = cells.now_s - cells.last_seen_s[cells.in_plan]
+    assert idle.max() == report.cell_worst_idleness_s
+    assert idle.mean() == pytest.approx(report.cell_mean_idleness_s)
+    cells.last_seen_s[:] = -1.0  # a copy: the monitor is untouched
+    assert mon.report().cell_worst_idleness_s == report.cell_worst_idleness_s
 
 
 def test_bad_poses_are_ignored_and_counted() -> None:
@@ -287,7 +314,7 @@ def test_sector_template_matches_the_exact_sector_mask() -> None:
             row, col = int(rng.integers(0, 40)), int(rng.integers(0, 50))
             yaw = float(rng.uniform(-math.pi, math.pi))
             x_m, y_m = grid.cell_to_world(Cell(row, col))
-            fast = np.sort(mon._visible_cells(x_m, y_m, yaw, snap=True))
+            fast = np.sort(mon._sight_cells(x_m, y_m, yaw, snap=True))
             center = (row + 0.5, col + 0.5)
             window = visible_disk(grid.occupied, center, sensor.range_m / grid.resolution_m)
             mask = window.mask & sector_mask(window, center, grid.yaw_to_grid(yaw), sensor.fov_rad)
@@ -302,7 +329,7 @@ def test_sector_template_matches_the_exact_sector_mask() -> None:
 def test_cells_stay_seen_while_standing_still() -> None:
     clock = ManualClock()
     mon = monitor(clock)
-    footprint = mon._visible_cells(*WP0, snap=True)
+    footprint = mon._sight_cells(*WP0, snap=True)
     for _ in range(40):
         clock.advance(0.05)
         mon.on_pose(at(WP0))
@@ -324,7 +351,7 @@ def test_cell_history_is_persisted_per_block_conservatively(
     clock.advance(10.0)
     mon.on_pose(at(WP1))
     clock.advance(1.0)
-    monkeypatch.setattr(RevisitMonitor, "_snapshot_block", lambda self: block)
+    monkeypatch.setattr(revisit_snapshot, "snapshot_block", lambda grid: block)
     state = json.loads(json.dumps(mon.snapshot()))
     resumed = monitor(ManualClock(21.0))
     assert resumed.restore(state)
