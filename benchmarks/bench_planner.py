@@ -6,7 +6,9 @@ time of several runs (``--runs``, fewer for slow cases), the peak RSS of the chi
 own ``/usr/bin/time``-free wrapper: ``ru_maxrss`` of a fresh child via ``os.wait4``). The
 figures are re-judged by ``benchmarks/judge.py`` (independent implementation of the rules).
 
-Usage: ``python benchmarks/bench_planner.py [--runs 3] [--only house_90,...] [--skip-large]``
+Usage: ``python benchmarks/bench_planner.py [--runs 3] [--only house_90,...] [--skip-large]
+[--baseline OTHER/.venv/bin/fare-patrol --baseline-label "the code before"]``; with a
+baseline every run alternates between the two commands (before/after under the same load).
 """
 
 from __future__ import annotations
@@ -46,7 +48,7 @@ class Case:
 
 
 CASES = [
-    Case("house_90", "house", 90, 5, wall_target_s=2, coverage_target=0.95, revisit_target_s=270),
+    Case("house_90", "house", 90, 5, wall_target_s=0.5, coverage_target=0.95, revisit_target_s=200),
     Case("house_120", "house", 120, 5, wall_target_s=2, coverage_target=0.96, revisit_target_s=280),
     Case(
         "warehouse_90",
@@ -55,7 +57,7 @@ CASES = [
         5,
         wall_target_s=3,
         coverage_target=0.95,
-        revisit_target_s=330,
+        revisit_target_s=270,
     ),
     Case("warehouse_120", "warehouse", 120, 5),
     Case(
@@ -86,8 +88,8 @@ CASES = [
         memory_target_mb=4096,
         slow=True,
     ),
-    Case("house_90_frontier", "house", 90, 5, strategy="frontier"),
-    Case("warehouse_90_frontier", "warehouse", 90, 5, strategy="frontier"),
+    Case("house_90_frontier", "house", 90, 5, strategy="frontier", coverage_target=0.95),
+    Case("warehouse_90_frontier", "warehouse", 90, 5, strategy="frontier", coverage_target=0.95),
 ]
 
 
@@ -102,8 +104,19 @@ def site_map(workdir: Path) -> Path:
     return target
 
 
-def run_once(cmd: list[str]) -> tuple[float, float, int, str]:
-    """Wall time [s], peak RSS [MB], exit code and stderr of one child process."""
+@dataclass(frozen=True)
+class Run:
+    """One child process: wall time [s], CPU time (user + system) [s], peak RSS [MB]."""
+
+    wall_s: float
+    cpu_s: float
+    peak_mb: float
+    code: int
+    stderr: str
+
+
+def run_once(cmd: list[str]) -> Run:
+    """Run ``cmd`` as a child process and measure it (CPU time is steadier under load)."""
     started = time.perf_counter()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT)
     _, status, usage = os.wait4(proc.pid, 0)
@@ -111,20 +124,13 @@ def run_once(cmd: list[str]) -> tuple[float, float, int, str]:
     stderr = proc.stderr.read().decode() if proc.stderr else ""
     if proc.stdout:
         proc.stdout.read()
-    return wall, usage.ru_maxrss / 1024.0, os.waitstatus_to_exitcode(status), stderr
+    cpu = usage.ru_utime + usage.ru_stime
+    return Run(wall, cpu, usage.ru_maxrss / 1024.0, os.waitstatus_to_exitcode(status), stderr)
 
 
-def bench_case(case: Case, runs: int, workdir: Path, seed: int) -> dict[str, Any]:
-    from benchmarks.judge import judge
-
-    map_path = (
-        site_map(workdir) if case.map_name == "site100" else MAPS / case.map_name / "map.yaml"
-    )
-    if not map_path.exists():
-        return {"case": case.name, "skipped": f"{map_path} not present"}
-    out = workdir / f"{case.name}.json"
+def _plan_command(binary: Path, case: Case, map_path: Path, out: Path, seed: int) -> list[str]:
     cmd = [
-        str(ROOT / ".venv" / "bin" / "fare-patrol"),
+        str(binary),
         "plan",
         str(map_path),
         "--fov-deg",
@@ -141,14 +147,45 @@ def bench_case(case: Case, runs: int, workdir: Path, seed: int) -> dict[str, Any
     ]
     if case.coverage_target is not None:
         cmd += ["--coverage-target", str(case.coverage_target)]
-    walls, mems = [], []
+    return cmd
+
+
+def bench_case(
+    case: Case, runs: int, workdir: Path, seed: int, baseline: Path | None = None
+) -> dict[str, Any]:
+    """One case: the command ``runs`` times (1 for slow cases), judged.
+
+    With ``baseline`` (another checkout's ``fare-patrol``) each run of this checkout is
+    followed by one of the baseline, so both see the same machine load; the row then
+    carries the baseline's figures under ``"before"``.
+    """
+    from benchmarks.judge import judge
+
+    map_path = (
+        site_map(workdir) if case.map_name == "site100" else MAPS / case.map_name / "map.yaml"
+    )
+    if not map_path.exists():
+        return {"case": case.name, "skipped": f"{map_path} not present"}
+    out = workdir / f"{case.name}.json"
+    cmd = _plan_command(ROOT / ".venv" / "bin" / "fare-patrol", case, map_path, out, seed)
+    before_out = workdir / f"{case.name}.before.json"
+    before_cmd = (
+        None if baseline is None else _plan_command(baseline, case, map_path, before_out, seed)
+    )
+    after: list[Run] = []
+    before_runs: list[Run] = []
     n_runs = 1 if case.slow else runs
     for _ in range(n_runs):
-        wall, mem, code, stderr = run_once(cmd)
-        if code != 0:
-            return {"case": case.name, "failed": stderr.strip().splitlines()[-1:]}
-        walls.append(wall)
-        mems.append(mem)
+        run = run_once(cmd)
+        if run.code != 0:
+            return {"case": case.name, "failed": run.stderr.strip().splitlines()[-1:]}
+        after.append(run)
+        if before_cmd is not None:
+            run = run_once(before_cmd)
+            if run.code != 0:
+                failed = run.stderr.strip().splitlines()[-1:]
+                return {"case": case.name, "failed": ["baseline: ", *failed]}
+            before_runs.append(run)
     plan = json.loads(out.read_text())
     metrics = plan["metrics"]
     bound = None
@@ -157,6 +194,18 @@ def bench_case(case: Case, runs: int, workdir: Path, seed: int) -> dict[str, Any
         if found:
             bound = float(found.group(1))
     judged = judge(out, map_path) if not case.slow else None
+    before = None
+    if before_cmd is not None:
+        old = json.loads(before_out.read_text())["metrics"]
+        before = {
+            "wall_s": statistics.median(r.wall_s for r in before_runs),
+            "walls_s": [r.wall_s for r in before_runs],
+            "cpu_s": statistics.median(r.cpu_s for r in before_runs),
+            "peak_mb": max(r.peak_mb for r in before_runs),
+            "waypoints": old["waypoint_count"],
+            "revisit_s": old["revisit_time_s"],
+            "judge": judge(before_out, map_path) if not case.slow else None,
+        }
     return {
         "case": case.name,
         "map": case.map_name,
@@ -165,8 +214,10 @@ def bench_case(case: Case, runs: int, workdir: Path, seed: int) -> dict[str, Any
         "strategy": case.strategy,
         "seed": seed,
         "runs": n_runs,
-        "wall_s": statistics.median(walls),
-        "peak_mb": max(mems),
+        "wall_s": statistics.median(r.wall_s for r in after),
+        "walls_s": [r.wall_s for r in after],
+        "cpu_s": statistics.median(r.cpu_s for r in after),
+        "peak_mb": max(r.peak_mb for r in after),
         "waypoints": metrics["waypoint_count"],
         "coverage": metrics["coverage"],
         "length_m": metrics["length_m"],
@@ -176,6 +227,7 @@ def bench_case(case: Case, runs: int, workdir: Path, seed: int) -> dict[str, Any
         "order_bound_s": bound,
         "notes": plan.get("notes", []),
         "judge": judged,
+        "before": before,
         "targets": case,
     }
 
@@ -205,44 +257,60 @@ def verdict(row: dict[str, Any]) -> str:
 
 #: Hand-written reading of the last run (kept in the script so the file is reproducible).
 ANALYSIS = """
-Where the targets stand (run of 2026-12-12, load average 0.7-1.0 on the 2 cores, i.e.
-lighter than the previous run's 3.3-3.7: compare wall times within one run; the before /
-after walls below come from interleaved runs under the same load):
+Where the targets stand (run of 2026-12-17; the 5 m cases, house 1.3 m and frontier in one
+run at load 0.6-2.0, warehouse_large and the 100 m site in an earlier one at 1.4-3.9;
+before / after interleaved in each, table above):
 
-- house 90 / 120, warehouse 90: coverage and revisit met with margin, unchanged to the
-  digit by this round (judged 220.9 / 222.0 / 316.7 s against 270 / 280 / 330 s; the lane
-  sweep never runs for a 5 m range and the ordering change applies above 60 waypoints).
-  Wall 1.30 / 1.15 / 1.44 s against 2 / 2 / 3 s; interleaved with the code before this
-  round, medians of 3: house 90 1.28 -> 1.25 s, house 120 1.26 -> 1.21 s, warehouse 90
-  1.60 -> 1.52 s.
-- house 58.4 deg / 1.3 m: all targets met. Judged 829.5 s (target 850 s; was 961.2 s,
-  -13.7 %; the paper's 1188 s is beaten by 30 %), coverage 92.5 % (judge 92.53 %, was
-  92.37 %), wall 4.06 s (interleaved medians: 4.09 s before, 3.96 s now), 475 waypoints
-  (was 316), loop 172.3 m and 132.7 rad (was 207.6 m and 140.0 rad). What changed, all in
-  the selection's lane sweep (docs/selection.md, *Lane sweep*): (1) the lanes' order and
-  direction come from a lane tour -- a symmetric TSP over the lane ends in which each lane
-  can be driven either way (geodesic transits plus the evaluator's turns) -- instead of a
-  fixed east/west alternation chained greedily, so a room no longer ends on its far side
-  with a drive back across the house; (2) the stops along a lane are dense (0.2 ranges,
-  0.26 m: a stop on a straight lane costs nothing) and the lanes wider apart (1.8
-  half-widths, 1.14 m instead of 1.01 m), which a periodic tiling still sees to 98-100 %;
-  (3) the fill lattice is no finer than the stop step, and the seed loop's distances are
-  searched two ranges out, and above 60 waypoints the ordering's greedy construction runs
-  within the 1 s budget after the selection's loop (which wins here: 820 s against 872 s
-  on the geodesic estimate) -- together they pay for the 50 % more waypoints. Order bound
-  731 s against the loop's 823 s (geodesic estimate). Sensitivity: the result moves by tens
-  of seconds with the band grid's placement against the walls (826-935 s over shifts of 0-16
-  cells), so the margin to 850 s is real but not wide.
-- warehouse_large: 2.6 s, 297 MB (targets 20 s, 2 GB). 100 m site: 21.9 s, 1.3 GB (targets
-  60 s, 4 GB), 831 waypoints, revisit 9345.3 s -- unchanged to the digit by the ordering
-  change (the selection's cheapest-insertion loop was already the better start).
-- frontier (the paper's Steps 1-3, beside lattice): house 90 deg 20 waypoints, 94.8 %,
-  319.6 s (lattice: 27, 95.1 %, 220.9 s); warehouse 90 deg 24 waypoints, 95.0 %, 349.5 s
-  (lattice: 30, 95.4 %, 316.7 s). Frontier stops on dA/A < eps just under 95 %.
+- house 90 deg / 5 m: judged revisit 220.9 -> 197.0 s (target <= 200 s: met, 3 s to spare),
+  95.41 % (target 95 %), 26 stops (27). Fewer stops was not the lever: a min-count cover
+  by swaps reached 17 stops but a 253 s loop; what pays is where the stops stand. The
+  greedy's loop is now refined by ruin and recreate on the estimated loop time
+  (docs/selection.md, *Refinement*: 20 times, 5 consecutive stops are taken out and the
+  coverage refilled by cost-benefit insertion with the turns at both ends of the insertion
+  edge priced; redundant stops dropped, stops turned to their least-turning heading that
+  keeps the target; kept when the estimate is shorter). The loop becomes a ring through the
+  corridor with short excursions: 40.9 m and 31.1 rad (was 44.8 m, 35.8 rad). The greedy
+  alone (--refine-ruins 0) gives 219.4 s; 30 / 60 ruins give 187-197 / 190-191 s over the
+  targets 95.0-95.2 %, 20 ruins 191-197 s.
+- warehouse 90 deg / 5 m: 316.7 -> 242.7 s (target <= 270 s: met), 95.48 %, 32 stops (30);
+  over the targets 95.0-95.2 % 238-262 s.
+- whole `fare-patrol plan` on house 90: 1.41 -> 1.66 s wall, CPU 1.67 -> 1.92 s (target
+  0.5 s: missed by 1.16 s). Where the time goes now (in-process, load ~2): Python and
+  imports 0.35-0.4 s (numpy 0.07-0.1, scipy.sparse 0.11-0.2 -- about 0.1 s of it is
+  scipy's array-API shim, which touches numpy.f2py, numpy.testing and numpy.ma --,
+  scipy.sparse.csgraph 0.09 -- scipy.linalg, pulled in by csgraph's laplacian --, cv2 +
+  yaml 0.03, our modules 0.08-0.1); map and free space 0.02 s; selection 0.3 s (fine
+  footprints 0.07-0.1, greedy 0.15, exact views); the refinement 0.6 s (per ruin ~25 ms:
+  a third the exact views of new candidate positions, the rest rescoring, insertion costs
+  and bookkeeping); ordering 0.07 s (geodesics included); legs, yaws and metrics 0.09 s.
+  Cut this round: the GRASP restarts after a selection loop (0.25 s; they never found a
+  better loop on these cases), scipy.spatial (0.06 s of import: the lattice pairs are
+  bucketed in numpy), visible_disk 40 % faster (occupied cells inside occupied regions are
+  never a first blocker) -- so without the refinement the command takes about 1.07 s at
+  219.4 s judged. The refinement buys 24 s of revisit for about 0.6 s. What 0.5 s would
+  take: own graph searches instead of scipy.sparse.csgraph for the lattice graph, the
+  geodesics and the legs (-0.2 s of imports), and a refinement about three times cheaper
+  (exact views for a sector only, insertion costs updated instead of recomputed); not
+  done this round.
+- house 120 deg: 222.0 -> 211.3 s; warehouse 120 deg: 266.3 -> 230.0 s; both faster
+  loops, 0.2-0.5 s more wall (the refinement).
+- house 58.4 deg / 1.3 m: 829.5 s, unchanged to the digit (lanes: no refinement, and the
+  lattice graph keeps straight-line weights there), wall 4.51 -> 4.23 s (target 5 s).
+- warehouse_large (2 cm): 299.1 -> 247.9 s (planner's figure), 2.6 -> 4.4 s wall
+  (target 20 s), peak 297 -> 452 MB (target 2 GB; the exact views the refinement keeps
+  for its candidates are 25 times larger at 2 cm). 100 m site: 9345.3 -> 9343.2 s (the
+  8-connected lattice graph; no refinement above 120 stops), 22.5 -> 20.0 s wall (target
+  60 s), peak 1.34 -> 1.18 GB (target 4 GB).
+- frontier (the paper's Steps 1-3) now honours --coverage-target (PlanOptions.frontier_stop
+  = "coverage", the default): house 95.14 % (was 94.77 %, stopped on dA/A < eps), 21 stops,
+  333.4 s; warehouse 95.42 %, 25 stops, 369.3 s. The paper's rule stays available
+  (--frontier-stop paper: the previous 94.8 % / 319.6 s on the house).
 """
 
 
-def write_markdown(rows: list[dict[str, Any]], runs: int, load: tuple[str, str]) -> str:
+def write_markdown(
+    rows: list[dict[str, Any]], runs: int, load: tuple[str, str], baseline_label: str = ""
+) -> str:
     lines = [
         "## Planner (`fare-patrol plan`)",
         "",
@@ -255,17 +323,19 @@ def write_markdown(rows: list[dict[str, Any]], runs: int, load: tuple[str, str])
         "an independent re-implementation of the evaluation rules (own visibility, own "
         "Dijkstra). `order bound`: no visiting order of the selected waypoints can beat it "
         "(assignment relaxation of the ordering cost, on the same coarse geodesics as the "
-        "ordering; `order s` is the ordering's own estimate of its loop there).",
+        "ordering; `order s` is the ordering's own estimate of its loop there). `CPU s`: user + "
+        "system time of the command (steadier than the wall time when other jobs share the "
+        "cores).",
         "",
         "| case | strategy | waypoints | coverage % | length m | rotation rad | revisit s "
         "| judge cov % | judge revisit s | order s / bound s | max place revisit s | wall s "
-        "| peak MB | verdict |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| CPU s | peak MB | verdict |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in rows:
         if "skipped" in row or "failed" in row:
             lines.append(
-                f"| {row['case']} |" + " |" * 12 + f" {row.get('skipped') or row.get('failed')} |"
+                f"| {row['case']} |" + " |" * 13 + f" {row.get('skipped') or row.get('failed')} |"
             )
             continue
         j = row.get("judge")
@@ -285,8 +355,29 @@ def write_markdown(rows: list[dict[str, Any]], runs: int, load: tuple[str, str])
             f"| {100 * row['coverage']:.2f} "
             f"| {row['length_m']:.1f} | {row['rotation_rad']:.1f} | {row['revisit_s']:.1f} "
             f"| {j_cov} | {j_rev} | {bound} | {row['max_place_revisit_s']:.1f} "
-            f"| {row['wall_s']:.2f} | {row['peak_mb']:.0f} | {verdict(row)} |"
+            f"| {row['wall_s']:.2f} | {row['cpu_s']:.2f} | {row['peak_mb']:.0f} | {verdict(row)} |"
         )
+    compared = [row for row in rows if row.get("before")]
+    if compared:
+        lines += [
+            "",
+            "Before / after, interleaved in this run (each run of this checkout followed by "
+            f"one of `{baseline_label}`, so both saw the same load; medians):",
+            "",
+            "| case | waypoints before / after | revisit s (judge) before / after "
+            "| wall s before / after | CPU s before / after | peak MB before / after |",
+            "|---|---|---|---|---|---|",
+        ]
+        for row in compared:
+            old = row["before"]
+            j_old = old["judge"]["revisit_time_s"] if old["judge"] else old["revisit_s"]
+            j_new = row["judge"]["revisit_time_s"] if row["judge"] else row["revisit_s"]
+            lines.append(
+                f"| {row['case']} | {old['waypoints']} / {row['waypoints']} "
+                f"| {j_old:.1f} / {j_new:.1f} | {old['wall_s']:.2f} / {row['wall_s']:.2f} "
+                f"| {old['cpu_s']:.2f} / {row['cpu_s']:.2f} "
+                f"| {old['peak_mb']:.0f} / {row['peak_mb']:.0f} |"
+            )
     lines += [
         "",
         "Reference (published implementation, run here on house 90 deg / 5 m): 508 s wall, "
@@ -309,7 +400,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--only", default="", help="comma-separated case names")
     parser.add_argument("--skip-large", action="store_true")
     parser.add_argument("--no-write", action="store_true")
+    parser.add_argument(
+        "--baseline",
+        type=Path,
+        help="another checkout's fare-patrol to run interleaved with this one (before/after)",
+    )
+    parser.add_argument("--baseline-label", default="", help="what the baseline is")
+    parser.add_argument(
+        "--rows",
+        type=Path,
+        help="do not run: re-write the section from the JSON rows a previous run printed "
+        "(to update the hand-written reading without re-measuring)",
+    )
+    parser.add_argument("--load", default="", help="with --rows: 'before; after' load averages")
     args = parser.parse_args(argv)
+    if args.rows is not None:
+        return _rewrite(args)
     only = {s for s in args.only.split(",") if s}
     rows = []
     load_before = load_average()
@@ -319,11 +425,31 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             if args.skip_large and case.slow:
                 continue
-            row = bench_case(case, args.runs, Path(tmp), args.seed)
+            row = bench_case(case, args.runs, Path(tmp), args.seed, args.baseline)
             rows.append(row)
             printable = {k: v for k, v in row.items() if k != "targets"}
             print(json.dumps(printable, default=str), flush=True)
-    text = write_markdown(rows, args.runs, (load_before, load_average()))
+    label = args.baseline_label or (str(args.baseline) if args.baseline else "")
+    text = write_markdown(rows, args.runs, (load_before, load_average()), label)
+    print(text)
+    if not args.no_write:
+        write_section("planner", [text], echo=False)
+    return 0
+
+
+def _rewrite(args: argparse.Namespace) -> int:
+    """The section from a previous run's printed rows (``--rows``), with today's ANALYSIS."""
+    by_name = {case.name: case for case in CASES}
+    rows = []
+    for line in args.rows.read_text().splitlines():
+        if line.startswith("{"):
+            row = json.loads(line)
+            row["targets"] = by_name[row["case"]]
+            rows.append(row)
+    before, _, after = args.load.partition(";")
+    label = args.baseline_label or (str(args.baseline) if args.baseline else "")
+    runs = max((int(row.get("runs", 1)) for row in rows), default=1)
+    text = write_markdown(rows, runs, (before.strip(), after.strip()), label)
     print(text)
     if not args.no_write:
         write_section("planner", [text], echo=False)

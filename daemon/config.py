@@ -69,10 +69,12 @@ class PlannerConfig(_Section):
     """``planner.types.PlanOptions`` fields settable from the config."""
 
     strategy: Literal["lattice", "frontier"] = "lattice"
+    frontier_stop: Literal["coverage", "paper"] = "coverage"
     coverage_target: Annotated[float, Field(gt=0.0, le=1.0)] = 0.95
     seed: Annotated[int, Field(ge=0)] = 0
     heading_step_deg: Annotated[float, Field(gt=0.0, le=180.0)] = 15.0
     time_budget_s: Positive = 1.0
+    refine_ruins: Annotated[int, Field(ge=0)] = 20
 
 
 class ZenohConfig(_Section):
@@ -331,10 +333,12 @@ class DaemonConfig(_Section):
             sensor=SensorModel(math.radians(self.sensor.fov_deg), self.sensor.range_m),
             robot=RobotModel(self.robot.radius_m, self.robot.v_lin_mps, self.robot.v_ang_radps),
             strategy=self.planner.strategy,
+            frontier_stop=self.planner.frontier_stop,
             coverage_target=self.planner.coverage_target,
             seed=self.planner.seed,
             heading_step_deg=self.planner.heading_step_deg,
             time_budget_s=self.planner.time_budget_s,
+            refine_ruins=self.planner.refine_ruins,
         )
 
     def zenoh_settings(self) -> Any:

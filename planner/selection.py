@@ -32,12 +32,12 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
-from scipy.spatial import cKDTree
 
 from fare_patrol.planner.candidates import (
     Footprints,
@@ -45,16 +45,15 @@ from fare_patrol.planner.candidates import (
     compute_footprints,
     frontier_candidates,
     heading_angles,
-    lane_stops,
-    lanes_pay_off,
     lattice_candidates,
     lattice_spacing_cells,
     scoring_grid,
 )
 from fare_patrol.planner.errors import PlanningCancelled
 from fare_patrol.planner.grid import Cell, Pose
+from fare_patrol.planner.lanes import lane_stops, lanes_pay_off
 from fare_patrol.planner.types import FreeSpace, PlanOptions, Selection, Viewpoint
-from fare_patrol.planner.visibility import seen_by_poses, visible_disk
+from fare_patrol.planner.visibility import centred_window, seen_by_poses, visible_disk
 
 __all__ = [
     "COVERAGE_MARGIN",
@@ -79,6 +78,13 @@ _TURN_WEIGHT = 1.0
 _RESCORE_BATCH = 16
 _DISCONNECTED_FACTOR = 4.0
 _SEED_SEARCH_RANGES = 2.0  # seed stops' distances are searched this many ranges out
+#: The refinement (``planner.refine``; ``options.refine_ruins`` ruins): stops per ruin, the
+#: coarse scorer's range [pooled cells], and the largest loop it runs on (beyond, its ruins
+#: reach a small part of the loop and its set-up -- one tree per stop, a reorder -- costs
+#: seconds).
+REFINE_WINDOW = 5
+REFINE_SCORING_CELLS = 25.0
+REFINE_MAX_STOPS = 120
 
 ShouldStop = Callable[[], bool]
 Progress = Callable[[float], None]
@@ -111,12 +117,55 @@ def select_viewpoints(
 
 
 @dataclass(frozen=True, slots=True, eq=False)
+class _DiskOffsets:
+    """Cell offsets around a cell centre within a range, sorted by bearing.
+
+    ``d_row``, ``d_col`` and ``bearing`` (grid frame, ``atan2(-d_row, d_col)``) in the order
+    ``_ExactView`` keeps (bearing, ties row-major); the centre itself (no bearing) is left
+    out. ``window`` is ``(row0 - row, col0 - col, rows, cols)`` of ``visible_disk``'s window
+    around a cell when the map does not clip it, and ``local_flat`` the offsets' flat
+    indices into that window.
+    """
+
+    d_row: NDArray[np.int64]
+    d_col: NDArray[np.int64]
+    bearing: NDArray[np.float64]
+    window: tuple[int, int, int, int]
+    local_flat: NDArray[np.int64]
+
+
+@lru_cache(maxsize=8)
+def _disk_offsets(range_cells: float) -> _DiskOffsets:
+    reach = math.floor(range_cells) + 1
+    d_row, d_col = np.mgrid[-reach : reach + 1, -reach : reach + 1]
+    d_row, d_col = d_row.ravel().astype(np.int64), d_col.ravel().astype(np.int64)
+    near = d_row * d_row + d_col * d_col <= (range_cells + 1.0) ** 2
+    keep = near & ((d_row != 0) | (d_col != 0))
+    d_row, d_col = d_row[keep], d_col[keep]
+    bearing = np.arctan2(-d_row.astype(np.float64), d_col.astype(np.float64))
+    order = np.argsort(bearing, kind="stable")
+    d_row, d_col, bearing = d_row[order], d_col[order], bearing[order]
+    # visible_disk's window around a cell centre (row + 0.5, col + 0.5), unclipped
+    first, side = centred_window(range_cells)
+    local_flat = (d_row - first) * side + (d_col - first)
+    inside = (d_row >= first) & (d_row < first + side) & (d_col >= first) & (d_col < first + side)
+    d_row, d_col, bearing, local_flat = (
+        d_row[inside],
+        d_col[inside],
+        bearing[inside],
+        local_flat[inside],
+    )
+    return _DiskOffsets(d_row, d_col, bearing, (first, first, side, side), local_flat)
+
+
+@dataclass(frozen=True, slots=True, eq=False)
 class _ExactView:
     """The floor cells one position sees in 360 deg (exact rule, conservative sensor).
 
-    ``flat`` (fine flat indices) is sorted by ``bearing`` (grid frame, in (-pi, pi]) so a
-    sector is one or two index ranges. The position's own cell has no bearing and is kept
-    apart in ``centre`` (it counts only for a FoV of 360 deg, as in ``sector_mask``).
+    ``flat`` (fine flat indices) is sorted by ``bearing`` (grid frame, in [-pi, pi]; due
+    west is -pi, from ``atan2(-0.0, dx)``) so a sector is one or two index ranges. The
+    position's own cell has no bearing and is kept apart in ``centre`` (it counts only for
+    a FoV of 360 deg, as in ``sector_mask``).
     """
 
     flat: NDArray[np.int64]
@@ -225,20 +274,31 @@ class _Context:
         row, col = cell
         window = visible_disk(self.occupied, (row + 0.5, col + 0.5), self.range_cells)
         rows, cols = window.shape
-        floor = np.asarray(self.free.floor)[
-            window.row0 : window.row0 + rows, window.col0 : window.col0 + cols
-        ]
-        local_r, local_c = np.nonzero(window.mask & floor)
-        abs_r = local_r + window.row0
-        abs_c = local_c + window.col0
-        dy = -(abs_r.astype(np.float64) - row)
-        dx = abs_c.astype(np.float64) - col
-        flat = abs_r.astype(np.int64) * self.free.grid.cols + abs_c
-        at_centre = (dy == 0.0) & (dx == 0.0)
-        bearing = np.arctan2(dy[~at_centre], dx[~at_centre])
-        order = np.argsort(bearing, kind="stable")
+        width = self.free.grid.cols
+        # the disk's offsets come sorted by bearing (ties row-major): no sort per view
+        offsets = _disk_offsets(self.range_cells)
+        mask = window.mask.ravel()
+        if (window.row0 - row, window.col0 - col, rows, cols) == offsets.window:
+            keep = mask[offsets.local_flat]  # the window is not clipped by the map's edges
+        else:
+            local_r = offsets.d_row + (row - window.row0)
+            local_c = offsets.d_col + (col - window.col0)
+            inside = (local_r >= 0) & (local_r < rows) & (local_c >= 0) & (local_c < cols)
+            keep = np.zeros(offsets.d_row.size, dtype=bool)
+            keep[inside] = mask[local_r[inside] * cols + local_c[inside]]
+        flat = offsets.d_row * width + offsets.d_col + (row * width + col)
+        keep[keep] &= self.floor_flat[flat[keep]]
+        centre = np.asarray([row * width + col], dtype=np.int64)
+        at_centre = bool(
+            0 <= row - window.row0 < rows
+            and 0 <= col - window.col0 < cols
+            and mask[(row - window.row0) * cols + (col - window.col0)]
+            and self.floor_flat[centre[0]]
+        )
         view = _ExactView(
-            flat=flat[~at_centre][order], bearing=bearing[order], centre=flat[at_centre]
+            flat=flat[keep],
+            bearing=offsets.bearing[keep],
+            centre=centre if at_centre else centre[:0],
         )
         self.views[cell] = view
         return view
@@ -348,7 +408,7 @@ def _lattice(context: _Context) -> tuple[list[_Pick], str, tuple[int, ...] | Non
     target = min(1.0, options.coverage_target + COVERAGE_MARGIN)
     target_cells = math.ceil(target * context.floor_total - 1e-9)
     negligible = _negligible_cells(context)
-    graph = _lattice_graph(context, footprints.cells, spacing)
+    graph = _lattice_graph(context, footprints.cells, spacing, octile=not seed)
     picks, reason, loop = _travel_greedy(context, footprints, graph, target_cells, negligible, seed)
     if seed:
         reason = f"{reason}; lane sweep of {len(seed)} forward-looking stops, then the greedy fill"
@@ -357,10 +417,109 @@ def _lattice(context: _Context) -> tuple[list[_Pick], str, tuple[int, ...] | Non
     # the loop order survives pruning: the remaining picks keep their places on it
     index = {id(pick): k for k, pick in enumerate(kept)}
     order = tuple(index[id(picks[slot])] for slot in loop if id(picks[slot]) in index)
+    refine = options.refine_ruins > 0 and not seed and 3 <= len(kept) <= REFINE_MAX_STOPS
+    if refine and len(order) == len(kept):
+        kept = _refine(context, footprints, graph, [kept[k] for k in order], target_cells)
+        order = tuple(range(len(kept)))
+        reason = f"{reason}; refined on the loop time"
     return kept, reason, (order if len(order) == len(kept) and kept else None)
 
 
-def _lattice_graph(context: _Context, cells: NDArray[np.int32], spacing: int) -> csr_matrix:
+def _refine(
+    context: _Context,
+    footprints: Footprints,
+    graph: csr_matrix,
+    loop: list[_Pick],
+    target_cells: int,
+) -> list[_Pick]:
+    """``refine.refine_cover`` over the greedy's loop; the picks in the refined loop order.
+
+    The search scores candidates on a coarser pooled grid (``REFINE_SCORING_CELLS``): it
+    rescores a neighbourhood at every insertion, and the exact rule decides anyway.
+    """
+    from fare_patrol.planner.refine import CoverProblem, refine_cover
+
+    robot = context.options.robot
+    cells_of = [(int(r), int(c)) for r, c in footprints.cells.tolist()]
+    position_of = {cell: k for k, cell in enumerate(cells_of)}
+    coarse = scoring_grid(context.free, context.options.sensor, REFINE_SCORING_CELLS)
+    coarse_footprints = compute_footprints(
+        coarse, footprints.cells, context.headings, context.fov_rad, should_stop=context.should_stop
+    )
+    if coarse_footprints is None:  # stopped: keep the greedy's loop
+        return loop
+    problem = CoverProblem(
+        footprints=coarse_footprints,
+        scoring=coarse,
+        view=lambda position: context.view(cells_of[position]),
+        fov_rad=context.fov_rad,
+        headings_rad=context.headings,
+        floor_flat=context.floor_flat,
+        grid_cols=context.free.grid.cols,
+        need_cells=target_cells,
+        negligible_cells=_negligible_cells(context),
+        graph=graph,
+        resolution_m=context.free.grid.resolution_m,
+        v_lin_mps=robot.v_lin_mps,
+        v_ang_radps=robot.v_ang_radps,
+        stop_overhead_s=_STOP_OVERHEAD_RAD / robot.v_ang_radps,
+        range_cells=context.range_cells,
+    )
+    stops = [(position_of[pick.cell], pick.heading) for pick in loop]
+    ruins = context.options.refine_ruins
+    refined = refine_cover(
+        problem, stops, window=REFINE_WINDOW, max_ruins=ruins, should_stop=context.should_stop
+    )
+    seen = np.zeros(context.floor_flat.size, dtype=bool)
+    picks = []
+    for position, heading in refined:
+        cell = cells_of[position]
+        cells = context.footprint(cell, heading)
+        picks.append(
+            _Pick(cell=cell, heading=heading, gain=int(np.count_nonzero(~seen[cells])), cells=cells)
+        )
+        seen[cells] = True
+    return picks
+
+
+def _pairs_within(cells: NDArray[np.int32], radius: float) -> NDArray[np.int64]:
+    """All pairs ``i < j`` of cells at most ``radius`` apart, ``(M, 2)``, sorted.
+
+    Cells are bucketed on a grid of ``radius``; a pair lies in one bucket or in two
+    neighbouring ones, so each bucket is matched with itself and four of its neighbours.
+    """
+    n = cells.shape[0]
+    points = cells.astype(np.int64)
+    size = max(1, math.ceil(radius))
+    bucket = points // size
+    bucket -= bucket.min(axis=0)
+    width = int(bucket[:, 1].max()) + 3
+    key = (bucket[:, 0] + 1) * width + bucket[:, 1] + 1
+    order = np.argsort(key, kind="stable")
+    sorted_key = key[order]
+    limit = radius * radius
+    found: list[NDArray[np.int64]] = []
+    for offset in (0, 1, width - 1, width, width + 1):
+        lo = np.searchsorted(sorted_key, key + offset, side="left")
+        hi = np.searchsorted(sorted_key, key + offset, side="right")
+        counts = hi - lo
+        first = np.repeat(np.arange(n, dtype=np.int64), counts)
+        start = np.repeat(lo - np.concatenate(([0], np.cumsum(counts)[:-1])), counts)
+        second = order[np.arange(first.size, dtype=np.int64) + start]
+        if offset == 0:
+            keep = first < second
+            first, second = first[keep], second[keep]
+        d = points[first] - points[second]
+        near = (d * d).sum(axis=1) <= limit
+        found.append(np.stack((first[near], second[near]), axis=1))
+    pairs = np.concatenate(found)
+    pairs = np.sort(pairs, axis=1)
+    return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
+
+
+def _lattice_graph(
+    context: _Context, cells: NDArray[np.int32], spacing: int, *, octile: bool = False
+) -> csr_matrix:
     """Lattice positions joined where the straight segment between them stays reachable.
 
     Pairs closer than ``2.5 spacing`` are candidates (neighbouring blocks and knight moves);
@@ -370,13 +529,17 @@ def _lattice_graph(context: _Context, cells: NDArray[np.int32], spacing: int) ->
     res = context.free.grid.resolution_m
     if n < 2:
         return csr_matrix((n, n))
-    pairs = cKDTree(cells).query_pairs(2.5 * spacing, output_type="ndarray")
+    pairs = _pairs_within(cells, 2.5 * spacing)
     if pairs.size == 0:
         return csr_matrix((n, n))
     a = cells[pairs[:, 0]].astype(np.float64)
     b = cells[pairs[:, 1]].astype(np.float64)
     length = np.hypot(*(b - a).T)
     steps = np.maximum(1, np.ceil(length / 0.5)).astype(np.int64)
+    if octile:
+        # the evaluator measures 8-connected paths: a straight segment is that long
+        delta = np.abs(b - a)
+        length = delta.max(axis=1) + (math.sqrt(2.0) - 1.0) * delta.min(axis=1)
     owner = np.repeat(np.arange(pairs.shape[0]), steps + 1)
     first = np.concatenate(([0], np.cumsum(steps + 1)))[:-1]
     t = (np.arange(owner.size) - first[owner]) / steps[owner]
@@ -388,6 +551,52 @@ def _lattice_graph(context: _Context, cells: NDArray[np.int32], spacing: int) ->
     keep = ~bad
     weight = length[keep] * res
     return csr_matrix((weight, (pairs[keep, 0], pairs[keep, 1])), shape=(n, n))
+
+
+@dataclass(slots=True, eq=False)
+class _Ratios:
+    """The greedy's table: scored gain, added time [s], ratio and per-position bound.
+
+    ``dead`` marks poses never to offer again; ``bound[p]`` is the best ratio of position
+    ``p`` plus a tie-break toward open positions (far below any real ratio difference).
+    Rows are kept up to date one by one: only positions whose insertion changed, or that
+    were re-scored, are recomputed.
+    """
+
+    table: NDArray[np.float64]
+    dead: NDArray[np.bool_]
+    added_s: NDArray[np.float64]
+    tie_break: NDArray[np.float64]
+    ratio: NDArray[np.float64]
+    bound: NDArray[np.float64]
+
+    def refresh(self, rows: NDArray[np.int64] | slice) -> None:
+        self.ratio[rows] = np.where(self.dead[rows], -1.0, self.table[rows] / self.added_s[rows])
+        self.bound[rows] = self.ratio[rows].max(axis=1) + self.tie_break[rows]
+
+    def lazy_best(self, footprints: Footprints, weight: NDArray[np.int32], negligible: int) -> int:
+        """The position of best ratio, re-scoring stale bounds on top (-1: none is left).
+
+        Scored gains only shrink as the floor gets seen, so a stale gain over the current
+        added time bounds a pose's ratio from above: positions are re-scored
+        (``_RESCORE_BATCH`` at a time) while a stale one is on top.
+        """
+        n = self.table.shape[0]
+        batch = min(n, _RESCORE_BATCH)
+        fresh = np.zeros(n, dtype=bool)
+        for _ in range(n + 1):
+            top = int(np.argmax(self.bound))
+            if self.bound[top] < 0.0:
+                return -1
+            if fresh[top]:
+                return top
+            stale = np.argpartition(np.where(fresh, 1.0, -self.bound), batch - 1)[:batch]
+            stale = np.sort(stale[(self.bound[stale] >= 0.0) & ~fresh[stale]])
+            self.table[stale] = footprints.gains_of(weight, stale.astype(np.int64))
+            self.dead[stale] |= self.table[stale] < negligible
+            self.refresh(stale)
+            fresh[stale] = True
+        return -1
 
 
 def _travel_greedy(
@@ -403,10 +612,8 @@ def _travel_greedy(
     The time a pose adds is its cheapest insertion into the loop through the poses chosen
     so far (geodesic length on the lattice graph over ``v_lin``), plus the turns it costs
     there (from the direction of arrival to the heading and on to the direction of
-    departure, over ``v_ang``), plus a small allowance per stop. Scored gains only shrink
-    as the floor gets seen, so a stale gain over the current added time bounds a pose's
-    ratio from above: each step re-scores only the positions whose bound is on top until a
-    freshly scored one is the best (lazy evaluation, exact for the scored gains).
+    departure, over ``v_ang``), plus a small allowance per stop. The pose of best ratio
+    comes from ``_Ratios.lazy_best`` (lazy evaluation, exact for the scored gains).
 
     Also returns the insertion loop (indices into the picks, in loop order): pick ``k`` is
     slot ``k`` of the loop, the seed in its order and every later pick at its cheapest edge.
@@ -420,50 +627,27 @@ def _travel_greedy(
     loop = _Loop(n)
     picks: list[_Pick] = []
     if seed:
-        # the lane stops go in first, as a loop in their order; the greedy fills the gaps
-        kept: list[int] = []
-        for position, heading in seed:
-            cell = (int(footprints.cells[position, 0]), int(footprints.cells[position, 1]))
-            if context.new_cells(cell, heading) < negligible:
-                continue
-            picks.append(context.commit(cell, heading))
-            kept.append(position)
-            dead[position] = True
-        if kept:
-            # distances from every stop, as far as a fill next to it can matter; the loop's
-            # own edges (stop to the next stop) are always exact
-            sources = np.asarray(kept)
-            limit_m = _SEED_SEARCH_RANGES * context.options.sensor.range_m
-            rows = np.atleast_2d(dijkstra(graph, directed=False, indices=sources, limit=limit_m))
-            beyond = np.flatnonzero(
-                ~np.isfinite(rows[np.arange(sources.size), np.roll(sources, -1)])
-            )
-            if beyond.size:
-                rows[beyond] = np.atleast_2d(
-                    dijkstra(graph, directed=False, indices=sources[beyond])
-                )
-            for k, position in enumerate(kept):
-                fallback = _DISCONNECTED_FACTOR * np.hypot(*(cells - cells[position]).T) * res
-                rows[k] = np.where(np.isfinite(rows[k]), rows[k], fallback)
-            loop.seed(kept, rows)
+        _seed_loop(context, footprints, graph, seed, negligible, dead, loop, picks)
     table = footprints.all_gains(context.weight).astype(np.float64)
     dead |= table < negligible
-    batch = min(n, _RESCORE_BATCH)
-    # equal ratios go to the more open position (far below any real ratio difference)
+    # equal ratios go to the more open position
     clearance = np.asarray(context.free.clearance_m)[footprints.cells[:, 0], footprints.cells[:, 1]]
     tie_break = 1e-9 * clearance.astype(np.float64) / max(1e-9, float(clearance.max(initial=0.0)))
-    # added time, ratio and its per-position bound are kept up to date row by row: only
-    # positions whose insertion changed, or that were re-scored, are recomputed
-    added_s = np.full(table.shape, overhead_s)
-    if loop.nodes:
-        everyone = np.arange(n, dtype=np.int64)
-        added_s = (
-            loop.cost_m[:, None] / robot.v_lin_mps
-            + _TURN_WEIGHT * _turns_rad(loop, cells, context.headings, everyone) / robot.v_ang_radps
+
+    def added_time_s(rows: NDArray[np.int64]) -> NDArray[np.float64]:
+        turns = _turns_rad(loop, cells, context.headings, rows)
+        result: NDArray[np.float64] = (
+            loop.cost_m[rows, None] / robot.v_lin_mps
+            + _TURN_WEIGHT * turns / robot.v_ang_radps
             + overhead_s
         )
-    ratio = np.where(dead, -1.0, table / added_s)
-    bound = ratio.max(axis=1) + tie_break
+        return result
+
+    added_s = np.full(table.shape, overhead_s)
+    if loop.nodes:
+        added_s = added_time_s(np.arange(n, dtype=np.int64))
+    state = _Ratios(table, dead, added_s, tie_break, np.zeros_like(table), np.zeros(n))
+    state.refresh(slice(None))
     for _ in range(2 * n * context.headings.size + 1):
         if context.seen_count >= target_cells:
             return picks, _reached(context, target_cells), loop.order()
@@ -471,48 +655,68 @@ def _travel_greedy(
             if not picks:
                 raise PlanningCancelled("waypoint selection cancelled before any viewpoint")
             return picks, "stopped by the caller before the target", loop.order()
-        fresh = np.zeros(n, dtype=bool)
-        choice = -1
-        for _ in range(n + 1):
-            top = int(np.argmax(bound))
-            if bound[top] < 0.0:
-                break
-            if fresh[top]:
-                choice = top
-                break
-            stale = np.argpartition(np.where(fresh, 1.0, -bound), batch - 1)[:batch]
-            stale = np.sort(stale[(bound[stale] >= 0.0) & ~fresh[stale]])
-            table[stale] = footprints.gains_of(context.weight, stale.astype(np.int64))
-            dead[stale] |= table[stale] < negligible
-            ratio[stale] = np.where(dead[stale], -1.0, table[stale] / added_s[stale])
-            bound[stale] = ratio[stale].max(axis=1) + tie_break[stale]
-            fresh[stale] = True
+        choice = state.lazy_best(footprints, context.weight, negligible)
         if choice < 0:
             return picks, _exhausted(context, target_cells), loop.order()
-        heading = int(np.argmax(ratio[choice]))
+        heading = int(np.argmax(state.ratio[choice]))
         cell = (int(footprints.cells[choice, 0]), int(footprints.cells[choice, 1]))
         if context.new_cells(cell, heading) < negligible:
             # the scorer saw floor the exact rule does not: never offer this pose again
-            dead[choice, heading] = True
-            ratio[choice, heading] = -1.0
-            bound[choice] = ratio[choice].max() + tie_break[choice]
+            state.dead[choice, heading] = True
+            state.ratio[choice, heading] = -1.0
+            state.bound[choice] = state.ratio[choice].max() + tie_break[choice]
             continue
         picks.append(context.commit(cell, heading))
-        dead[choice] = True  # one viewpoint per position
+        state.dead[choice] = True  # one viewpoint per position
         row = dijkstra(graph, directed=False, indices=choice)
         # positions the lattice graph does not connect: a generous straight-line guess
         fallback = _DISCONNECTED_FACTOR * np.hypot(*(cells - cells[choice]).T) * res
         changed = loop.insert(choice, np.where(np.isfinite(row), row, fallback))
-        added_s[changed] = (
-            loop.cost_m[changed, None] / robot.v_lin_mps
-            + _TURN_WEIGHT * _turns_rad(loop, cells, context.headings, changed) / robot.v_ang_radps
-            + overhead_s
-        )
-        ratio[changed] = np.where(dead[changed], -1.0, table[changed] / added_s[changed])
-        bound[changed] = ratio[changed].max(axis=1) + tie_break[changed]
-        bound[choice] = -1.0
+        state.added_s[changed] = added_time_s(changed)
+        state.refresh(changed)
+        state.bound[choice] = -1.0
         context.report(0.5 + 0.4 * min(1.0, context.seen_count / max(1, target_cells)))
     return picks, _exhausted(context, target_cells), loop.order()
+
+
+def _seed_loop(
+    context: _Context,
+    footprints: Footprints,
+    graph: csr_matrix,
+    seed: list[tuple[int, int]],
+    negligible: int,
+    dead: NDArray[np.bool_],
+    loop: _Loop,
+    picks: list[_Pick],
+) -> None:
+    """Commit the lane stops (``seed``: position, heading) and seed ``loop`` with them.
+
+    A stop that adds less than ``negligible`` is skipped. The distances from every stop
+    are searched as far as a fill next to it can matter (``_SEED_SEARCH_RANGES``); the
+    loop's own edges (stop to the next stop) are always exact.
+    """
+    res = context.free.grid.resolution_m
+    cells = footprints.cells.astype(np.float64)
+    kept: list[int] = []
+    for position, heading in seed:
+        cell = (int(footprints.cells[position, 0]), int(footprints.cells[position, 1]))
+        if context.new_cells(cell, heading) < negligible:
+            continue
+        picks.append(context.commit(cell, heading))
+        kept.append(position)
+        dead[position] = True
+    if not kept:
+        return
+    sources = np.asarray(kept)
+    limit_m = _SEED_SEARCH_RANGES * context.options.sensor.range_m
+    rows = np.atleast_2d(dijkstra(graph, directed=False, indices=sources, limit=limit_m))
+    beyond = np.flatnonzero(~np.isfinite(rows[np.arange(sources.size), np.roll(sources, -1)]))
+    if beyond.size:
+        rows[beyond] = np.atleast_2d(dijkstra(graph, directed=False, indices=sources[beyond]))
+    for k, position in enumerate(kept):
+        fallback = _DISCONNECTED_FACTOR * np.hypot(*(cells - cells[position]).T) * res
+        rows[k] = np.where(np.isfinite(rows[k]), rows[k], fallback)
+    loop.seed(kept, rows)
 
 
 def _turns_rad(
@@ -733,10 +937,21 @@ def _heading_options(context: _Context, picks: list[_Pick]) -> list[tuple[int, .
 
 
 def _frontier(context: _Context) -> tuple[list[_Pick], str]:
+    """The paper's loop (Steps 1-3) from the start pose; stops by ``options.frontier_stop``.
+
+    ``"coverage"``: until the exact seen floor reaches ``coverage_target`` (like
+    ``lattice``, without its margin), or no candidate adds a worthwhile gain (the lattice's
+    negligible gain). ``"paper"``: until ``A_total > A_min`` or ``dA/A < eps``.
+    """
     free = context.free
     options = context.options
-    a_min = options.frontier_area_min_fraction * context.floor_total
-    eps = options.frontier_gain_eps
+    paper = options.frontier_stop == "paper"
+    if paper:
+        a_min = options.frontier_area_min_fraction * context.floor_total
+    else:
+        a_min = math.ceil(options.coverage_target * context.floor_total - 1e-9) - 0.5
+    eps = options.frontier_gain_eps if paper else 0.0
+    negligible = 1 if paper else _negligible_cells(context)
     spacing = lattice_spacing_cells(free, options.sensor)
     start = (int(free.start.row), int(free.start.col))
     if options.start is not None:
@@ -756,50 +971,74 @@ def _frontier(context: _Context) -> tuple[list[_Pick], str]:
     for _ in range(int(np.count_nonzero(free.reachable))):
         context.report(min(0.95, context.seen_count / max(1.0, a_min)))
         if context.seen_count > a_min:
-            return picks, (
-                f"A_total > A_min: seen {context.seen_count / context.floor_total:.2%} "
-                f"> {options.frontier_area_min_fraction:.1%} of the floor"
-            )
+            return picks, _frontier_reached(context, paper)
         if context.stopped():
             return picks, "stopped by the caller before a stopping rule held"
-        seen_mask = context.seen.reshape(free.grid.shape)
-        cells = [
-            (int(r), int(c))
-            for r, c in frontier_candidates(free, seen_mask, spacing)
-            if (int(r), int(c)) not in used
-        ]
-        fresh = [cell for cell in cells if cell not in cache]
-        if fresh:
-            built = compute_footprints(
-                context.scoring,
-                np.asarray(fresh, dtype=np.int32).reshape(-1, 2),
-                context.headings,
-                context.fov_rad,
-                should_stop=context.should_stop,
-            )
-            if built is None:
-                return picks, "stopped by the caller before a stopping rule held"
-            for i, cell in enumerate(fresh):
-                cache[cell] = (built, i)
-        best_gain, best_cell, best_heading = 0, None, 0
-        for cell in cells:
-            store, index = cache[cell]
-            gains = store.gains(context.weight, index)
-            heading = int(np.argmax(gains))
-            if gains[heading] > best_gain:
-                best_gain, best_cell, best_heading = int(gains[heading]), cell, heading
-        if best_cell is None:
+        best = _best_frontier_pose(context, spacing, used, cache)
+        if best is None:
             return picks, "no candidate left: no frontier cell adds unseen floor"
+        best_cell, best_heading = best
         gain = context.new_cells(best_cell, best_heading)
         total = context.seen_count + gain
-        if gain / max(1, total) < eps:
+        if paper and gain / max(1, total) < eps:
             return picks, (
                 f"dA/A < eps: the best candidate adds {gain / max(1, total):.4f} "
                 f"< {eps} of the seen area"
             )
+        if gain < negligible:
+            return picks, _exhausted(context, math.ceil(a_min))
         picks.append(context.commit(best_cell, best_heading))
         used.add(best_cell)
     return picks, "no candidate left: every reachable cell was used"
+
+
+def _frontier_reached(context: _Context, paper: bool) -> str:
+    options = context.options
+    share = context.seen_count / context.floor_total
+    if paper:
+        return (
+            f"A_total > A_min: seen {share:.2%} > {options.frontier_area_min_fraction:.1%} "
+            "of the floor"
+        )
+    return f"coverage target {options.coverage_target:.1%} reached (seen {share:.2%})"
+
+
+def _best_frontier_pose(
+    context: _Context,
+    spacing: int,
+    used: set[tuple[int, int]],
+    cache: dict[tuple[int, int], tuple[Footprints, int]],
+) -> tuple[tuple[int, int], int] | None:
+    """The frontier candidate and heading of largest scored gain (``None``: no gain left).
+
+    Candidates new since the last round are scored once; ``cache`` keeps their footprints.
+    """
+    free = context.free
+    seen_mask = context.seen.reshape(free.grid.shape)
+    cells = [
+        (int(r), int(c))
+        for r, c in frontier_candidates(free, seen_mask, spacing)
+        if (int(r), int(c)) not in used
+    ]
+    fresh = [cell for cell in cells if cell not in cache]
+    if fresh:
+        built = compute_footprints(
+            context.scoring,
+            np.asarray(fresh, dtype=np.int32).reshape(-1, 2),
+            context.headings,
+            context.fov_rad,
+        )
+        assert built is not None  # no should_stop passed: never cut
+        for i, cell in enumerate(fresh):
+            cache[cell] = (built, i)
+    best_gain, best_cell, best_heading = 0, None, 0
+    for cell in cells:
+        store, index = cache[cell]
+        gains = store.gains(context.weight, index)
+        heading = int(np.argmax(gains))
+        if gains[heading] > best_gain:
+            best_gain, best_cell, best_heading = int(gains[heading]), cell, heading
+    return None if best_cell is None else (best_cell, best_heading)
 
 
 def _nearest_heading(headings: NDArray[np.float64], yaw_grid_rad: float) -> int:

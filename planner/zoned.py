@@ -26,7 +26,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fare_patrol.planner.grid import Cell
-from fare_patrol.planner.metrics import compute_metrics, loop_rotation, pose_sightings
+from fare_patrol.planner.metrics import (
+    compute_metrics,
+    loop_rotation,
+    polyline_turning_rad,
+    pose_sightings,
+)
 from fare_patrol.planner.paths import (
     Leg,
     choose_factor,
@@ -49,9 +54,8 @@ from fare_patrol.planner.zones import ZoneMap, ZonePlan
 __all__ = ["DEADLINE_MARGIN", "plan_with_zones"]
 
 _ESTIMATE_BLOCK_M = 0.2  # geodesic estimate on blocks of about this size
-#: The schedule aims at this much under each deadline: the plan's time model (travel at
-#: v_lin, turns at the waypoints) is a little optimistic for a robot that accelerates and
-#: turns at sharp path vertices (driven in the simulator: up to 1.2 % slower, docs/zones.md).
+#: The schedule aims at this much under each deadline: its times (travel at v_lin, turns at
+#: the waypoints and at path vertices, ``_exact_times``) leave out that a robot accelerates.
 #: Figures and lateness are always reported against the deadline itself.
 DEADLINE_MARGIN = 0.02
 
@@ -132,14 +136,26 @@ def _estimated_edges(
 
 
 def _exact_times(plan: PatrolPlan, legs: Sequence[Leg], sequence: Sequence[int]) -> list[float]:
-    """Per leg of the sequence its exact time with the stops' yaws (``leg_times_s``' rule)."""
+    """Per leg of the sequence its time as a robot drives it [s]: ``leg_times_s``' rule (the
+    stops' yaws, travel at v_lin) plus the turns at the smoothed path's interior vertices.
+
+    The paper's time model, which the figures report, leaves those vertex turns out; a robot
+    that turns at a vertex before it drives on spends them, and on a loop with many short
+    corner segments they are several per cent of the period (the simulator: 5.7 % on the
+    zone site). The schedule promises deadlines, so it counts them.
+    """
     robot = plan.options.robot
     yaws = [plan.waypoints[s].yaw_rad for s in sequence]
     rotation = loop_rotation(plan.grid, legs, yaws)
     m = len(sequence)
     res = plan.grid.resolution_m
     return [
-        (rotation.turn_out_rad[k] + rotation.turn_in_rad[(k + 1) % m]) / robot.v_ang_radps
+        (
+            rotation.turn_out_rad[k]
+            + rotation.turn_in_rad[(k + 1) % m]
+            + polyline_turning_rad(np.asarray(legs[k].smoothed, dtype=np.float64))
+        )
+        / robot.v_ang_radps
         + legs[k].length_cells * res / robot.v_lin_mps
         for k in range(m)
     ]

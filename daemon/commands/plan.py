@@ -41,6 +41,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--coverage-target", type=float, default=0.95, help="fraction of the floor to see"
     )
     parser.add_argument("--strategy", choices=("lattice", "frontier"), default="lattice")
+    parser.add_argument(
+        "--frontier-stop",
+        choices=("coverage", "paper"),
+        default="coverage",
+        help="when frontier stops: at --coverage-target, or by the paper's A_min / dA/A rules",
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed of the GRASP ordering")
     parser.add_argument(
         "--start",
@@ -58,6 +64,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=1.0,
         help="time for the ordering's restarts and kicks after its first local optima [s]; "
         "they also stop by themselves when they stall",
+    )
+    parser.add_argument(
+        "--refine-ruins",
+        type=int,
+        default=20,
+        help="ruin-and-recreate steps refining the lattice selection on the loop time "
+        "(0: off; fewer: faster, a longer loop)",
     )
     parser.add_argument(
         "--zones",
@@ -87,6 +100,7 @@ def _check_args(args: argparse.Namespace) -> str | None:
         ),
         (args.heading_step_deg > 0.0, "--heading-step-deg must be positive"),
         (args.time_budget_s >= 0.0, "--time-budget-s must be >= 0"),
+        (args.refine_ruins >= 0, f"--refine-ruins must be >= 0, got {args.refine_ruins}"),
     ]
     if args.start is not None and not all(math.isfinite(v) for v in args.start):
         return "--start values must be finite numbers"
@@ -237,11 +251,13 @@ def run(args: argparse.Namespace) -> int:
             sensor=SensorModel.from_degrees(args.fov_deg, args.range_m),
             robot=RobotModel(radius_m=args.robot_radius_m),
             strategy=args.strategy,
+            frontier_stop=args.frontier_stop,
             coverage_target=args.coverage_target,
             seed=args.seed,
             start=None if args.start is None else Pose(*args.start),
             heading_step_deg=args.heading_step_deg,
             time_budget_s=args.time_budget_s,
+            refine_ruins=args.refine_ruins,
         )
         zones = None
         if args.zones is not None:

@@ -221,7 +221,9 @@ def test_yaw_is_in_the_map_frame() -> None:
 
 def test_frontier_starts_at_the_start_and_stops_above_a_min() -> None:
     free = two_rooms()
-    options = _options(90.0, 2.0, strategy="frontier", frontier_area_min_fraction=0.5)
+    options = _options(
+        90.0, 2.0, strategy="frontier", frontier_area_min_fraction=0.5, frontier_stop="paper"
+    )
     sel = select_viewpoints(free, options)
     assert sel.strategy == "frontier"
     assert sel.viewpoints[0].cell == free.start
@@ -241,10 +243,30 @@ def test_frontier_start_yaw_is_the_given_one() -> None:
 
 def test_frontier_stops_on_small_relative_gain() -> None:
     free = two_rooms()
-    options = _options(90.0, 2.0, strategy="frontier", frontier_gain_eps=0.9)
+    options = _options(90.0, 2.0, strategy="frontier", frontier_gain_eps=0.9, frontier_stop="paper")
     sel = select_viewpoints(free, options)
     assert len(sel.viewpoints) == 1
     assert sel.stop_reason.startswith("dA/A < eps")
+    # the default rule ignores eps and goes on to the coverage target
+    sel = select_viewpoints(free, _options(90.0, 2.0, strategy="frontier", frontier_gain_eps=0.9))
+    assert len(sel.viewpoints) > 1
+    assert sel.coverage >= 0.95
+    assert sel.stop_reason.startswith("coverage target 95.0% reached")
+
+
+@pytest.mark.parametrize("target", [0.5, 0.8, 0.97])
+def test_frontier_stops_at_the_coverage_target(target: float) -> None:
+    free = two_rooms()
+    options = _options(90.0, 2.0, strategy="frontier", coverage_target=target)
+    sel = select_viewpoints(free, options)
+    assert sel.coverage >= target
+    # one stop fewer would not have been enough: it stops at the target, not beyond
+    fewer = select_viewpoints(
+        free,
+        _options(90.0, 2.0, strategy="frontier", coverage_target=sel.coverage - 1e-9),
+    )
+    assert len(fewer.viewpoints) == len(sel.viewpoints)
+    _check(free, sel, options)
 
 
 def test_frontier_stops_when_no_candidate_is_left() -> None:
@@ -256,6 +278,7 @@ def test_frontier_stops_when_no_candidate_is_left() -> None:
         strategy="frontier",
         frontier_area_min_fraction=1.0,
         frontier_gain_eps=0.0,
+        frontier_stop="paper",
     )
     sel = select_viewpoints(free, options)
     assert len(sel.viewpoints) == 1
@@ -284,8 +307,41 @@ def test_house(strategy: str) -> None:
     options = _options(90.0, 5.0, strategy=strategy)
     sel = select_viewpoints(free, options)
     _check(free, sel, options)
-    if strategy == "lattice":
-        assert sel.coverage >= 0.95
-    else:
-        assert sel.coverage >= 0.9
+    assert sel.coverage >= 0.95  # frontier too: it honours the coverage target
     assert len(sel.viewpoints) <= 40
+
+
+def test_lattice_pairs_are_all_pairs_within_the_radius() -> None:
+    from fare_patrol.planner.selection import _pairs_within
+
+    rng = np.random.default_rng(5)
+    for radius in (2.5, 7.5, 25.0):
+        cells = rng.integers(0, 60, size=(300, 2)).astype(np.int32)
+        found = {tuple(pair) for pair in _pairs_within(cells, radius).tolist()}
+        d2 = ((cells[:, None, :].astype(np.int64) - cells[None, :, :]) ** 2).sum(axis=2)
+        i, j = np.nonzero(np.triu(d2 <= radius * radius, 1))
+        assert found == set(zip(i.tolist(), j.tolist(), strict=True))
+
+
+def test_exact_views_are_the_visible_floor_sorted_by_bearing() -> None:
+    from fare_patrol.planner import selection
+    from fare_patrol.planner.visibility import visible_disk
+
+    free = u_corridor()
+    context = selection._Context.create(free, _options(90.0, 3.0), None, None)
+    cols = free.grid.cols
+    rows_, cols_ = np.nonzero(free.reachable)
+    for row, col in [(int(r), int(c)) for r, c in zip(rows_[::37], cols_[::37], strict=True)]:
+        view = context.view((row, col))
+        window = visible_disk(free.grid.occupied, (row + 0.5, col + 0.5), context.range_cells)
+        r0, c0 = window.row0, window.col0
+        local_r, local_c = np.nonzero(
+            window.mask & free.floor[r0 : r0 + window.shape[0], c0 : c0 + window.shape[1]]
+        )
+        cells = {(int(r) + r0, int(c) + c0) for r, c in zip(local_r, local_c, strict=True)}
+        got = {(int(f) // cols, int(f) % cols) for f in np.concatenate((view.flat, view.centre))}
+        assert got == cells  # the window near the map's edges is clipped: the slow path
+        assert np.all(np.diff(view.bearing) >= 0.0)
+        d_row = (view.flat // cols - row).astype(np.float64)
+        expected = np.arctan2(-d_row, (view.flat % cols - col).astype(np.float64))
+        np.testing.assert_array_equal(view.bearing, expected)
