@@ -9,8 +9,9 @@ patrols ``--loops`` loops at
 (rewritten in place on a TTY, one line per loop otherwise), then a summary (loops, measured
 vs planned loop time, revisit figures, alerts), and leaves ``DIR/*.mcap`` and
 ``DIR/trajectory.png`` (the driven trajectory over the plan). ``--zones ZONES.yaml`` patrols
-a zoned plan (``docs/zones.md``; the simulator keeps off its keepout areas) and the summary
-adds each zone's measured idleness against its deadline. Exit 0 after the loops, 1 when
+a zoned plan (``docs/zones.md``; the ``fare`` simulator keeps off its keepout areas, the
+fake Nav2 does not, as Nav2 itself plans its own paths) and the summary adds each zone's
+measured idleness against its deadline. Exit 0 after the loops, 1 when
 they did not complete within the wall-time limit, 2 on bad input.
 
 SIGTERM and SIGINT stop it cleanly at any point (exit 0, the summary of what ran, a finished

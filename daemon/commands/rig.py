@@ -83,7 +83,7 @@ class Observed:
     events: list[PatrolEvent] = field(default_factory=list)
     alerts: list[Alert] = field(default_factory=list)
     revisit: RevisitReport | None = None
-    lock: threading.Lock = field(default_factory=threading.Lock)
+    lock: threading.RLock = field(default_factory=threading.RLock)  # kinds() under the lock
 
     def kinds(self, kind: str) -> list[PatrolEvent]:
         with self.lock:

@@ -208,5 +208,11 @@ def _finite(value: float) -> float:
 
 
 def _which(quantile: float) -> str:
-    """``"95th percentile"``, or ``"worst"`` for the maximum."""
-    return "worst" if quantile >= 1.0 else f"{100 * quantile:g}th percentile"
+    """``"95th percentile"`` (``"92nd"``, ``"81st"``, ``"97.5th"``), or ``"worst"`` for 1."""
+    if quantile >= 1.0:
+        return "worst"
+    number = f"{100 * quantile:g}"
+    suffix = "th"
+    if number.isdigit() and not 11 <= int(number) % 100 <= 13:
+        suffix = {"1": "st", "2": "nd", "3": "rd"}.get(number[-1], "th")
+    return f"{number}{suffix} percentile"

@@ -181,8 +181,7 @@ def keepout_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     try:
         assert rig.wait(lambda: len(rig.observed.kinds("loop_completed")) >= 1, 180.0)
         plan = rig.service.active.plan  # type: ignore[union-attr]
-        with rig.observed.lock:
-            skipped = rig.observed.kinds("goal_skipped")
+        skipped = rig.observed.kinds("goal_skipped")  # takes the lock itself
         return {"poses": list(rig.observed.poses), "plan": plan, "skipped": skipped}
     finally:
         rig.close()

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from numpy.typing import NDArray
 from scipy import ndimage
 
@@ -173,8 +174,9 @@ def test_a_blurred_real_map_warns_and_the_original_does_not(tmp_path: Path) -> N
 
     yaml_path = shared_map("house")
     assert see_through_warning(load_map(yaml_path)) is None
-    image = cv2.imread(str(yaml_path.with_name("map.pgm")), cv2.IMREAD_GRAYSCALE)
-    cv2.imwrite(str(tmp_path / "map.pgm"), cv2.GaussianBlur(image, (0, 0), 1.0))
+    image_name = yaml.safe_load(yaml_path.read_text())["image"]  # map.pgm, or house.pgm bundled
+    image = cv2.imread(str(yaml_path.with_name(image_name)), cv2.IMREAD_GRAYSCALE)
+    cv2.imwrite(str(tmp_path / image_name), cv2.GaussianBlur(image, (0, 0), 1.0))
     (tmp_path / "map.yaml").write_text(yaml_path.read_text())
     warning = see_through_warning(load_map(tmp_path / "map.yaml"))
     assert warning is not None and "map.yaml" in warning
