@@ -64,6 +64,7 @@ def plan_message(
         v_ang_radps=robot.v_ang_radps,
         waypoint_path_index=[int(i) for i in plan.waypoint_path_index],
         notes=list(plan.notes),
+        warnings=[w.message for w in plan.warnings],
         zones=plan_zones(plan),
     )
 

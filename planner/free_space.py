@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 
 from fare_patrol.planner.errors import NoReachableFreeSpace, StartNotNavigable
 from fare_patrol.planner.grid import FREE, OCCUPIED, UNKNOWN, Cell, OccupancyGrid, Pose
-from fare_patrol.planner.types import FreeSpace
+from fare_patrol.planner.types import FreeSpace, PlanWarning
 
 __all__ = [
     "SEE_THROUGH_GAP_CELLS",
@@ -228,8 +228,9 @@ def see_through_unknown(
     return gap_cells, wall_side
 
 
-def see_through_warning(grid: OccupancyGrid) -> str | None:
-    """A one-line warning when ``grid`` looks like its walls turned into unknown, else None.
+def see_through_warning(grid: OccupancyGrid) -> PlanWarning | None:
+    """A ``see_through_unknown`` warning when ``grid`` looks like its walls turned into
+    unknown, else None.
 
     The rule (docs/maps.md) lets sight pass through unknown cells, so a plan on such a map
     is right by the rule but optimistic for a real camera.
@@ -238,10 +239,11 @@ def see_through_warning(grid: OccupancyGrid) -> str | None:
     share = gaps / max(1, gaps + wall_side)
     if gaps == 0 or share < SEE_THROUGH_WARN_SHARE:
         return None
-    return (
-        f"warning: {grid.source}: {gaps} unknown cells lie in gaps of <= "
+    return PlanWarning(
+        "see_through_unknown",
+        f"{grid.source}: {gaps} unknown cells lie in gaps of <= "
         f"{SEE_THROUGH_GAP_CELLS} cells between free cells ({100 * share:.0f} % of gaps plus "
         f"{wall_side} floor cells along walls); sight passes through unknown, so if these "
         "are walls greyed by blur or resampling the plan is optimistic for a real camera: "
-        "re-threshold the map (occupied_thresh) or repaint its walls"
+        "re-threshold the map (occupied_thresh) or repaint its walls",
     )

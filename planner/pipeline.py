@@ -101,8 +101,7 @@ def plan_patrol(
     _check_stop(should_stop, "selection")
     notes = [f"selection: {selection.strategy}, {selection.stop_reason}"]
     warning = see_through_warning(grid)
-    if warning is not None:
-        notes.append(warning)
+    warnings = () if warning is None else (warning,)
     viewpoints, initial_order = selection.viewpoints, selection.initial_order
     if zones is not None and zones.has_coverage_targets:
         from fare_patrol.planner.zone_cover import cover_zones
@@ -120,6 +119,7 @@ def plan_patrol(
         notes=notes,
         initial_order=initial_order,
     )
+    plan = replace(plan, warnings=warnings)
     if zones is None:
         return plan
     from fare_patrol.planner.zoned import plan_with_zones

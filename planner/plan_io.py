@@ -44,6 +44,7 @@ from fare_patrol.planner.types import (
     PatrolPlan,
     PlanMetrics,
     PlanOptions,
+    PlanWarning,
     RobotModel,
     SensorModel,
     Waypoint,
@@ -119,6 +120,7 @@ def plan_to_json(plan: PatrolPlan, map_path: str | Path | None = None) -> dict[s
         "seed": options.seed,
         "options": _options_dict(options),
         "notes": list(plan.notes),
+        "warnings": [{"kind": w.kind, "message": w.message} for w in plan.warnings],
     }
     if plan.zones is not None:
         data["zones"] = zones_to_json(plan.zones)
@@ -391,4 +393,16 @@ def plan_from_file(plan_file: PlanFile, grid: OccupancyGrid) -> PatrolPlan:
         metrics=metrics,
         notes=tuple(str(n) for n in plan_file.data.get("notes", [])),
         zones=zones,
+        warnings=_warnings(plan_file.data.get("warnings", [])),
+    )
+
+
+def _warnings(raw: object) -> tuple[PlanWarning, ...]:
+    """``warnings`` of a plan file: entries that are not a kind and a message are skipped."""
+    if not isinstance(raw, list):
+        return ()
+    return tuple(
+        PlanWarning(str(entry["kind"]), str(entry["message"]))
+        for entry in raw
+        if isinstance(entry, dict) and "kind" in entry and "message" in entry
     )

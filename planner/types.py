@@ -169,6 +169,18 @@ class PlanMetrics:
     zones: tuple[ZoneMetrics, ...] = ()
 
 
+@dataclass(frozen=True, slots=True)
+class PlanWarning:
+    """Something about the input that makes a plan mislead, though it is right by the rules.
+
+    ``kind`` is stable for code to match (``"see_through_unknown"``: walls that look greyed
+    into unknown, docs/maps.md); ``message`` is one line naming the file and what to do.
+    """
+
+    kind: str
+    message: str
+
+
 @dataclass(frozen=True, slots=True, eq=False)
 class PatrolPlan:
     """A closed patrol loop: waypoints in visiting order and the drivable path through them.
@@ -177,6 +189,8 @@ class PatrolPlan:
     ``waypoint_path_index[i]`` is the index in ``path_m`` where waypoint ``i`` is reached.
     ``seen`` is the boolean mask of cells the waypoints see (read-only). ``zones``: the
     zones the plan was made for and which waypoints repeat a stop (``None``: no zones).
+    ``warnings``: what about the input makes the plan mislead (``PlanWarning``); ``notes``
+    are how the stages went.
     """
 
     grid: OccupancyGrid
@@ -189,6 +203,7 @@ class PatrolPlan:
     metrics: PlanMetrics
     notes: tuple[str, ...] = field(default=())
     zones: ZonePlan | None = None
+    warnings: tuple[PlanWarning, ...] = field(default=())
 
 
 @dataclass(frozen=True, slots=True)

@@ -279,9 +279,8 @@ def run(args: argparse.Namespace) -> int:
         bar.close()
         print(f"fare-patrol plan: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
         return EXIT_PLANNING_ERROR
-    for note in plan.notes:
-        if note.startswith("warning: "):  # even with --quiet: the plan may mislead
-            print(f"fare-patrol plan: {note}", file=sys.stderr)
+    for warning in plan.warnings:  # even with --quiet: the plan may mislead
+        print(f"fare-patrol plan: warning: {warning.message}", file=sys.stderr)
     if not args.quiet:
         if args.start is None:
             s = plan.start

@@ -237,6 +237,7 @@ class PlanMessage(Message):
     reader recompute coverage from driven poses; ``waypoint_path_index[i]`` is the index in
     ``path_m`` where waypoint ``i`` is reached; ``metrics`` holds the finite
     ``PlanMetrics`` figures by name. ``zones`` is set for a plan made with zones only.
+    ``warnings``: the messages of ``PatrolPlan.warnings`` (what makes the plan mislead).
     """
 
     robot_id: str
@@ -254,6 +255,7 @@ class PlanMessage(Message):
     v_ang_radps: NonNegative = 0.0
     waypoint_path_index: list[int] = Field(default_factory=list)
     notes: list[str] = Field(default_factory=list)
+    warnings: list[str] = Field(default_factory=list)
     zones: PlanZones | None = None
 
 

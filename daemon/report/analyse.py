@@ -19,7 +19,9 @@ Definitions (``docs/report.md``; every duration is sim time, from message stamps
 * **coverage per loop**: the union of the cells seen from the driven poses during the loop
   (``planner.visibility``: exact rule, the plan's sensor), over the plan's floor (the free
   component of the first waypoint). Poses are evaluated every ``sample_step_m`` /
-  ``sample_step_deg`` of motion (and at least every ``sample_max_dt_s``).
+  ``sample_step_deg`` of motion (and at least every ``sample_max_dt_s``), at their heading
+  rounded to ``sample_step_deg``; the first pose after each ``goal_reached`` always, at its
+  heading to 1 mrad (the robot at a stop sees what the plan counts).
 * **cell idleness** (``idleness.png``): per floor cell the longest time it went unseen, from
   the same evaluations, including the time before it was first seen and after it was last
   seen; cells never seen are marked apart.
@@ -55,6 +57,10 @@ DEFAULT_GAP_FACTOR = 5.0
 DEFAULT_STALL_MIN_S = 10.0
 DEFAULT_SAMPLE_STEP_M = 0.25
 DEFAULT_SAMPLE_STEP_DEG = 15.0
+STOP_HEADING_BIN_RAD = 1e-3
+"""The pose at each ``goal_reached`` is evaluated at its heading to this (1 mrad): what the
+robot sees where it stops is what the plan counts, and a coarser heading would cut a wedge
+off every planned view."""
 DEFAULT_SAMPLE_MAX_DT_S = 5.0
 _EPOCH_S = 1e-3
 """Run-relative times start at 1 ms, so 0 can mean "never seen"."""
@@ -157,6 +163,7 @@ class CoverageArrays:
 
     floor: NDArray[np.bool_] | None = None
     worst_cell_s: NDArray[np.float64] | None = None
+    worst_gap_s: NDArray[np.float64] | None = None
     never_seen: NDArray[np.bool_] | None = None
     trajectory: NDArray[np.float64] | None = None
 
@@ -485,17 +492,25 @@ class _Seen:
         self.grid = grid
         self.occupied = grid.occupied
         self.bin_rad = heading_bin_rad
-        self.cache: dict[tuple[int, int, int, float, float], NDArray[np.intp]] = {}
+        self.cache: dict[tuple[int, int, int, float, float, float], NDArray[np.intp]] = {}
         self.max_entries = 20000
 
     def cells(
-        self, x_m: float, y_m: float, yaw_rad: float, sensor: SensorModel
+        self,
+        x_m: float,
+        y_m: float,
+        yaw_rad: float,
+        sensor: SensorModel,
+        bin_rad: float | None = None,
     ) -> NDArray[np.intp]:
+        """Flat indices of the cells seen from the pose's cell centre at its heading rounded
+        to ``bin_rad`` (default: the cache's bin)."""
         from fare_patrol.planner.visibility import sector_mask, visible_disk
 
         cell = self.grid.world_to_cell((x_m, y_m))
-        heading = round(yaw_rad / self.bin_rad)
-        key = (cell.row, cell.col, heading, sensor.fov_rad, sensor.range_m)
+        bin_rad = self.bin_rad if bin_rad is None else bin_rad
+        heading = round(yaw_rad / bin_rad)
+        key = (cell.row, cell.col, heading, bin_rad, sensor.fov_rad, sensor.range_m)
         found = self.cache.get(key)
         if found is not None:
             return found
@@ -505,7 +520,7 @@ class _Seen:
             # evaluate at the cell centre and the bin's heading, so the cache is exact for its key
             centre = (cell.row + 0.5, cell.col + 0.5)
             disk = visible_disk(self.occupied, centre, sensor.range_m / self.grid.resolution_m)
-            yaw_grid = self.grid.yaw_to_grid(heading * self.bin_rad)
+            yaw_grid = self.grid.yaw_to_grid(heading * bin_rad)
             mask = disk.mask & sector_mask(disk, centre, yaw_grid, sensor.fov_rad)
             rows, cols = np.nonzero(mask)
             found = (rows + disk.row0) * self.grid.cols + (cols + disk.col0)
@@ -513,6 +528,17 @@ class _Seen:
             self.cache.clear()
         self.cache[key] = found
         return found
+
+
+def _at_stops(data: LogData) -> NDArray[np.bool_]:
+    """Per pose: is it the first pose at or after a ``goal_reached`` (the robot at a stop,
+    facing the waypoint's yaw)? Such poses are always evaluated, at their exact heading."""
+    out = np.zeros(len(data.poses), dtype=np.bool_)
+    stamps = [e.stamp_s for e in data.events if e.kind == "goal_reached"]
+    if stamps and len(data.poses):
+        index = np.searchsorted(data.poses[:, 0], np.asarray(stamps, dtype=np.float64))
+        out[index[index < len(out)]] = True
+    return out
 
 
 def _coverage_pass(
@@ -537,8 +563,10 @@ def _coverage_pass(
     # and 1 ms resolution even after 24 h
     last_seen = np.zeros(grid.rows * grid.cols, dtype=np.float32)
     worst = np.zeros(grid.rows * grid.cols, dtype=np.float32)
+    between = np.zeros(grid.rows * grid.cols, dtype=np.float32)  # from the first sighting on
     loop_seen = np.zeros(grid.rows * grid.cols, dtype=np.bool_)
     seen = _Seen(grid, step_rad)
+    at_stop = _at_stops(data)
     plan_starts = [s for _, s, _ in segments]
     plan_sensors = [
         (data.plans[p].sensor if p in data.plans else SensorModel()) for p, _, _ in segments
@@ -556,8 +584,9 @@ def _coverage_pass(
             loop_index += 1
 
     previous: tuple[float, float, float, float] | None = None
-    for stamp_s, x_m, y_m, yaw_rad in data.poses.tolist():
-        if previous is not None:
+    for index, (stamp_s, x_m, y_m, yaw_rad) in enumerate(data.poses.tolist()):
+        stop = bool(at_stop[index])
+        if previous is not None and not stop:
             moved = math.hypot(x_m - previous[1], y_m - previous[2])
             turned = abs(math.remainder(yaw_rad - previous[3], 2.0 * math.pi))
             if moved < step_m and turned < step_rad and stamp_s - previous[0] < max_dt_s:
@@ -566,11 +595,14 @@ def _coverage_pass(
         close_loops(stamp_s)
         at = int(np.searchsorted(plan_starts, stamp_s, side="right")) - 1
         sensor = plan_sensors[at] if at >= 0 else default_sensor
-        cells = seen.cells(x_m, y_m, yaw_rad, sensor)
+        cells = seen.cells(x_m, y_m, yaw_rad, sensor, STOP_HEADING_BIN_RAD if stop else None)
         if not len(cells):
             continue
         now = np.float32(stamp_s - start_s + _EPOCH_S)
-        worst[cells] = np.maximum(worst[cells], now - last_seen[cells])
+        before = last_seen[cells]
+        gap = now - before
+        worst[cells] = np.maximum(worst[cells], gap)
+        between[cells] = np.maximum(between[cells], np.where(before > 0.0, gap, 0.0))
         last_seen[cells] = now
         if loop_index < len(loops) and stamp_s >= loops[loop_index].start_s:
             loop_seen[cells] = True
@@ -581,6 +613,11 @@ def _coverage_pass(
     worst_grid: NDArray[np.float64] = longest.astype(np.float64).reshape(grid.shape)
     arrays.floor = floor
     arrays.worst_cell_s = worst_grid
+    arrays.worst_gap_s = (
+        np.where(ever, np.maximum(between, final - last_seen), 0.0)
+        .astype(np.float64)
+        .reshape(grid.shape)
+    )
     arrays.never_seen = floor & ~ever.reshape(grid.shape)
     covered = [
         LoopStat(**{**asdict(loop), "coverage": coverage})
@@ -735,9 +772,20 @@ def _zones(
     if zone_map is None or arrays.floor is None:
         notes.append(f"plan {plan.plan_id} has zones, but not for the recorded map")
         return []
-    assert arrays.worst_cell_s is not None and arrays.never_seen is not None
+    assert arrays.worst_gap_s is not None and arrays.never_seen is not None
+    assert data.grid is not None  # plan_zone_map found the zones on it
+    from fare_patrol.planner.visibility import seen_by_poses
+
+    planned_seen = seen_by_poses(data.grid, [Pose(*w) for w in plan.waypoints], plan.sensor)
     return zone_stats(
-        plan, zone_map, arrays.floor, arrays.worst_cell_s, arrays.never_seen, alerts, data.end_s
+        plan,
+        zone_map,
+        arrays.floor,
+        planned_seen,
+        arrays.worst_gap_s,
+        arrays.never_seen,
+        alerts,
+        data.end_s,
     )
 
 

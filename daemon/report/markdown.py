@@ -117,6 +117,7 @@ def _zones(report: Report) -> list[str]:
             _duration(z.max_s),
             _duration(z.mean_s),
             f"{z.places} ({z.never_seen} never seen)",
+            z.unplanned,
             z.overdue_alerts,
             _duration(z.overdue_s) if z.overdue_alerts else MISSING,
             MISSING if z.met is None else ("yes" if z.met else "**no**"),
@@ -131,16 +132,19 @@ def _zones(report: Report) -> list[str]:
         "max",
         "mean",
         "places",
+        "not planned",
         "overdue alerts",
         "time overdue",
         "deadline met",
     ]
     text = (
-        f"Plan {report.zones[0].plan_id}. Per zone, over its floor cells: the longest time "
-        "each place went unseen (as on the idleness map, where the zones are drawn), its "
-        "95th percentile over the places (robust to the few places at the exact edge of a "
-        "planned view), the maximum and the mean; the planner's worst revisit; the daemon's "
-        "`zone_overdue` alerts."
+        f"Plan {report.zones[0].plan_id}. Per zone, over its places (its floor cells that the "
+        "plan's waypoints see, as the daemon counts them): the longest time each place went "
+        "unseen (as on the idleness map, where the zones are drawn), its 95th percentile over "
+        "the places (robust to the few places at the exact edge of a planned view), the "
+        "maximum and the mean; the planner's worst revisit; the daemon's `zone_overdue` "
+        "alerts. *Not planned*: floor cells of the zone that no waypoint sees (glimpsed at "
+        "most on the way; not kept to the deadline)."
     )
     return _section("Zones: idleness per zone", [text, "", *_table(header, rows)])
 

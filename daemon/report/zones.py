@@ -1,13 +1,18 @@
 """The report's zones: per-zone idleness measured from the driven poses, against the plan.
 
 For a zoned plan (the ``/plan`` record carries ``PlanZones``; ``docs/report.md``), per zone
-of the last plan, over the zone's floor cells:
+of the last plan, over the zone's *places*: its floor cells that the plan's waypoints see
+(``planned_seen``, by the planner's rule from the recorded waypoints and sensor), as the
+daemon's monitor counts them. A place no waypoint sees cannot be kept to any deadline, and
+one the camera only glimpses on the way between stops would set the zone's worst; such
+cells are counted apart (``unplanned``):
 
 * ``worst_s``: the ``quantile`` quantile (``inverted_cdf``, default 0.95 as the daemon's
-  ``revisit.zone_quantile``) over the zone's cells seen during the run of each cell's longest
-  unseen stretch (the report's cell idleness, ``idleness.png``: the time before a cell was
-  first seen and after it was last seen count too); ``max_s`` the maximum, ``mean_s`` the
-  mean; cells never seen are counted apart (``never_seen``);
+  ``revisit.zone_quantile``) over the zone's places seen during the run of each place's
+  longest unseen stretch *from its first sighting on* (``worst_gap_s``: the gaps between
+  sightings and the one after the last; the way to a place before the robot first reaches
+  it is the start-up, not a revisit, and the idleness picture shows it); ``max_s`` the
+  maximum, ``mean_s`` the mean; places never seen are counted apart (``never_seen``);
 * ``planned_worst_s``: the planner's worst per-place revisit period of the zone;
 * ``overdue_alerts`` and ``overdue_s``: how often the daemon raised ``zone_overdue/<name>``
   and for how long in all (an alert still active at the end counts to the end of the run);
@@ -43,6 +48,7 @@ class ZoneStat:
     plan_id: str
     deadline_s: float | None
     places: int
+    unplanned: int
     never_seen: int
     worst_s: float | None
     max_s: float | None
@@ -81,19 +87,22 @@ def zone_stats(
     plan: PlanInfo,
     zone_map: ZoneMap,
     floor: NDArray[np.bool_],
-    worst_cell_s: NDArray[np.float64],
+    planned_seen: NDArray[np.bool_],
+    worst_gap_s: NDArray[np.float64],
     never_seen: NDArray[np.bool_],
     alerts: Sequence[_Span],
     end_s: float,
     quantile: float = DEFAULT_QUANTILE,
 ) -> list[ZoneStat]:
-    """Every zone's ``ZoneStat`` (grid-shaped ``floor``, ``worst_cell_s``, ``never_seen``)."""
+    """Every zone's ``ZoneStat`` (grid-shaped ``floor``, ``planned_seen``, ``worst_gap_s``,
+    ``never_seen``)."""
     planned = {zone.name: zone.worst_revisit_s for zone in plan.zones.zones} if plan.zones else {}
     out = []
     for zone in zone_map.zones:
-        cells = np.asarray(zone.cells) & floor
+        on_floor = np.asarray(zone.cells) & floor
+        cells = on_floor & planned_seen
         seen = cells & ~never_seen
-        values = worst_cell_s[seen]
+        values = worst_gap_s[seen]
         spans = [span for span in alerts if span.alert_id == zone_alert_id(zone.name)]
         overdue_s = sum(
             (end_s if span.cleared_s is None else span.cleared_s) - span.raised_s for span in spans
@@ -106,6 +115,7 @@ def zone_stats(
                 plan_id=plan.plan_id,
                 deadline_s=deadline,
                 places=int(cells.sum()),
+                unplanned=int((on_floor & ~planned_seen).sum()),
                 never_seen=int((cells & never_seen).sum()),
                 worst_s=worst,
                 max_s=float(values.max()) if values.size else None,

@@ -108,7 +108,25 @@ def remap_cells(
     now_s: float,
 ) -> tuple[FloatArray, NDArray[np.bool_]]:
     """The cell history of ``old`` on ``new`` by world position: each cell of ``new`` takes
-    the times of the ``old`` cell under its centre; cells off ``old`` start at ``now_s``."""
+    the times of the ``old`` cell under its centre; cells off ``old`` start at ``now_s``.
+
+    When both grids have the same yaw (a map re-cut, re-resolved or moved, the usual case)
+    the lookup is separable: one old row per new row, one old column per new column, and a
+    single gather (4000 x 4000: ~0.1 s instead of ~10 s through per-cell world positions).
+    """
+    if math.isclose(old.origin.yaw_rad, new.origin.yaw_rad, abs_tol=1e-12):
+        return _remap_separable(old, new, cell_last, cell_ever, now_s)
+    return _remap_by_position(old, new, cell_last, cell_ever, now_s)
+
+
+def _remap_by_position(
+    old: OccupancyGrid,
+    new: OccupancyGrid,
+    cell_last: FloatArray,
+    cell_ever: NDArray[np.bool_],
+    now_s: float,
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """``remap_cells`` for any two grids, through each new cell's world position."""
     rows, cols = np.divmod(np.arange(new.rows * new.cols), new.cols)
     xs, ys = new.cells_to_world(rows, cols)
     new_last = np.full(new.rows * new.cols, now_s, dtype=np.float64)
@@ -124,3 +142,33 @@ def remap_cells(
     new_last[inside] = cell_last[flat]
     new_ever[inside] = cell_ever[flat]
     return new_last, new_ever
+
+
+def _remap_separable(
+    old: OccupancyGrid,
+    new: OccupancyGrid,
+    cell_last: FloatArray,
+    cell_ever: NDArray[np.bool_],
+    now_s: float,
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """``remap_cells`` for two grids of the same yaw (see there), by rows and columns."""
+    cos, sin = math.cos(old.origin.yaw_rad), math.sin(old.origin.yaw_rad)
+    dx, dy = new.origin.x_m - old.origin.x_m, new.origin.y_m - old.origin.y_m
+    # the new grid's origin in the old grid's frame [m]
+    shift_x, shift_y = cos * dx + sin * dy, -sin * dx + cos * dy
+    gx = (np.arange(new.cols, dtype=np.float64) + 0.5) * new.resolution_m
+    gy = (new.rows - np.arange(new.rows, dtype=np.float64) - 0.5) * new.resolution_m
+    old_cols = np.floor((gx + shift_x) / old.resolution_m).astype(np.int64)
+    old_rows = np.floor(old.rows - (gy + shift_y) / old.resolution_m).astype(np.int64)
+    row_in = (old_rows >= 0) & (old_rows < old.rows)
+    col_in = (old_cols >= 0) & (old_cols < old.cols)
+    new_last = np.full((new.rows, new.cols), now_s, dtype=np.float64)
+    new_ever = np.zeros((new.rows, new.cols), dtype=np.bool_)
+    rows_in, cols_in = np.flatnonzero(row_in), np.flatnonzero(col_in)
+    if rows_in.size and cols_in.size:
+        # the new cells on the old map are one rectangle (floor is monotonic): two takes
+        box = (slice(rows_in[0], rows_in[-1] + 1), slice(cols_in[0], cols_in[-1] + 1))
+        for out, source in ((new_last, cell_last), (new_ever, cell_ever)):
+            by_row = np.take(source.reshape(old.rows, old.cols), old_rows[rows_in], axis=0)
+            out[box] = np.take(by_row, old_cols[cols_in], axis=1)
+    return new_last.reshape(-1), new_ever.reshape(-1)

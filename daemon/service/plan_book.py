@@ -145,9 +145,8 @@ class PlanBook:
         """The ``ActivePlan`` of a successful job (its plan's warnings are logged)."""
         assert result.plan is not None and result.grid is not None
         self.plans_made += 1
-        for note in result.plan.notes:
-            if note.startswith("warning: "):  # e.g. walls greyed into unknown (docs/maps.md)
-                log.warning("plan %s: %s", result.plan_id, note.removeprefix("warning: "))
+        for warning in result.plan.warnings:  # e.g. walls greyed into unknown (docs/maps.md)
+            log.warning("plan %s: %s", result.plan_id, warning.message)
         return ActivePlan(
             result.plan_id,
             result.plan,

@@ -13,7 +13,7 @@ import yaml
 from fare_patrol.daemon.plans import METRIC_NAMES, plan_message, zone_map_of
 from fare_patrol.daemon.protocol import PlanMessage
 from fare_patrol.planner.pipeline import plan_patrol
-from fare_patrol.planner.types import PlanOptions, SensorModel
+from fare_patrol.planner.types import PlanOptions, PlanWarning, SensorModel
 from fare_patrol.planner.zones_file import load_zones
 from tests.helpers.maps import room_grid
 
@@ -35,6 +35,9 @@ def test_the_message_carries_the_plan_and_only_finite_metrics() -> None:
     assert PlanMessage.model_validate_json(message.to_bytes()) == message
     odd = replace(plan, metrics=replace(plan.metrics, max_cell_revisit_s=math.inf))
     assert "max_cell_revisit_s" not in plan_message(odd, "p1", "r1", "", 0.0).metrics
+    assert message.warnings == []
+    warned = replace(plan, warnings=(PlanWarning("see_through_unknown", "room.yaml: grey"),))
+    assert plan_message(warned, "p1", "r1", "", 0.0).warnings == ["room.yaml: grey"]
 
 
 def test_a_zoned_plan_carries_its_zones_and_they_read_back(tmp_path: Path) -> None:

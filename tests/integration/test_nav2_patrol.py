@@ -77,10 +77,11 @@ def check_log(rig: DemoRig) -> None:
     assert topics["/nav2/goal"] == topics["/nav2/goal_response"] == len(uuids) == sent
     # Nav2's SUCCEEDED is the arrival (its goal checker answers before the daemon's pose
     # rule); nothing failed; only the daemon's own re-sends (a slow ack) preempt a try; the
-    # goal outstanding at the stop is cancelled
+    # goal outstanding at the stop is cancelled. At the stop one goal may be between its
+    # result (recorded by the bridge) and its goal_reached (the loop's next tick): +-1
     succeeded = results.pop(("succeeded", "nav2: succeeded"), 0)
     preempted = results.pop(("aborted", "nav2: preempted"), 0)
-    assert reached - 1 <= succeeded <= reached, results
+    assert reached - 1 <= succeeded <= reached + 1, results
     assert preempted <= events["goal_resent"], results
     assert set(results) <= {("canceled", "nav2: canceled")} and sum(results.values()) <= 1
     for topic in ("/nav2/status", "/nav2/feedback", "/robot/pose", "/nav2/map"):

@@ -151,8 +151,9 @@ def test_a_wall_greyed_into_unknown_is_a_gap_and_warns(width: int) -> None:
     gaps, _ = see_through_unknown(occ)
     assert gaps == 20 * width  # every cell of the greyed wall
     warning = see_through_warning(OccupancyGrid(occ, 0.05, source="grey.yaml"))
-    assert warning is not None and warning.startswith("warning: grey.yaml: ")
-    assert f"{20 * width} unknown cells" in warning
+    assert warning is not None and warning.kind == "see_through_unknown"
+    assert warning.message.startswith("grey.yaml: ")
+    assert f"{20 * width} unknown cells" in warning.message
 
 
 def test_unknown_wider_than_the_gap_limit_or_beside_a_wall_core_is_no_gap() -> None:
@@ -179,4 +180,4 @@ def test_a_blurred_real_map_warns_and_the_original_does_not(tmp_path: Path) -> N
     cv2.imwrite(str(tmp_path / image_name), cv2.GaussianBlur(image, (0, 0), 1.0))
     (tmp_path / "map.yaml").write_text(yaml_path.read_text())
     warning = see_through_warning(load_map(tmp_path / "map.yaml"))
-    assert warning is not None and "map.yaml" in warning
+    assert warning is not None and "map.yaml" in warning.message

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +17,7 @@ from fare_patrol.planner.plan_io import (
     read_plan,
     write_plan,
 )
-from fare_patrol.planner.types import PlanOptions, SensorModel
+from fare_patrol.planner.types import PlanOptions, PlanWarning, SensorModel
 from tests.helpers.maps import two_rooms
 
 
@@ -49,6 +50,16 @@ def test_round_trip(plan, tmp_path: Path) -> None:  # type: ignore[no-untyped-de
     rebuilt = plan_from_file(read, plan.grid)
     assert rebuilt.metrics == plan.metrics
     assert np.array_equal(rebuilt.seen, plan.seen)
+
+
+def test_warnings_round_trip_as_kind_and_message(plan, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    assert plan.warnings == ()  # a clean map
+    warned = replace(plan, warnings=(PlanWarning("see_through_unknown", "rooms.yaml: grey"),))
+    path = write_plan(warned, tmp_path / "plan.json")
+    assert json.loads(path.read_text())["warnings"] == [
+        {"kind": "see_through_unknown", "message": "rooms.yaml: grey"}
+    ]
+    assert plan_from_file(read_plan(path), plan.grid).warnings == warned.warnings
 
 
 def test_bad_files(tmp_path: Path) -> None:

@@ -15,7 +15,7 @@ from tests.helpers.viewer import RangeServer, Viewer, artifact_dir, copy_into
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
-LAYOUT = ROOT / "docs" / "foxglove-layout.json"
+LAYOUT = ROOT / "configs" / "foxglove-layout.json"
 NAV2_TOPICS = (
     "/nav2/goal",
     "/nav2/goal_response",

@@ -118,4 +118,6 @@ def test_a_map_with_greyed_walls_warns_on_stderr_even_when_quiet(
     assert code == 0 and captured.out == ""
     (line,) = captured.err.splitlines()
     assert line.startswith("fare-patrol plan: warning: ") and "unknown cells lie in gaps" in line
-    assert any(n.startswith("warning: ") for n in json.loads(out.read_text())["notes"])
+    warnings = json.loads(out.read_text())["warnings"]
+    assert [w["kind"] for w in warnings] == ["see_through_unknown"]
+    assert not any(n.startswith("warning: ") for n in json.loads(out.read_text())["notes"])

@@ -187,3 +187,25 @@ def test_random_json_objects_never_raise(data: dict[str, object]) -> None:
     decoder = Decoder(Goal)
     decoder.decode(json.dumps(data).encode())
     assert decoder.accepted + decoder.rejected_total == 1
+
+
+@pytest.mark.parametrize(
+    ("model", "payload"),
+    [
+        (RobotPose, b'{"version": 1, "stamp_s": 1e11, "x_m": 1, "y_m": 1, "yaw_rad": 0}'),
+        (GoalStatus, b'{"version": 1, "goal_id": "g", "state": "failed", "stamp_s": 1e11}'),
+        (Clock, b'{"version": 1, "sim_time_s": 1e11, "time_scale": 1}'),
+        (Clock, b'{"version": 1, "sim_time_s": 10, "time_scale": 1e6}'),
+    ],
+)
+def test_stamps_and_rates_beyond_their_bounds_are_refused_on_the_wire(
+    model: type, payload: bytes
+) -> None:
+    """Issue 12's first probe: one pose stamped 1e11 s overflowed the MCAP record's uint64
+    nanoseconds half-way through a write and corrupted the log for good. Stamps are bounded
+    by ``MAX_STAMP_S`` (1e9 s, 31 years) and rates by the model: such a message is one counted
+    rejection, never a value inside the daemon."""
+    decoder = Decoder(model)
+    assert decoder.decode(payload) is None
+    assert decoder.rejected == {"invalid": 1}
+    assert decoder.decode(payload.replace(b"1e11", b"5").replace(b"1e6", b"2")) is not None

@@ -42,6 +42,7 @@ from fare_patrol.daemon.recording import foxglove
 from fare_patrol.daemon.recording.recorder import NullRecorder, Recorder, RecordSink
 from fare_patrol.daemon.recording.schemas import model_schema, viewer_rules
 from fare_patrol.daemon.recording.topics import expected_schema
+from fare_patrol.daemon.recording.writer import MAX_TIME_NS, record_fits
 from fare_patrol.planner.grid import OccupancyGrid, Pose
 from fare_patrol.planner.types import PatrolPlan, PlanMetrics, PlanOptions, SensorModel, Waypoint
 from tests.helpers.maps import ROOT
@@ -767,3 +768,40 @@ def test_fov_wedge_spans_the_sensor_sector() -> None:
     scene = foxglove.plan_scene([(1.0, 2.0, math.pi / 2)], np.zeros((1, 2)), math.pi / 2, 5.0, 0)
     fan = foxglove.to_json_dict(scene)["entities"][0]["triangles"][0]["points"]
     assert len(fan) == 3 * 12 and fan[0] == {"x": 1.0, "y": 2.0, "z": 0.01}  # 7.5 deg steps
+
+
+def test_a_stamp_beyond_the_mcap_time_range_is_logged_at_its_log_time_and_the_file_stays_whole(
+    tmp_path: Path,
+) -> None:
+    """Issue 12's first probe: a pose stamped 1e11 s overflowed the MCAP record's uint64
+    nanoseconds half-way through a write; the half-written record overran its chunk and the
+    file was lost from there. The wire refuses such stamps now; behind that, a stamp the
+    record cannot hold (a pose built without validation, as a bug elsewhere might) is written
+    with the log time as its publish time, and the file reads back whole."""
+    wall = FakeWall()
+    recorder = new_recorder(tmp_path, wall)
+    recorder.record_pose(RobotPose(stamp_s=1.0, x_m=1.0, y_m=1.0, yaw_rad=0.0))
+    wild = RobotPose.model_construct(
+        version=1, stamp_s=1e11, x_m=1.5, y_m=1.0, yaw_rad=0.0, v_mps=0.0, w_radps=0.0
+    )
+    recorder.record_pose(wild)
+    recorder.record_pose(RobotPose(stamp_s=2.0, x_m=2.0, y_m=1.0, yaw_rad=0.0))
+    recorder.close()
+    poses = [
+        (log, pub)
+        for topic, _s, _m, log, pub in read_all(recorder.files[0])
+        if topic == "/robot/pose"
+    ]
+    assert [pub for _log, pub in poses] == [10**9, poses[1][0], 2 * 10**9]
+    with open(recorder.files[0], "rb") as stream:  # whole without its summary, too
+        assert sum(1 for _ in NonSeekingReader(stream).iter_messages()) >= len(poses)
+
+
+def test_records_are_checked_whole_before_a_byte_is_written() -> None:
+    """``record_fits`` guards every field of a Message record (the writer drops and counts a
+    record that fails it instead of writing part of one)."""
+    assert record_fits(1, 0, 0, MAX_TIME_NS)
+    assert not record_fits(1, 0, 0, MAX_TIME_NS + 1)
+    assert not record_fits(1, 0, -1, 0)
+    assert not record_fits(2**16, 0, 0, 0)
+    assert not record_fits(1, 2**32, 0, 0)
