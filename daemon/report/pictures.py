@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 from fare_patrol.daemon.report.zones import plan_zone_map
 from fare_patrol.planner.figures import format_duration, nice_ticks, write_png
 from fare_patrol.planner.grid import OccupancyGrid
-from fare_patrol.planner.render import render_plan
+from fare_patrol.planner.render import render_plan, repeated_stop_labels
 from fare_patrol.planner.types import Waypoint
 from fare_patrol.planner.zones import ZoneMap
 
@@ -39,6 +39,7 @@ __all__ = [
     "render_idleness",
     "render_timeline",
     "render_trajectory",
+    "stop_labels",
     "write_pictures",
 ]
 
@@ -65,6 +66,14 @@ def idleness_color_bgr(worst_s: float, planned_s: float) -> tuple[int, int, int]
 
 
 # --- map pictures (drawn by planner.render, the planner's own style) ------------------------
+def stop_labels(plan: PlanInfo | None) -> list[str] | None:
+    """Labels of a zoned plan's waypoints: each repeated stop once, ``"14 x10"``
+    (``planner.render.repeated_stop_labels``); ``None``: the plain numbers."""
+    if plan is None or plan.zones is None or len(plan.zones.stop_index) != len(plan.waypoints):
+        return None
+    return repeated_stop_labels(plan.zones.stop_index)
+
+
 def render_trajectory(
     grid: OccupancyGrid,
     plan: PlanInfo | None,
@@ -93,6 +102,7 @@ def render_trajectory(
         path_m=np.asarray(plan.path_m, dtype=np.float64).reshape(-1, 2) if plan else None,
         trajectory_m=trajectory,
         waypoint_colors_bgr=colors[: len(waypoints)],
+        waypoint_labels=stop_labels(plan),
         sensor=plan.sensor if plan else None,
         title=title,
         figures="; ".join(lines),
@@ -110,6 +120,7 @@ def render_idleness(
     *,
     title: str,
     zones: ZoneMap | None = None,
+    labels: Sequence[str] | None = None,
 ) -> Image:
     """Heat map of the longest time each floor cell went unseen (seconds scale at the side),
     with ``zones`` (a zoned plan's zones and keepout areas) drawn over it.
@@ -123,6 +134,7 @@ def render_idleness(
         heat_label="longest time unseen [s]",
         title=f"{title}; {int(never_seen.sum())} floor cells never seen",
         zones=zones,
+        waypoint_labels=labels,
     )
 
 
@@ -402,6 +414,7 @@ def write_pictures(
                 plan.waypoints if plan else (),
                 title=f"{robot}: longest time unseen per place",
                 zones=zones,
+                labels=stop_labels(plan),
             )
             written.append(write_png(image, out_dir / "idleness.png"))
     written.append(write_png(render_timeline(report), out_dir / "timeline.png"))

@@ -51,3 +51,13 @@ def test_places_are_the_zone_floor_cells_the_plan_sees_as_the_daemon_counts_them
 def test_the_robust_worst_leaves_out_the_few_places_at_the_edge_of_a_view() -> None:
     (stat,) = zone_stats(**_inputs(), quantile=0.8)
     assert stat.worst_s == 100.0 and stat.max_s == 250.0 and stat.met is True
+
+
+def test_a_zoned_plan_labels_each_repeated_stop_once_in_the_pictures() -> None:
+    from fare_patrol.daemon.report.pictures import stop_labels
+
+    plan: Any = SimpleNamespace(
+        zones=SimpleNamespace(stop_index=[0, 1, 1, 2, 1]), waypoints=[(0.0, 0.0, 0.0)] * 5
+    )
+    assert stop_labels(plan) == ["0", "1 x3", "", "3", ""]
+    assert stop_labels(SimpleNamespace(zones=None, waypoints=[])) is None  # type: ignore[arg-type]
