@@ -222,7 +222,11 @@ class PatrolService:
 
     # --- start ------------------------------------------------------------------------------
     def start(self) -> None:
-        """Load map and plan, open the bus, declare everything, READY=1. Raises ServiceError."""
+        """Open the bus, load map and plan, declare everything, READY=1. Raises ServiceError.
+
+        The bus opens first, so an endpoint that cannot be bound (a port in use) is one line
+        before minutes of planning, not after them.
+        """
         try:
             self.store.prepare()
         except OSError as error:
@@ -231,6 +235,7 @@ class PatrolService:
         state_problem = self.store.problem
         if state_problem:
             log.warning("persisted state not used: %s", state_problem)
+        bus = self._open_bus()
         replanner = self.replans.start(self._stop_flag)
         robot_map = robot_map_at_start(self.config, self.store.state_dir, self._open_bus)
         active, map_problem = initial_plan(
@@ -245,8 +250,8 @@ class PatrolService:
         recorder.record_plan(self._plan_message(active))
         self._install_monitor(active)
         now = self.now_s()
-        self.outbox.bus = self._open_bus()
-        self._declare(self.outbox.bus)
+        self.outbox.bus = bus
+        self._declare(bus)
         if state_problem:
             self.alerts.raise_alert("state_problem", "state_problem", f"not used: {state_problem}")
         if map_problem:

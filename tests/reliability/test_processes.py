@@ -405,6 +405,36 @@ def test_zenoh_config_errors_exit_2_before_planning(
     assert not list(tmp_path.glob("logs/*.mcap"))
 
 
+def test_a_listen_port_in_use_is_one_line_before_any_planning(tmp_path: Path) -> None:
+    """The bus opens before the start-up plan: a port another process holds is found at
+    once (exit 1, one line naming the endpoint), nothing is planned or recorded. Before: the
+    bundled map was planned first (7-16 s here, minutes on a large site), then the daemon
+    failed on the bind."""
+    import socket
+
+    holder = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    holder.bind(("127.0.0.1", 0))
+    holder.listen(1)
+    try:
+        endpoint = f"tcp/127.0.0.1:{holder.getsockname()[1]}"
+        config = daemon_config(tmp_path, BUNDLED_MAP, zenoh={"mode": "peer", "listen": [endpoint]})
+        done = subprocess.run(
+            [sys.executable, *CLI, "daemon", "--config", str(config), "--log-level", "WARNING"],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+    finally:
+        holder.close()
+    assert done.returncode == 1, done.stderr
+    lines = [line for line in done.stderr.splitlines() if line.startswith("fare-patrol daemon:")]
+    assert len(lines) == 1 and ": zenoh: " in lines[0], done.stderr
+    assert ".rs:" not in lines[0]
+    assert not (tmp_path / "state" / "plan.json").exists()
+    assert not list(tmp_path.glob("logs/*.mcap"))
+
+
 def test_the_systemd_unit_takes_the_whole_cgroup_at_the_stop_timeout() -> None:
     """SIGTERM to the daemon alone, then SIGKILL to every process left in the unit's cgroup
     (``KillMode=mixed``; ``process`` would leave the worker running), after a timeout the

@@ -46,6 +46,8 @@ def test_a_nav2_log_loads_without_alerts_and_lists_the_nav2_traffic(
         assert set(NAV2_TOPICS) <= set(topics), topics
         alerts = viewer.alerts()
         assert alerts == [], f"topic alerts in the viewer: {alerts}"
+        viewer.seek(0.9)  # the robot under way, not the empty start
         shot = viewer.screenshot(artifact_dir("viewer-nav2") / "nav2-mcap.png")
+        assert viewer.alerts() == []
     with capsys.disabled():
         print(f"\nviewer screenshot: {shot}")
