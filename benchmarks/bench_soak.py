@@ -82,6 +82,7 @@ class SoakResult:
     rss_mb_warm: float = 0.0
     rss_mb_end: float = 0.0
     rss_mb_max: float = 0.0
+    rss_samples: list[tuple[float, float]] = field(default_factory=list)
     exit_code: int | None = None
     alive_at_end: bool = False
     mcap_files: int = 0
@@ -184,8 +185,12 @@ def run_soak(
     pose_rate_hz: float = 20.0,
     drop: float = 0.02,
     arrival_from_pose: bool = True,
+    rss_limit_percent: float = 10.0,
 ) -> SoakResult:
-    """One soak run in ``work`` (see the module docstring); never raises on a failed check."""
+    """One soak run in ``work`` (see the module docstring); never raises on a failed check.
+
+    ``rss_limit_percent``: the RSS growth after warm-up that fails the run.
+    """
     work.mkdir(parents=True, exist_ok=True)
     faults = random_faults(sim_hours, seed, drop)
     map_path = write_room(work / "maps")
@@ -266,6 +271,7 @@ def run_soak(
             time.sleep(0.5)
             rss.append((bridge.time_s, process.memory_info().rss / 2**20))
         result.alive_at_end = daemon.poll() is None
+        result.rss_samples = rss
         warm = [mb for t_s, mb in rss if t_s >= sim0 + 0.1 * sim_hours * 3600.0]
         if warm:
             # medians of the first and the last tenth: a leak moves both windows, a passing
@@ -320,7 +326,7 @@ def run_soak(
         result.failures.append(f"daemon died (exit {result.exit_code}); see {work}/daemon.log")
     if result.exit_code != 0:
         result.failures.append(f"daemon exit code {result.exit_code} on SIGTERM")
-    if result.rss_growth_percent >= 10.0:
+    if result.rss_growth_percent >= rss_limit_percent:
         result.failures.append(f"RSS grew {result.rss_growth_percent:.1f} % after warm-up")
     if result.overdue_outside:
         first = result.overdue_outside[0]

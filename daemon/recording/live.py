@@ -22,7 +22,14 @@ Split like the monitor (tested apart):
 Times: the live channels are stamped with wall time at receipt (``wall_ns``), the time a
 live viewer plays at; the sim time of each message stays in its ``stamp_s``. Poses are
 thinned to ``max_pose_hz`` (30) of wall time per robot: a simulator at 20x sends 400 poses
-a second, more than a viewer draws (and it warns of topics above 60 Hz).
+a second, more than a viewer draws (and it warns of topics above 60 Hz). Every channel's
+log times are also kept ``MIN_GAP_NS`` (20 ms) apart: a viewer estimates a live topic's
+rate from its first and last message, so a burst (``goal_reached`` and the next
+``goal_sent`` in the same millisecond, a latched message logged again for a new client just
+before a fresh one) read as hundreds of Hz and raised Lichtblick's high-frequency alert. A
+message that would have to be put more than ``MAX_LEAD_NS`` (1 s) ahead of its receipt (a
+topic above 50 Hz for seconds) is dropped and counted in ``spaced_out``. ``/log``
+(``foxglove.Log``, which viewers do not rate) keeps every line at its receipt time.
 """
 
 from __future__ import annotations
@@ -99,6 +106,10 @@ class _Robot:
     alerts: dict[str, Alert] = field(default_factory=dict)
 
 
+MIN_GAP_NS = 20_000_000
+MAX_LEAD_NS = 1_000_000_000
+
+
 class LiveView:
     """Decoded bus messages -> Foxglove channels on a ``LiveSink`` (see the module docstring).
 
@@ -118,6 +129,8 @@ class LiveView:
         self.sink = sink
         self.pose_period_ns = int(1e9 / max_pose_hz) if max_pose_hz > 0 else 0
         self.poses_thinned = 0
+        self.spaced_out = 0
+        self._last_log_ns: dict[str, int] = {}
         self.robot_id = robot_id
         self._wall_ns = wall_ns
         self._lock = threading.RLock()
@@ -170,6 +183,13 @@ class LiveView:
             encoding, schema = self._schema(schema_name, model)
             if latch:
                 self._latched[topic] = (schema_name, data)
+            last = None if schema_name == "foxglove.Log" else self._last_log_ns.get(topic)
+            if last is not None and now < last + MIN_GAP_NS:
+                if last + MIN_GAP_NS - now > MAX_LEAD_NS:
+                    self.spaced_out += 1
+                    return
+                now = last + MIN_GAP_NS
+            self._last_log_ns[topic] = now
         self.sink.log(topic, schema_name, encoding, schema, data, now)
 
     def _wire(self, key: str, message: BaseModel, now: int) -> None:

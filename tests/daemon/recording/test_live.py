@@ -270,3 +270,27 @@ def test_monitor_foxglove_on_a_taken_port_says_so_in_one_line(tmp_path: Path) ->
     assert len(lines) == 1 and lines[0].startswith(
         f"fare-patrol monitor: --foxglove 127.0.0.1:{port}"
     )
+
+
+def test_a_burst_on_a_channel_is_spaced_so_a_viewer_reads_no_high_rate() -> None:
+    """Lichtblick rates a live topic by (messages - 1) / (last - first log time) and warns
+    above 60 Hz: two events in the same millisecond read as 1000 Hz. Log times of a channel
+    are kept 20 ms apart (never before the receipt), and a topic that stays above 50 Hz for
+    over a second loses the excess, counted."""
+    sink, wall = Sink(), Wall()
+    bus = InMemoryBus()
+    view = LiveView(sink, "*", wall_ns=wall)
+    attach(bus, view, "*", query_timeout_s=0.1)
+    key = Keys("r1").patrol_event
+    for kind in ("goal_reached", "goal_sent", "goal_reached"):  # one millisecond
+        event = PatrolEvent(robot_id="r1", stamp_s=1.0, kind=kind, data={"seq": 1})
+        bus.publish(key, event.to_bytes())
+    times = [item[4] for item in sink.logged if item[0] == key]
+    assert times == [wall.ns, wall.ns + 20_000_000, wall.ns + 40_000_000]
+    assert (len(times) - 1) / ((times[-1] - times[0]) / 1e9) <= 60.0
+    for _ in range(200):  # 200 in one instant: 50 fit in the next second
+        bus.publish(key, event.to_bytes())
+    assert view.spaced_out == 200 - 48 and max(item[4] for item in sink.logged) <= wall.ns + 10**9
+    wall.ns += 5 * 10**9  # later messages go at their receipt again
+    bus.publish(key, event.to_bytes())
+    assert sink.logged[-1][4] == wall.ns
