@@ -9,8 +9,10 @@ from typing import Any
 import numpy as np
 import pytest
 
+from fare_patrol.planner.free_space import compute_free_space
 from fare_patrol.planner.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid, Pose
 from fare_patrol.planner.map_io import save_map
+from fare_patrol.planner.types import FreeSpace
 
 ROOT = Path(__file__).resolve().parents[2]
 SHARED_MAPS = ROOT.parent / "shared" / "maps"
@@ -38,6 +40,20 @@ def room_grid(cols: int = 60, rows: int = 40, pillar: bool = True) -> OccupancyG
     if pillar:
         occupancy[rows // 2 - 6 : rows // 2 + 6, cols // 2 - 2 : cols // 2 + 2] = 100
     return OccupancyGrid(occupancy, 0.1)
+
+
+def walled_box(rows: int, cols: int) -> np.ndarray:
+    """Occupancy values of an empty ``rows x cols`` room: free inside a one-cell wall."""
+    occupancy = np.full((rows, cols), FREE, dtype=np.int8)
+    occupancy[0, :] = occupancy[-1, :] = occupancy[:, 0] = occupancy[:, -1] = OCCUPIED
+    return occupancy
+
+
+def free_space_of(
+    occupancy: np.ndarray, resolution_m: float = 0.1, radius_m: float = 0.15
+) -> FreeSpace:
+    """The planner's free space of an occupancy array (the start: the largest component)."""
+    return compute_free_space(OccupancyGrid(occupancy, resolution_m), radius_m)
 
 
 def write_room(directory: Path, name: str = "room", **kwargs: Any) -> Path:

@@ -15,19 +15,9 @@ from fare_patrol.planner.candidates import (
     lattice_spacing_cells,
     scoring_grid,
 )
-from fare_patrol.planner.free_space import compute_free_space
-from fare_patrol.planner.grid import FREE, OCCUPIED, OccupancyGrid
-from fare_patrol.planner.types import FreeSpace, SensorModel
-
-
-def _box(rows: int, cols: int) -> np.ndarray:
-    occ = np.full((rows, cols), FREE, dtype=np.int8)
-    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = OCCUPIED
-    return occ
-
-
-def _free(occ: np.ndarray, res: float = 0.1, radius: float = 0.15) -> FreeSpace:
-    return compute_free_space(OccupancyGrid(occ, res), radius)
+from fare_patrol.planner.grid import FREE, OCCUPIED
+from fare_patrol.planner.types import SensorModel
+from tests.helpers.maps import free_space_of, walled_box
 
 
 def test_heading_angles() -> None:
@@ -39,13 +29,13 @@ def test_heading_angles() -> None:
 
 
 def test_lattice_spacing_is_a_tenth_of_the_range_with_a_floor() -> None:
-    free = _free(_box(40, 40))
+    free = free_space_of(walled_box(40, 40))
     assert lattice_spacing_cells(free, SensorModel.from_degrees(90, 5.0)) == 5
     assert lattice_spacing_cells(free, SensorModel.from_degrees(90, 0.1)) == 2
 
 
 def test_lattice_takes_the_most_open_reachable_cell_per_block() -> None:
-    free = _free(_box(21, 21))
+    free = free_space_of(walled_box(21, 21))
     cells = lattice_candidates(free, 10)
     assert len(cells) == 4  # the blocks holding only wall (row / col 20) get none
     for row, col in cells:
@@ -69,14 +59,14 @@ def test_lattice_takes_the_most_open_reachable_cell_per_block() -> None:
 def test_narrow_corridor_keeps_its_centre_line() -> None:
     occ = np.full((9, 60), OCCUPIED, dtype=np.int8)
     occ[2:7, 1:59] = FREE  # 5 cells wide at 0.1 m: only the middle row is reachable
-    free = _free(occ)
+    free = free_space_of(occ)
     cells = lattice_candidates(free, 10)
     assert len(cells) >= 5
     assert set(cells[:, 0].tolist()) == {4}
 
 
 def test_frontier_candidates_lie_on_the_seen_unseen_boundary() -> None:
-    free = _free(_box(20, 40))
+    free = free_space_of(walled_box(20, 40))
     seen = np.zeros(free.grid.shape, dtype=bool)
     seen[:, :20] = True
     cells = frontier_candidates(free, seen, 2)
@@ -89,7 +79,7 @@ def test_frontier_candidates_lie_on_the_seen_unseen_boundary() -> None:
 
 
 def test_open_room_footprint_is_the_exact_disk_and_sectors_split_it() -> None:
-    free = _free(_box(41, 41))
+    free = free_space_of(walled_box(41, 41))
     sensor = SensorModel.from_degrees(90.0, 1.0)  # 10 cells: no pooling
     scoring = scoring_grid(free, sensor)
     assert scoring.factor == 1
@@ -114,9 +104,9 @@ def test_open_room_footprint_is_the_exact_disk_and_sectors_split_it() -> None:
 
 
 def test_wall_hides_what_lies_behind_it() -> None:
-    occ = _box(41, 41)
+    occ = walled_box(41, 41)
     occ[10:31, 25] = OCCUPIED
-    free = _free(occ)
+    free = free_space_of(occ)
     sensor = SensorModel.from_degrees(360.0, 1.5)
     scoring = scoring_grid(free, sensor)
     fp = compute_footprints(scoring, np.array([[20, 20]], np.int32), heading_angles(90), 7.0)
@@ -129,7 +119,7 @@ def test_wall_hides_what_lies_behind_it() -> None:
 
 
 def test_gains_follow_the_weights_left() -> None:
-    free = _free(_box(30, 30))
+    free = free_space_of(walled_box(30, 30))
     sensor = SensorModel.from_degrees(120.0, 1.2)
     scoring = scoring_grid(free, sensor)
     headings = heading_angles(30.0)
@@ -148,9 +138,9 @@ def test_gains_follow_the_weights_left() -> None:
 
 
 def test_restricted_footprints_score_like_the_full_ones_while_weights_fall() -> None:
-    occ = _box(40, 40)
+    occ = walled_box(40, 40)
     occ[10:30, 20] = OCCUPIED
-    free = _free(occ)
+    free = free_space_of(occ)
     sensor = SensorModel.from_degrees(90.0, 1.5)
     scoring = scoring_grid(free, sensor)
     headings = heading_angles(15.0)
@@ -171,7 +161,7 @@ def test_restricted_footprints_score_like_the_full_ones_while_weights_fall() -> 
 
 
 def test_cancelled_scoring_returns_none() -> None:
-    free = _free(_box(30, 30))
+    free = free_space_of(walled_box(30, 30))
     sensor = SensorModel.from_degrees(90.0, 1.0)
     fp = compute_footprints(
         scoring_grid(free, sensor),

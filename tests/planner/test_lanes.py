@@ -8,8 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from fare_patrol.planner.free_space import compute_free_space
-from fare_patrol.planner.grid import FREE, OCCUPIED, OccupancyGrid
+from fare_patrol.planner.grid import FREE, OCCUPIED
 from fare_patrol.planner.lanes import (
     lane_geometry,
     lane_stops,
@@ -18,16 +17,7 @@ from fare_patrol.planner.lanes import (
     lanes_pay_off,
 )
 from fare_patrol.planner.types import FreeSpace, SensorModel
-
-
-def _box(rows: int, cols: int) -> np.ndarray:
-    occ = np.full((rows, cols), FREE, dtype=np.int8)
-    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = OCCUPIED
-    return occ
-
-
-def _free(occ: np.ndarray, res: float = 0.1, radius: float = 0.15) -> FreeSpace:
-    return compute_free_space(OccupancyGrid(occ, res), radius)
+from tests.helpers.maps import free_space_of, walled_box
 
 
 def test_lanes_pay_off_only_for_short_narrow_sensors() -> None:
@@ -45,7 +35,7 @@ def test_lane_geometry_follows_the_sector_width() -> None:
 
 
 def test_lanes_run_along_the_long_side_and_alternate() -> None:
-    free = _free(_box(42, 122), res=0.05)  # 6 m x 2 m room
+    free = free_space_of(walled_box(42, 122), resolution_m=0.05)  # 6 m x 2 m room
     lanes = lane_stops(free, SensorModel.from_degrees(58.4, 1.3), 0.3, 0.52)
     assert not lanes.vertical
     assert lanes.count > 0
@@ -67,7 +57,9 @@ def test_lanes_run_along_the_long_side_and_alternate() -> None:
 
 
 def test_lanes_turn_with_the_room() -> None:
-    free = _free(_box(122, 42), res=0.05)  # 2 m x 6 m room: lanes along the columns
+    free = free_space_of(
+        walled_box(122, 42), resolution_m=0.05
+    )  # 2 m x 6 m room: lanes along the columns
     lanes = lane_stops(free, SensorModel.from_degrees(58.4, 1.3), 0.3, 0.52)
     assert lanes.vertical
     assert set(lanes.yaw_rad.tolist()) == {math.pi / 2.0, -math.pi / 2.0}
@@ -83,14 +75,16 @@ def _tour_cost(cost: np.ndarray, tour: list[tuple[int, bool]]) -> float:
 
 def _room_with_pillars() -> FreeSpace:
     # 5 m x 3.3 m at 5 cm, two walls that cut lanes: six lanes of unequal length
-    occ = _box(66, 100)
+    occ = walled_box(66, 100)
     occ[1:40, 30:36] = OCCUPIED
     occ[30:65, 62:70] = OCCUPIED
-    return _free(occ, res=0.05)
+    return free_space_of(occ, resolution_m=0.05)
 
 
 def test_lane_transit_costs_are_symmetric_and_price_turns() -> None:
-    free = _free(_box(72, 122), res=0.05)  # 6 m x 3.5 m: three lanes along the rows
+    free = free_space_of(
+        walled_box(72, 122), resolution_m=0.05
+    )  # 6 m x 3.5 m: three lanes along the rows
     lanes = lane_stops(free, SensorModel.from_degrees(58.4, 1.3), 0.3, 0.52)
     assert not lanes.vertical and int(lanes.lane.max()) + 1 == 3
     from fare_patrol.planner.lanes import _row_lanes
@@ -140,6 +134,6 @@ def test_lane_stops_follow_the_lane_tour() -> None:
 def test_no_lanes_without_reachable_space() -> None:
     occ = np.full((10, 10), OCCUPIED, dtype=np.int8)
     occ[5, 5] = FREE
-    free = _free(occ, res=0.05, radius=0.0)
+    free = free_space_of(occ, resolution_m=0.05, radius_m=0.0)
     lanes = lane_stops(free, SensorModel.from_degrees(58.4, 1.3), 0.3, 0.52)
     assert lanes.count == 0

@@ -14,23 +14,17 @@ from fare_patrol.planner.map_io import load_map
 from fare_patrol.planner.selection import select_viewpoints
 from fare_patrol.planner.types import FreeSpace, PlanOptions, Selection, SensorModel
 from fare_patrol.planner.visibility import seen_by_poses
-from tests.helpers.maps import shared_map
-
-
-def _box(rows: int, cols: int) -> np.ndarray:
-    occ = np.full((rows, cols), FREE, dtype=np.int8)
-    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = OCCUPIED
-    return occ
+from tests.helpers.maps import shared_map, walled_box
 
 
 def open_room() -> FreeSpace:
     """3 x 3 m room at 0.1 m."""
-    return compute_free_space(OccupancyGrid(_box(32, 32), 0.1), 0.15)
+    return compute_free_space(OccupancyGrid(walled_box(32, 32), 0.1), 0.15)
 
 
 def two_rooms() -> FreeSpace:
     """Two 3 x 3 m rooms side by side, a 0.6 m door at the top of the wall between them."""
-    occ = _box(32, 62)
+    occ = walled_box(32, 62)
     occ[:, 31] = OCCUPIED
     occ[2:8, 31] = FREE
     return compute_free_space(OccupancyGrid(occ, 0.1), 0.15)
@@ -38,7 +32,7 @@ def two_rooms() -> FreeSpace:
 
 def u_corridor() -> FreeSpace:
     """A 1 m corridor folded in two: a wall between the halves, open at the right end."""
-    occ = _box(22, 62)
+    occ = walled_box(22, 62)
     occ[11, 0:52] = OCCUPIED
     return compute_free_space(OccupancyGrid(occ, 0.1), 0.15)
 
@@ -129,7 +123,7 @@ def test_heading_options_each_keep_the_target() -> None:
 
 def test_short_narrow_sensor_sweeps_lanes_looking_along_them() -> None:
     """58.4 deg / 1.3 m in a 6 m x 2 m room: forward-looking lane stops, then the fill."""
-    free = compute_free_space(OccupancyGrid(_box(42, 122), 0.05), 0.15)
+    free = compute_free_space(OccupancyGrid(walled_box(42, 122), 0.05), 0.15)
     options = _options(58.4, 1.3, coverage_target=0.9)
     sel = select_viewpoints(free, options)
     assert "lane sweep" in sel.stop_reason
@@ -144,7 +138,7 @@ def test_short_narrow_sensor_sweeps_lanes_looking_along_them() -> None:
 
 def test_lane_sweep_hands_its_loop_to_the_ordering() -> None:
     """The insertion loop (lanes in their chain, fills where cheapest) survives pruning."""
-    free = compute_free_space(OccupancyGrid(_box(42, 122), 0.05), 0.15)
+    free = compute_free_space(OccupancyGrid(walled_box(42, 122), 0.05), 0.15)
     sel = select_viewpoints(free, _options(58.4, 1.3, coverage_target=0.9))
     order = sel.initial_order
     assert order is not None
@@ -171,7 +165,7 @@ def test_long_range_sensor_does_not_sweep_lanes() -> None:
 def test_unreachable_target_stops_on_negligible_gain() -> None:
     # a 1-cell slot runs 3 m away from the room: floor, but too narrow to enter and
     # beyond a 1 m range from anywhere the robot can stand
-    occ = _box(32, 70)
+    occ = walled_box(32, 70)
     occ[:, 31:] = OCCUPIED
     occ[15, 31:69] = FREE
     free = compute_free_space(OccupancyGrid(occ, 0.1), 0.15)
@@ -209,7 +203,7 @@ def test_progress_is_reported_in_order_up_to_one() -> None:
 
 
 def test_yaw_is_in_the_map_frame() -> None:
-    occ = _box(32, 32)
+    occ = walled_box(32, 32)
     rotated = compute_free_space(OccupancyGrid(occ, 0.1, origin=Pose(1.0, 2.0, math.pi / 2)), 0.15)
     options = _options(90.0, 2.0, heading_step_deg=90.0)
     sel = select_viewpoints(rotated, options)
