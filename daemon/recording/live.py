@@ -218,6 +218,14 @@ class LiveView:
         self._log(t.TOPIC_MAP, "foxglove.Grid", data, now, latch=True)
 
     # --- feeds (bus callbacks) ------------------------------------------------------------
+    def _receive(self, name: str, key: str, payload: bytes) -> tuple[Any, _Robot, int] | None:
+        """The payload decoded by ``decoders[name]`` (``None``: counted and dropped), the
+        robot it is of and the wall time of its receipt."""
+        message = self.decoders[name].decode(payload)
+        if message is None:
+            return None
+        return message, self._robot(key, message.robot_id), self._wall_ns()
+
     def feed_pose(self, key: str, payload: bytes) -> None:
         pose = self.decoders["pose"].decode(payload)
         robot_id = Keys.robot_of(key)
@@ -278,11 +286,10 @@ class LiveView:
         self._alerts(robot, now)
 
     def feed_status(self, key: str, payload: bytes) -> None:
-        status = self.decoders["status"].decode(payload)
-        if status is None:
+        received = self._receive("status", key, payload)
+        if received is None:
             return
-        robot = self._robot(key, status.robot_id)
-        now = self._wall_ns()
+        status, robot, now = received
         self._wire(Keys(robot.robot_id).patrol_status, status, now)
         self._log(t.TOPIC_STATUS, "fare.PatrolStatus", status.to_bytes(), now, model=PatrolStatus)
         with self._lock:
@@ -310,22 +317,20 @@ class LiveView:
         )
 
     def feed_revisit(self, key: str, payload: bytes) -> None:
-        report = self.decoders["revisit"].decode(payload)
-        if report is None:
+        received = self._receive("revisit", key, payload)
+        if received is None:
             return
-        robot = self._robot(key, report.robot_id)
-        now = self._wall_ns()
+        report, robot, now = received
         self._wire(Keys(robot.robot_id).patrol_revisit, report, now)
         self._log(
             t.TOPIC_REVISIT, "fare.RevisitReport", report.to_bytes(), now, model=RevisitReport
         )
 
     def feed_alert(self, key: str, payload: bytes) -> None:
-        alert = self.decoders["alert"].decode(payload)
-        if alert is None:
+        received = self._receive("alert", key, payload)
+        if received is None:
             return
-        robot = self._robot(key, alert.robot_id)
-        now = self._wall_ns()
+        alert, robot, now = received
         self._wire(Keys(robot.robot_id).patrol_alert, alert, now)
         with self._lock:
             if alert.active:
@@ -338,11 +343,10 @@ class LiveView:
         self._alerts(robot, now)
 
     def feed_event(self, key: str, payload: bytes) -> None:
-        event = self.decoders["event"].decode(payload)
-        if event is None:
+        received = self._receive("event", key, payload)
+        if received is None:
             return
-        robot = self._robot(key, event.robot_id)
-        now = self._wall_ns()
+        event, robot, now = received
         self._wire(Keys(robot.robot_id).patrol_event, event, now)
         self._log_line(robot, "info", f"{event.kind}: {event.message}", now)
 
