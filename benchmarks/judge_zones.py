@@ -146,8 +146,11 @@ def _cyclic_worst(sightings: dict[int, list[float]], period_s: float) -> dict[in
     return worst
 
 
-def judge_zoned(plan_path: Path, zones_path: Path, map_path: Path | None = None) -> dict[str, Any]:
-    """Keepout checks and the planned per-zone revisit of a zoned plan.json, from scratch."""
+def _read(
+    plan_path: Path, zones_path: Path, map_path: Path | None
+) -> tuple[dict[str, Any], Any, list[JudgedZone], np.ndarray]:
+    """The plan.json, its map (``map_path`` or the plan's own), the zones on it and the union
+    of the keepout areas."""
     data = json.loads(plan_path.read_text())
     grid = load_map(map_path or data["map"]["path"])
     zones = zone_masks(zones_path, grid)
@@ -155,6 +158,12 @@ def judge_zoned(plan_path: Path, zones_path: Path, map_path: Path | None = None)
     for zone in zones:
         if zone.kind == "keepout":
             keepout |= zone.cells
+    return data, grid, zones, keepout
+
+
+def judge_zoned(plan_path: Path, zones_path: Path, map_path: Path | None = None) -> dict[str, Any]:
+    """Keepout checks and the planned per-zone revisit of a zoned plan.json, from scratch."""
+    data, grid, zones, keepout = _read(plan_path, zones_path, map_path)
     robot = data["robot"]
     start = data["start"]
     reach = drivable(grid, float(robot["radius_m"]), keepout, (start["x"], start["y"]))
@@ -283,13 +292,7 @@ def drive(
     from fare_patrol.sim.kinematics import Limits, RobotState
     from fare_patrol.sim.world import GoalRequest, World
 
-    data = json.loads(plan_path.read_text())
-    grid = load_map(map_path or data["map"]["path"])
-    zones = zone_masks(zones_path, grid)
-    keepout = np.zeros(grid.shape, dtype=bool)
-    for zone in zones:
-        if zone.kind == "keepout":
-            keepout |= zone.cells
+    data, grid, _zones, keepout = _read(plan_path, zones_path, map_path)
     robot, start = data["robot"], data["start"]
     reach = drivable(grid, float(robot["radius_m"]), keepout, (start["x"], start["y"]))
     v_lin, v_ang = float(robot["v_lin_mps"]), float(robot["v_ang_radps"])

@@ -33,7 +33,7 @@ from collections import OrderedDict
 from collections.abc import Mapping
 
 from fare_patrol.daemon.bridges.base import BridgeSink, Outbox, RejectionCounter
-from fare_patrol.daemon.bus.base import Bus, Subscription
+from fare_patrol.daemon.bus.base import Bus, Subscription, undeclare_all
 from fare_patrol.daemon.clock import Clock, MonotonicClock
 from fare_patrol.daemon.protocol import (
     Cancel,
@@ -114,12 +114,7 @@ class FareBridge:
         return self._followed
 
     def close(self) -> None:
-        for handle in self._handles:
-            try:
-                handle.undeclare()
-            except Exception:  # noqa: BLE001 - the session may already be closed
-                pass
-        self._handles.clear()
+        undeclare_all(self._handles)
         self._sink = None
 
     # --- which run to believe --------------------------------------------------------------

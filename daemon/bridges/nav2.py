@@ -52,7 +52,7 @@ from fare_patrol.daemon.bridges.nav2_records import (
     Nav2StatusEntry,
 )
 from fare_patrol.daemon.bridges.nav2_time import RosClock, SkewWatch
-from fare_patrol.daemon.bus.base import Bus, Sample, Subscription
+from fare_patrol.daemon.bus.base import Bus, Sample, Subscription, undeclare_all
 from fare_patrol.daemon.clock import Clock, MonotonicClock
 from fare_patrol.daemon.config import Nav2BridgeConfig
 from fare_patrol.daemon.protocol import (
@@ -221,12 +221,7 @@ class Nav2Bridge:
         self._sink = None
         if self.map_intake is not None:
             self.map_intake.close()
-        for handle in self._handles:
-            try:
-                handle.undeclare()
-            except Exception:  # noqa: BLE001 - the session may already be closed
-                pass
-        self._handles.clear()
+        undeclare_all(self._handles)
         self.lane.close()
         if self._ticker is not None and self._ticker is not threading.current_thread():
             self._ticker.join(timeout=1.0)

@@ -36,6 +36,17 @@ class Subscription(Protocol):
     def undeclare(self) -> None: ...
 
 
+def undeclare_all(handles: list[Subscription]) -> None:
+    """Undeclare every handle and empty the list; a handle whose session is already closed
+    is skipped (closing goes on)."""
+    for handle in handles:
+        try:
+            handle.undeclare()
+        except Exception:  # noqa: BLE001 - the session may already be closed
+            pass
+    handles.clear()
+
+
 @dataclass(frozen=True, slots=True)
 class Sample:
     """A received publication: key, payload and the sender's attachment (``None``: none)."""
