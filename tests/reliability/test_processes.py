@@ -369,6 +369,17 @@ def test_a_map_that_would_not_fit_in_memory_is_refused_before_planning(
     assert not (tmp_path / "state" / "plan.json").exists()
 
 
+def _daemon_to_the_end(config: Path) -> subprocess.CompletedProcess[str]:
+    """``fare-patrol daemon --config CONFIG`` run until it exits by itself (at most 120 s)."""
+    return subprocess.run(
+        [sys.executable, *CLI, "daemon", "--config", str(config), "--log-level", "WARNING"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+
+
 @pytest.mark.parametrize(
     ("zenoh", "expect"),
     [
@@ -389,13 +400,7 @@ def test_zenoh_config_errors_exit_2_before_planning(
     if "file" in zenoh:
         section = {"file": zenoh["file"]}
     config = daemon_config(tmp_path, BUNDLED_MAP, zenoh=section)
-    done = subprocess.run(
-        [sys.executable, *CLI, "daemon", "--config", str(config), "--log-level", "WARNING"],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    done = _daemon_to_the_end(config)
     assert done.returncode == 2, done.stderr
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1, done.stderr
@@ -418,13 +423,7 @@ def test_a_listen_port_in_use_is_one_line_before_any_planning(tmp_path: Path) ->
     try:
         endpoint = f"tcp/127.0.0.1:{holder.getsockname()[1]}"
         config = daemon_config(tmp_path, BUNDLED_MAP, zenoh={"mode": "peer", "listen": [endpoint]})
-        done = subprocess.run(
-            [sys.executable, *CLI, "daemon", "--config", str(config), "--log-level", "WARNING"],
-            cwd=ROOT,
-            capture_output=True,
-            text=True,
-            timeout=120,
-        )
+        done = _daemon_to_the_end(config)
     finally:
         holder.close()
     assert done.returncode == 1, done.stderr
