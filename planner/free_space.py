@@ -45,11 +45,18 @@ def clearance_cells(free: NDArray[np.bool_]) -> NDArray[np.float32]:
 
     Cells outside the array count as non-free, so a border cell has clearance 1.
     Non-free cells have clearance 0.
+
+    OpenCV's precise transform differs in the last bit with the input buffer's memory
+    alignment (15.811387 or 15.811388 for sqrt(250)), which made the same map give other
+    clearances, thresholds and start cells from one allocation to the next. A distance
+    between cell centres is the root of an integer, so each value is snapped to it: exact
+    up to about 2000 cells, the same whatever the alignment.
     """
     padded = np.zeros((free.shape[0] + 2, free.shape[1] + 2), dtype=np.uint8)
     padded[1:-1, 1:-1] = free
-    distance = cv2.distanceTransform(padded, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-    return np.ascontiguousarray(distance[1:-1, 1:-1], dtype=np.float32)
+    distance = cv2.distanceTransform(padded, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, 1:-1]
+    squared = np.rint(np.square(distance, dtype=np.float64))
+    return np.ascontiguousarray(np.sqrt(squared), dtype=np.float32)
 
 
 def _components(mask: NDArray[np.bool_]) -> tuple[int, NDArray[np.int32]]:
